@@ -1,0 +1,88 @@
+cmake_minimum_required(VERSION 3.16)
+project(ccvpe VERSION 0.1.0 LANGUAGES CXX)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(CCVPE_BUILD_TESTS "Build the test suite" ON)
+option(CCVPE_BUILD_CLI "Build the ccvpe command-line tool" ON)
+option(CCVPE_NATIVE "Compile for this machine's CPU (-march=native)" ON)
+set(CCVPE_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined or thread")
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(ZLIB REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+
+add_library(ccvpe
+  src/tensor.cpp
+  src/parallel.cpp
+  src/flops.cpp
+  src/layers.cpp
+  src/efficientnet.cpp
+  src/model.cpp
+  src/pose.cpp
+  src/matching.cpp
+  src/weights.cpp
+  src/preprocess.cpp
+  src/npy.cpp
+)
+add_library(ccvpe::ccvpe ALIAS ccvpe)
+target_include_directories(ccvpe PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:include>)
+target_link_libraries(ccvpe
+  PUBLIC Eigen3::Eigen ${OpenCV_LIBS}
+  PRIVATE OpenMP::OpenMP_CXX ZLIB::ZLIB)
+# Threads are ours (split over output rows); Eigen's own GEMM stays single-threaded.
+target_compile_definitions(ccvpe PUBLIC EIGEN_DONT_PARALLELIZE)
+target_compile_options(ccvpe PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
+if(CCVPE_NATIVE)
+  target_compile_options(ccvpe PUBLIC -march=native)
+endif()
+if(CCVPE_SANITIZE)
+  add_compile_options(-fsanitize=${CCVPE_SANITIZE} -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=${CCVPE_SANITIZE})
+  target_compile_options(ccvpe PUBLIC -fsanitize=${CCVPE_SANITIZE} -fno-omit-frame-pointer)
+  target_link_options(ccvpe PUBLIC -fsanitize=${CCVPE_SANITIZE})
+endif()
+
+add_executable(ccvpe-seeded-weights tools/seeded_weights.cpp)
+target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe nlohmann_json::nlohmann_json ZLIB::ZLIB)
+
+if(CCVPE_BUILD_CLI)
+  add_executable(ccvpe-cli src/cli/main.cpp)
+  set_target_properties(ccvpe-cli PROPERTIES OUTPUT_NAME ccvpe)
+  find_package(CLI11 REQUIRED)
+  target_link_libraries(ccvpe-cli PRIVATE ccvpe nlohmann_json::nlohmann_json CLI11::CLI11)
+endif()
+
+if(CCVPE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(TARGETS ccvpe EXPORT ccvpeTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY include/ccvpe DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+if(CCVPE_BUILD_CLI)
+  install(TARGETS ccvpe-cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endif()
+install(PROGRAMS tools/ccvpe-convert DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(EXPORT ccvpeTargets NAMESPACE ccvpe:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)
+configure_package_config_file(src/ccvpeConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/ccvpeConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/ccvpeConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/ccvpeConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/ccvpeConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)

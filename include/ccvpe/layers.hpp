@@ -1,0 +1,142 @@
+// CNN layers on [H, W, C] tensors (see tensor.hpp).
+//
+// Weights are repacked once, when a layer is built, into the layout its kernel
+// multiplies with; BatchNorm is folded into the preceding convolution then,
+// never per call. Every layer here has a naive NCHW reference implementation
+// in tests/test_layers.cpp that it is compared against.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "ccvpe/tensor.hpp"
+
+namespace ccvpe {
+
+enum class Activation { None, ReLU, Swish, Sigmoid };
+
+// How the W borders are filled; H borders are always zero-padded.
+enum class PadMode { Zero, CircularW };
+
+struct Padding {
+  int top = 0, bottom = 0, left = 0, right = 0;
+};
+
+// The reference's "static same" padding (spec section 2): stride 1 splits
+// k-1 evenly, stride 2 puts (k-2)//2 before and the rest after.
+Padding static_same_padding(int kernel, int stride);
+
+// Output length of a convolution along one axis.
+int64_t conv_output_size(int64_t in, int kernel, int stride, int pad_before, int pad_after);
+
+// BatchNorm running statistics (eval mode): y = (x - mean) / sqrt(var + eps) * gamma + beta.
+struct BatchNorm {
+  std::vector<float> gamma, beta, mean, var;
+  float eps = 1e-3f;
+};
+
+// 2-D convolution, any kernel, stride, per-side padding and groups.
+// Weight comes in PyTorch's OIHW layout [Cout, Cin/groups, KH, KW].
+// groups == Cin == Cout runs a depthwise kernel; 1x1 stride-1 unpadded runs a
+// plain GEMM; everything else im2col over row tiles + one GEMM per tile.
+class Conv2d {
+ public:
+  Conv2d() = default;
+  Conv2d(const float* weight_oihw, const float* bias /* nullable */, int cin, int cout, int kh, int kw,
+         int stride, Padding pad, int groups = 1, PadMode mode = PadMode::Zero,
+         Activation act = Activation::None);
+
+  // Folds y = bn(conv(x)) into this conv's weight and bias (done at load).
+  void fold_batchnorm(const BatchNorm& bn);
+  void set_activation(Activation act) { act_ = act; }
+
+  // [H, W, Cin] -> [H', W', Cout]
+  Tensor forward(const Tensor& x, int threads = 1) const;
+
+  int cin() const { return cin_; }
+  int cout() const { return cout_; }
+  int kernel_h() const { return kh_; }
+  int kernel_w() const { return kw_; }
+  int stride() const { return stride_; }
+  const Padding& padding() const { return pad_; }
+
+ private:
+  Tensor forward_depthwise(const Tensor& x, int threads) const;
+  Tensor forward_gemm(const Tensor& x, int threads) const;
+
+  int cin_ = 0, cout_ = 0, kh_ = 0, kw_ = 0, stride_ = 1, groups_ = 1;
+  Padding pad_;
+  PadMode mode_ = PadMode::Zero;
+  Activation act_ = Activation::None;
+  // GEMM path: per group [KH*KW*Cin_g, Cout_g] row-major, rows ordered (ky, kx, ci).
+  // Depthwise path: [KH*KW, C].
+  std::vector<float> packed_;
+  std::vector<float> bias_;  // [Cout], zeros when the conv has none
+};
+
+// Fully connected: y = W x + b, W [out, in] as in PyTorch.
+class Linear {
+ public:
+  Linear() = default;
+  Linear(const float* weight, const float* bias /* nullable */, int in, int out);
+  // [in] -> [out] (any shape whose size is `in`; returns rank 1)
+  Tensor forward(const Tensor& x) const;
+  // Raw [in] -> [out] on plain pointers.
+  void apply(const float* x, float* y) const;
+  int in() const { return in_; }
+  int out() const { return out_; }
+
+ private:
+  int in_ = 0, out_ = 0;
+  std::vector<float> weight_;  // [out, in] row-major
+  std::vector<float> bias_;
+};
+
+// Squeeze-excitation: x *= sigmoid(expand(swish(reduce(mean_hw(x))))) per channel.
+// reduce/expand weights are 1x1 convs [Cs, C, 1, 1] and [C, Cs, 1, 1], both with bias.
+class SqueezeExcite {
+ public:
+  SqueezeExcite() = default;
+  SqueezeExcite(const float* reduce_w, const float* reduce_b, const float* expand_w, const float* expand_b,
+                int channels, int squeezed);
+  void apply(Tensor& x) const;  // in place on [H, W, C]
+
+ private:
+  Linear reduce_, expand_;
+};
+
+// ConvTranspose2d, kernel 2, stride 2, no padding; weight [Cin, Cout, 2, 2] as in PyTorch.
+// out[2y+dy, 2x+dx, o] = b[o] + sum_c in[y, x, c] * W[c, o, dy, dx]; one GEMM + scatter.
+class ConvTranspose2x2 {
+ public:
+  ConvTranspose2x2() = default;
+  ConvTranspose2x2(const float* weight, const float* bias, int cin, int cout);
+  Tensor forward(const Tensor& x, int threads = 1) const;  // [H, W, Cin] -> [2H, 2W, Cout]
+  int cin() const { return cin_; }
+  int cout() const { return cout_; }
+
+ private:
+  int cin_ = 0, cout_ = 0;
+  std::vector<float> packed_;  // [Cin, 4 * Cout], columns ordered (dy, dx, o)
+  std::vector<float> bias_;
+};
+
+// Element-wise activations, in place.
+void apply_activation(Tensor& x, Activation act);
+void relu_inplace(Tensor& x);
+void swish_inplace(Tensor& x);
+void sigmoid_inplace(Tensor& x);
+
+// Softmax over every element of x (the whole map at once), in place.
+void softmax_all_inplace(Tensor& x);
+
+// Per-pixel L2 normalisation over the last (channel) axis: x / max(||x||, 1e-12).
+Tensor l2_normalize_channels(const Tensor& x);
+
+// Concatenates [H, W, C_i] tensors along channels, in the order given.
+Tensor concat_channels(const std::vector<const Tensor*>& parts);
+
+// Pads an [H, W, C] tensor: zeros in H; zeros or wrap-around in W.
+Tensor pad(const Tensor& x, Padding p, PadMode mode);
+
+}  // namespace ccvpe

@@ -1,0 +1,23 @@
+// Rolling and matching (spec section 4): cosine similarity of a ground
+// descriptor with every rolled window of an aerial descriptor map.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "ccvpe/tensor.hpp"
+#include "ccvpe/weights.hpp"
+
+namespace ccvpe {
+
+// map [N, M, C], g [g_len] -> scores [N, M, R] with
+//   scores[i, j, r] = <g, w> / (|w| |g|),  w[c] = map[i, j, (start + c + r * step) mod C],
+// start = 0 (front) or int(C/2 - g_len/2) (centre), c = 0 .. g_len-1.
+// Deviation from the reference: a zero window (|w| = 0) scores 0 instead of NaN.
+Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int orientations, int roll_step,
+                        MatchingWindow window, int threads = 1);
+
+// [N, M, R] -> [N, M, 1]: max over the listed channels (all when empty).
+Tensor max_over_channels(const Tensor& scores, const std::vector<int>& channels = {});
+
+}  // namespace ccvpe

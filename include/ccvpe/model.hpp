@@ -1,0 +1,117 @@
+// The CCVPE network and the one call a user needs: Model::estimate.
+//
+// A Model is immutable after load; estimate() and the stage functions are
+// const and safe to call from several threads at once.
+#pragma once
+
+#include <array>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "ccvpe/efficientnet.hpp"
+#include "ccvpe/layers.hpp"
+#include "ccvpe/preprocess.hpp"
+#include "ccvpe/tensor.hpp"
+#include "ccvpe/weights.hpp"
+
+namespace ccvpe {
+
+struct EstimateOptions {
+  // VIGOR family only, at most one of the two (both 0 = the model's full 360 deg input):
+  double fov_deg = 0;       // the ground image shows only this many degrees (spec 7)
+  double crop_fov_deg = 0;  // crop a full panorama to its first F degrees, as the reference evaluation does
+  // Known heading (clockwise from aerial up, of the ground image's centre) +- half-width.
+  std::optional<double> heading_prior_deg;
+  double prior_halfwidth_deg = 0;
+  int threads = 1;
+  bool keep_maps = false;    // fill Estimate::logits, heatmap, orientation
+  bool keep_scores = false;  // fill Estimate::scores
+};
+
+struct Estimate {
+  int row = 0, col = 0;       // arg-max cell of the heatmap on the 512 x 512 grid
+  double u = 0, v = 0;        // that cell's centre in the original aerial image, pixels
+                              // (x right, y down, (0, 0) = top-left corner of the top-left pixel)
+  double heading_deg = 0;     // clockwise from aerial up, of the ground image's centre, [0, 360)
+  double native_angle_deg = 0;  // atan2(sin, cos) of the orientation field at the cell, [0, 360)
+  double probability = 0;     // heatmap value at the cell
+  Tensor logits;              // [512, 512, 1] before softmax      (keep_maps)
+  Tensor heatmap;             // [512, 512, 1] softmax of logits    (keep_maps)
+  Tensor orientation;         // [512, 512, 2] cos, sin             (keep_maps)
+  std::vector<Tensor> scores; // six [N_k, N_k, R] matching volumes (keep_scores)
+};
+
+// Stage outputs, for reuse (one aerial image, many ground images) and tests.
+struct GroundEncoding {
+  Tensor features;                          // [H', W', 1280]
+  std::array<std::vector<float>, 6> descriptors;  // G_k, length W' * C_k, index w * C_k + c
+};
+struct AerialEncoding {
+  Tensor features;           // [16, 16, 1280]
+  std::vector<Tensor> taps;  // blocks 0, 2, 4, 10, 15
+  Tensor descriptor_map;     // A_1 [8, 8, D]
+};
+// Intermediates of the decoders, filled when a trace is passed.
+struct DecoderTrace {
+  std::array<Tensor, 6> scores;  // [N_k, N_k, R]
+  Tensor conv6, conv5, conv4, conv6_ori, conv5_ori, conv4_ori;
+};
+// Wall time of the decoder's parts, seconds.
+struct DecodeTimings {
+  double matching = 0, localization = 0, orientation = 0;
+};
+struct DecoderOutput {
+  Tensor logits;       // [512, 512, 1]
+  Tensor orientation;  // [512, 512, 2]
+};
+
+class Model {
+ public:
+  static Model load(const std::string& path);
+  explicit Model(const WeightFile& weights);
+
+  const ModelConfig& config() const { return config_; }
+
+  // 8-bit images: cv::Mat in OpenCV's BGR order (CV_8UC3; CV_8UC1 and CV_8UC4
+  // are converted as preprocess.hpp says), or plain views with their order.
+  Estimate estimate(const cv::Mat& ground, const cv::Mat& aerial, const EstimateOptions& options = {}) const;
+  Estimate estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& options = {}) const;
+  // With the aerial image already encoded (encode_aerial on its network input).
+  Estimate estimate(const ImageView& ground, const AerialEncoding& aerial, int aerial_width, int aerial_height,
+                    const EstimateOptions& options = {}) const;
+
+  // Network input of the ground image for these options: [320, W, 3] etc.
+  Tensor ground_input(const ImageView& ground, const EstimateOptions& options) const;
+  Tensor aerial_input(const ImageView& aerial) const;
+
+  GroundEncoding encode_ground(const Tensor& ground_input, int threads = 1) const;
+  AerialEncoding encode_aerial(const Tensor& aerial_input, int threads = 1) const;
+  // prior: orientation channels the localisation max runs over (empty = all R).
+  DecoderOutput decode(const GroundEncoding& ground, const AerialEncoding& aerial, const std::vector<int>& prior,
+                       int threads = 1, DecoderTrace* trace = nullptr, DecodeTimings* timings = nullptr) const;
+
+ private:
+  struct DoubleConv {  // 3x3 -> ReLU -> 3x3
+    Conv2d first, second;
+  };
+  struct Level {  // one decoder stage: deconv, concat a skip, dconv
+    ConvTranspose2x2 up;
+    DoubleConv conv;
+  };
+
+  double fov_of(const EstimateOptions& options) const;
+
+  ModelConfig config_;
+  EfficientNetB0 ground_encoder_, aerial_encoder_;
+  std::array<Conv2d, 6> ground_channels_;             // 1x1 1280 -> C_k
+  std::array<std::vector<float>, 6> ground_row_mix_;  // .2 weight [H']
+  std::array<float, 6> ground_row_bias_{};
+  Linear aerial_projector_;                           // 5120 -> D
+  std::array<Level, 6> loc_, ori_;                    // index 0 = deconv6/conv6 ... 5 = deconv1/conv1
+};
+
+}  // namespace ccvpe

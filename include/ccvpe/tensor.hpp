@@ -1,0 +1,67 @@
+// Tensor: float32 storage, 64-byte aligned, with an explicit shape.
+//
+// Activation maps are kept as [H, W, C] (channels innermost, "HWC"): 1x1
+// convolutions and im2col rows are then plain row-major GEMM operands and
+// per-pixel operations (L2 norm, matching) read contiguous vectors. The
+// reference and its golden tensors use NCHW; from_chw()/to_chw() are the only
+// conversions between the two.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <initializer_list>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace ccvpe {
+
+using Shape = std::vector<int64_t>;
+
+std::string shape_string(const Shape& shape);  // "[3, 320, 640]"
+
+class Tensor {
+ public:
+  static constexpr std::size_t kAlignment = 64;
+
+  Tensor() = default;
+  explicit Tensor(Shape shape);  // zero-filled
+  Tensor(std::initializer_list<int64_t> shape) : Tensor(Shape(shape)) {}
+  Tensor(const Tensor& other);
+  Tensor& operator=(const Tensor& other);
+  Tensor(Tensor&&) noexcept = default;
+  Tensor& operator=(Tensor&&) noexcept = default;
+
+  const Shape& shape() const { return shape_; }
+  int rank() const { return static_cast<int>(shape_.size()); }
+  int64_t dim(int i) const { return shape_.at(static_cast<std::size_t>(i)); }
+  int64_t size() const { return size_; }
+  bool empty() const { return size_ == 0; }
+
+  float* data() { return data_.get(); }
+  const float* data() const { return data_.get(); }
+  float& operator[](int64_t i) { return data_[i]; }
+  float operator[](int64_t i) const { return data_[i]; }
+
+  // Same element count, new shape; throws std::invalid_argument otherwise.
+  void reshape(Shape shape);
+
+  // [H, W, C] element access (rank-3 tensors).
+  float& at(int64_t y, int64_t x, int64_t c) { return data_[(y * shape_[1] + x) * shape_[2] + c]; }
+  float at(int64_t y, int64_t x, int64_t c) const { return data_[(y * shape_[1] + x) * shape_[2] + c]; }
+
+ private:
+  struct Free {
+    void operator()(float* p) const;
+  };
+  Shape shape_;
+  int64_t size_ = 0;
+  std::unique_ptr<float[], Free> data_;
+};
+
+// [C, H, W] (planar, the reference's layout) <-> [H, W, C].
+Tensor from_chw(const float* chw, int64_t c, int64_t h, int64_t w);
+Tensor from_chw(const Tensor& chw);  // rank 3 [C, H, W]
+Tensor to_chw(const Tensor& hwc);    // rank 3 [H, W, C] -> [C, H, W]
+
+}  // namespace ccvpe

@@ -1,0 +1,90 @@
+#include "ccvpe/efficientnet.hpp"
+
+#include <algorithm>
+
+#include "ccvpe/weights.hpp"
+
+namespace ccvpe {
+namespace {
+
+BatchNorm load_bn(const WeightFile& w, const std::string& name, int64_t channels) {
+  const Shape s{channels};
+  auto vec = [&](const char* leaf) {
+    const float* p = w.get(name + "." + leaf, s);
+    return std::vector<float>(p, p + channels);
+  };
+  BatchNorm bn;
+  bn.gamma = vec("weight");
+  bn.beta = vec("bias");
+  bn.mean = vec("running_mean");
+  bn.var = vec("running_var");
+  bn.eps = 1e-3f;
+  return bn;
+}
+
+// A bias-free conv followed by its BatchNorm, folded.
+Conv2d conv_bn(const WeightFile& w, const std::string& conv, const std::string& bn, int cin, int cout, int k,
+               int stride, int groups, PadMode mode, Activation act) {
+  const float* weight = w.get(conv + ".weight", {cout, cin / groups, k, k});
+  Conv2d c(weight, nullptr, cin, cout, k, k, stride, static_same_padding(k, stride), groups, mode, act);
+  c.fold_batchnorm(load_bn(w, bn, cout));
+  return c;
+}
+
+struct Stage {
+  int repeats, kernel, stride, expand, in, out;
+};
+constexpr Stage kStages[7] = {{1, 3, 1, 1, 32, 16},   {2, 3, 2, 6, 16, 24},   {2, 5, 2, 6, 24, 40},
+                              {3, 3, 2, 6, 40, 80},   {3, 5, 1, 6, 80, 112},  {4, 5, 2, 6, 112, 192},
+                              {1, 3, 1, 6, 192, 320}};
+
+}  // namespace
+
+constexpr int EfficientNetB0::kTapBlocks[5];
+
+EfficientNetB0::EfficientNetB0(const WeightFile& w, const std::string& prefix, PadMode mode) {
+  stem_ = conv_bn(w, prefix + "._conv_stem", prefix + "._bn0", 3, 32, 3, 2, 1, mode, Activation::Swish);
+  int index = 0;
+  for (const Stage& st : kStages) {
+    for (int r = 0; r < st.repeats; ++r, ++index) {
+      const int in = r == 0 ? st.in : st.out, stride = r == 0 ? st.stride : 1, c = in * st.expand;
+      const std::string b = prefix + "._blocks." + std::to_string(index);
+      Block blk;
+      if (st.expand != 1) {
+        blk.has_expand = true;
+        blk.expand = conv_bn(w, b + "._expand_conv", b + "._bn0", in, c, 1, 1, 1, mode, Activation::Swish);
+      }
+      blk.depthwise =
+          conv_bn(w, b + "._depthwise_conv", b + "._bn1", c, c, st.kernel, stride, c, mode, Activation::Swish);
+      const int squeezed = std::max(1, static_cast<int>(in * 0.25));
+      blk.se = SqueezeExcite(w.get(b + "._se_reduce.weight", {squeezed, c, 1, 1}),
+                             w.get(b + "._se_reduce.bias", {squeezed}),
+                             w.get(b + "._se_expand.weight", {c, squeezed, 1, 1}),
+                             w.get(b + "._se_expand.bias", {c}), c, squeezed);
+      blk.project = conv_bn(w, b + "._project_conv", b + "._bn2", c, st.out, 1, 1, 1, mode, Activation::None);
+      blk.residual = stride == 1 && in == st.out;
+      blocks_.push_back(std::move(blk));
+    }
+  }
+  head_ = conv_bn(w, prefix + "._conv_head", prefix + "._bn1", 320, 1280, 1, 1, 1, mode, Activation::Swish);
+}
+
+Tensor EfficientNetB0::forward(const Tensor& image, int threads, std::vector<Tensor>* taps) const {
+  if (taps) taps->clear();
+  Tensor x = stem_.forward(image, threads);
+  for (std::size_t i = 0; i < blocks_.size(); ++i) {
+    const Block& blk = blocks_[i];
+    Tensor y = blk.has_expand ? blk.expand.forward(x, threads) : Tensor();
+    y = blk.depthwise.forward(blk.has_expand ? y : x, threads);
+    blk.se.apply(y);
+    y = blk.project.forward(y, threads);
+    if (blk.residual)
+      for (int64_t k = 0; k < y.size(); ++k) y[k] += x[k];
+    x = std::move(y);
+    if (taps && std::find(std::begin(kTapBlocks), std::end(kTapBlocks), static_cast<int>(i)) != std::end(kTapBlocks))
+      taps->push_back(x);
+  }
+  return head_.forward(x, threads);
+}
+
+}  // namespace ccvpe

@@ -1,0 +1,393 @@
+#include "ccvpe/layers.hpp"
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+
+#include "ccvpe/error.hpp"
+#include "ccvpe/flops.hpp"
+#include "ccvpe/parallel.hpp"
+
+namespace ccvpe {
+namespace {
+
+using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using ConstMap = Eigen::Map<const RowMatrix, Eigen::Unaligned, Eigen::OuterStride<>>;
+using MutMap = Eigen::Map<RowMatrix, Eigen::Unaligned, Eigen::OuterStride<>>;
+
+inline float sigmoid(float v) { return 1.0f / (1.0f + std::exp(-v)); }
+
+inline void activate(float* p, int64_t n, Activation act) {
+  switch (act) {
+    case Activation::None: break;
+    case Activation::ReLU:
+      for (int64_t i = 0; i < n; ++i) p[i] = p[i] > 0.0f ? p[i] : 0.0f;
+      break;
+    case Activation::Swish:
+      for (int64_t i = 0; i < n; ++i) p[i] = p[i] * sigmoid(p[i]);
+      break;
+    case Activation::Sigmoid:
+      for (int64_t i = 0; i < n; ++i) p[i] = sigmoid(p[i]);
+      break;
+  }
+}
+
+// Adds bias[c] to rows of `c` channels, then applies the activation: the
+// epilogue fused onto each output block while it is still in cache.
+inline void bias_activate(float* out, int64_t rows, int64_t row_stride, int64_t c, const float* bias,
+                          Activation act) {
+  for (int64_t r = 0; r < rows; ++r) {
+    float* p = out + r * row_stride;
+    for (int64_t k = 0; k < c; ++k) p[k] += bias[k];
+    activate(p, c, act);
+  }
+}
+
+// A scratch buffer per thread, reused across calls so tiles do not allocate.
+float* scratch(std::size_t n) {
+  thread_local std::vector<float> buffer;
+  if (buffer.size() < n) buffer.resize(n);
+  return buffer.data();
+}
+
+void require_hwc(const Tensor& x, int64_t channels, const char* layer) {
+  if (x.rank() != 3 || x.dim(2) != channels)
+    throw Error(std::string(layer) + ": expected input [H, W, " + std::to_string(channels) + "], got " +
+                shape_string(x.shape()));
+}
+
+}  // namespace
+
+Padding static_same_padding(int kernel, int stride) {
+  // TensorFlow-style "same" for a 224 input, which every stride divides:
+  // total = max(k - s, 0), the odd pixel after.
+  const int total = std::max(kernel - stride, 0);
+  Padding p;
+  p.top = p.left = total / 2;
+  p.bottom = p.right = total - total / 2;
+  return p;
+}
+
+int64_t conv_output_size(int64_t in, int kernel, int stride, int pad_before, int pad_after) {
+  const int64_t span = in + pad_before + pad_after - kernel;
+  if (span < 0) return 0;
+  return span / stride + 1;
+}
+
+// ---------------------------------------------------------------- Conv2d
+
+Conv2d::Conv2d(const float* w, const float* bias, int cin, int cout, int kh, int kw, int stride, Padding pad,
+               int groups, PadMode mode, Activation act)
+    : cin_(cin), cout_(cout), kh_(kh), kw_(kw), stride_(stride), groups_(groups), pad_(pad), mode_(mode),
+      act_(act) {
+  if (cin <= 0 || cout <= 0 || kh <= 0 || kw <= 0 || stride <= 0 || groups <= 0 || cin % groups ||
+      cout % groups || pad.top < 0 || pad.bottom < 0 || pad.left < 0 || pad.right < 0)
+    throw Error("Conv2d: invalid configuration cin=" + std::to_string(cin) + " cout=" + std::to_string(cout) +
+                " kernel=" + std::to_string(kh) + "x" + std::to_string(kw) + " stride=" + std::to_string(stride) +
+                " groups=" + std::to_string(groups));
+  bias_.assign(static_cast<std::size_t>(cout), 0.0f);
+  if (bias) std::copy_n(bias, cout, bias_.begin());
+  const int taps = kh * kw;
+  if (groups > 1 && groups == cin && groups == cout) {
+    packed_.resize(static_cast<std::size_t>(taps) * cout);
+    for (int c = 0; c < cout; ++c)
+      for (int t = 0; t < taps; ++t) packed_[static_cast<std::size_t>(t) * cout + c] = w[c * taps + t];
+    return;
+  }
+  const int cin_g = cin / groups, cout_g = cout / groups;
+  const std::size_t k = static_cast<std::size_t>(taps) * cin_g;
+  packed_.resize(k * cout_g * groups);
+  for (int g = 0; g < groups; ++g)
+    for (int o = 0; o < cout_g; ++o)
+      for (int ci = 0; ci < cin_g; ++ci)
+        for (int t = 0; t < taps; ++t)
+          packed_[g * k * cout_g + (static_cast<std::size_t>(t) * cin_g + ci) * cout_g + o] =
+              w[((static_cast<std::size_t>(g) * cout_g + o) * cin_g + ci) * taps + t];
+}
+
+void Conv2d::fold_batchnorm(const BatchNorm& bn) {
+  const std::size_t n = static_cast<std::size_t>(cout_);
+  if (bn.gamma.size() != n || bn.beta.size() != n || bn.mean.size() != n || bn.var.size() != n)
+    throw Error("fold_batchnorm: BatchNorm has " + std::to_string(bn.gamma.size()) + " channels, conv has " +
+                std::to_string(cout_));
+  std::vector<float> scale(n);
+  for (std::size_t o = 0; o < n; ++o) {
+    const double s = static_cast<double>(bn.gamma[o]) / std::sqrt(static_cast<double>(bn.var[o]) + bn.eps);
+    scale[o] = static_cast<float>(s);
+    bias_[o] = static_cast<float>((static_cast<double>(bias_[o]) - bn.mean[o]) * s + bn.beta[o]);
+  }
+  // Both packings keep the output channel innermost within a group.
+  const bool depthwise = groups_ > 1 && groups_ == cin_ && groups_ == cout_;
+  const std::size_t cols = depthwise ? n : n / groups_;
+  for (std::size_t i = 0; i < packed_.size(); ++i) {
+    const std::size_t col = i % cols;
+    const std::size_t group = depthwise ? 0 : i / (packed_.size() / groups_);
+    packed_[i] *= scale[depthwise ? col : group * cols + col];
+  }
+}
+
+Tensor Conv2d::forward(const Tensor& x, int threads) const {
+  require_hwc(x, cin_, "Conv2d");
+  if (groups_ > 1 && groups_ == cin_ && groups_ == cout_) return forward_depthwise(x, threads);
+  return forward_gemm(x, threads);
+}
+
+Tensor Conv2d::forward_depthwise(const Tensor& x, int threads) const {
+  const int64_t h = x.dim(0), w = x.dim(1), c = cin_;
+  const int64_t ho = conv_output_size(h, kh_, stride_, pad_.top, pad_.bottom);
+  const int64_t wo = conv_output_size(w, kw_, stride_, pad_.left, pad_.right);
+  if (ho <= 0 || wo <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
+  Tensor out({ho, wo, c});
+  count_flops(2 * ho * wo * c * kh_ * kw_);
+  const float* in = x.data();
+  parallel_for(ho, threads, [&](int64_t y) {
+    float* orow = out.data() + y * wo * c;
+    for (int64_t xo = 0; xo < wo; ++xo) std::copy_n(bias_.data(), c, orow + xo * c);
+    for (int ky = 0; ky < kh_; ++ky) {
+      const int64_t iy = y * stride_ - pad_.top + ky;
+      if (iy < 0 || iy >= h) continue;
+      for (int kx = 0; kx < kw_; ++kx) {
+        const float* wt = packed_.data() + (static_cast<int64_t>(ky) * kw_ + kx) * c;
+        for (int64_t xo = 0; xo < wo; ++xo) {
+          int64_t ix = xo * stride_ - pad_.left + kx;
+          if (ix < 0 || ix >= w) {
+            if (mode_ == PadMode::Zero) continue;
+            ix = ((ix % w) + w) % w;
+          }
+          const float* ip = in + (iy * w + ix) * c;
+          float* op = orow + xo * c;
+          for (int64_t k = 0; k < c; ++k) op[k] += ip[k] * wt[k];
+        }
+      }
+    }
+    activate(orow, wo * c, act_);
+  });
+  return out;
+}
+
+Tensor Conv2d::forward_gemm(const Tensor& x, int threads) const {
+  const int64_t h = x.dim(0), w = x.dim(1);
+  const int64_t ho = conv_output_size(h, kh_, stride_, pad_.top, pad_.bottom);
+  const int64_t wo = conv_output_size(w, kw_, stride_, pad_.left, pad_.right);
+  if (ho <= 0 || wo <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
+  const int64_t cin_g = cin_ / groups_, cout_g = cout_ / groups_;
+  const int64_t k = static_cast<int64_t>(kh_) * kw_ * cin_g;
+  Tensor out({ho, wo, cout_});
+  count_flops(2 * ho * wo * cout_ * k);
+  const bool pointwise = kh_ == 1 && kw_ == 1 && stride_ == 1 && groups_ == 1 && pad_.top == 0 &&
+                         pad_.bottom == 0 && pad_.left == 0 && pad_.right == 0;
+
+  // Row tiles: enough pixels per GEMM to amortise packing the weights
+  // (>= 256), a bounded im2col buffer (~1M floats), and >= 1 tile per thread.
+  const int64_t target_pixels = std::max<int64_t>(256, (int64_t{1} << 20) / std::max<int64_t>(k, 1));
+  int64_t rows = std::max<int64_t>(1, (target_pixels + wo - 1) / wo);
+  if (threads > 1) rows = std::min(rows, std::max<int64_t>(1, (ho + threads - 1) / threads));
+  const int64_t tiles = (ho + rows - 1) / rows;
+
+  parallel_for(tiles, threads, [&](int64_t t) {
+    const int64_t y0 = t * rows, y1 = std::min(ho, y0 + rows);
+    const int64_t pixels = (y1 - y0) * wo;
+    float* otile = out.data() + y0 * wo * cout_;
+    if (pointwise) {
+      ConstMap a(x.data() + y0 * wo * cin_, pixels, cin_, Eigen::OuterStride<>(cin_));
+      ConstMap b(packed_.data(), cin_, cout_, Eigen::OuterStride<>(cout_));
+      MutMap o(otile, pixels, cout_, Eigen::OuterStride<>(cout_));
+      o.noalias() = a * b;
+    } else {
+      float* col = scratch(static_cast<std::size_t>(pixels * k));
+      for (int64_t g = 0; g < groups_; ++g) {
+        // im2col: [pixels, (ky, kx, ci)] for this group.
+        for (int64_t y = y0; y < y1; ++y)
+          for (int64_t xo = 0; xo < wo; ++xo) {
+            float* row = col + ((y - y0) * wo + xo) * k;
+            for (int ky = 0; ky < kh_; ++ky) {
+              const int64_t iy = y * stride_ - pad_.top + ky;
+              for (int kx = 0; kx < kw_; ++kx) {
+                float* dst = row + (static_cast<int64_t>(ky) * kw_ + kx) * cin_g;
+                int64_t ix = xo * stride_ - pad_.left + kx;
+                if (mode_ == PadMode::CircularW && (ix < 0 || ix >= w)) ix = ((ix % w) + w) % w;
+                if (iy < 0 || iy >= h || ix < 0 || ix >= w) {
+                  std::fill_n(dst, cin_g, 0.0f);
+                } else {
+                  std::copy_n(x.data() + (iy * w + ix) * cin_ + g * cin_g, cin_g, dst);
+                }
+              }
+            }
+          }
+        ConstMap a(col, pixels, k, Eigen::OuterStride<>(k));
+        ConstMap b(packed_.data() + g * k * cout_g, k, cout_g, Eigen::OuterStride<>(cout_g));
+        MutMap o(otile + g * cout_g, pixels, cout_g, Eigen::OuterStride<>(cout_));
+        o.noalias() = a * b;
+      }
+    }
+    bias_activate(otile, pixels, cout_, cout_, bias_.data(), act_);
+  });
+  return out;
+}
+
+// ---------------------------------------------------------------- Linear
+
+Linear::Linear(const float* weight, const float* bias, int in, int out)
+    : in_(in), out_(out), weight_(weight, weight + static_cast<std::size_t>(in) * out),
+      bias_(static_cast<std::size_t>(out), 0.0f) {
+  if (in <= 0 || out <= 0) throw Error("Linear: invalid size " + std::to_string(in) + " -> " + std::to_string(out));
+  if (bias) std::copy_n(bias, out, bias_.begin());
+}
+
+void Linear::apply(const float* x, float* y) const {
+  count_flops(2 * static_cast<int64_t>(in_) * out_);
+  Eigen::Map<const RowMatrix> w(weight_.data(), out_, in_);
+  Eigen::Map<const Eigen::VectorXf> xv(x, in_);
+  Eigen::Map<const Eigen::VectorXf> b(bias_.data(), out_);
+  Eigen::Map<Eigen::VectorXf> yv(y, out_);
+  yv.noalias() = w * xv;
+  yv += b;
+}
+
+Tensor Linear::forward(const Tensor& x) const {
+  if (x.size() != in_)
+    throw Error("Linear: expected " + std::to_string(in_) + " inputs, got " + shape_string(x.shape()));
+  Tensor y({out_});
+  apply(x.data(), y.data());
+  return y;
+}
+
+// ---------------------------------------------------------------- SqueezeExcite
+
+SqueezeExcite::SqueezeExcite(const float* reduce_w, const float* reduce_b, const float* expand_w,
+                             const float* expand_b, int channels, int squeezed)
+    : reduce_(reduce_w, reduce_b, channels, squeezed), expand_(expand_w, expand_b, squeezed, channels) {}
+
+void SqueezeExcite::apply(Tensor& x) const {
+  require_hwc(x, reduce_.in(), "SqueezeExcite");
+  const int64_t c = x.dim(2), pixels = x.dim(0) * x.dim(1);
+  std::vector<double> sum(static_cast<std::size_t>(c), 0.0);
+  for (int64_t p = 0; p < pixels; ++p) {
+    const float* v = x.data() + p * c;
+    for (int64_t k = 0; k < c; ++k) sum[k] += v[k];
+  }
+  std::vector<float> mean(static_cast<std::size_t>(c)), squeezed(static_cast<std::size_t>(reduce_.out())),
+      gate(static_cast<std::size_t>(c));
+  for (int64_t k = 0; k < c; ++k) mean[k] = static_cast<float>(sum[k] / static_cast<double>(pixels));
+  reduce_.apply(mean.data(), squeezed.data());
+  activate(squeezed.data(), reduce_.out(), Activation::Swish);
+  expand_.apply(squeezed.data(), gate.data());
+  activate(gate.data(), c, Activation::Sigmoid);
+  for (int64_t p = 0; p < pixels; ++p) {
+    float* v = x.data() + p * c;
+    for (int64_t k = 0; k < c; ++k) v[k] *= gate[k];
+  }
+}
+
+// ---------------------------------------------------------------- ConvTranspose2x2
+
+ConvTranspose2x2::ConvTranspose2x2(const float* weight, const float* bias, int cin, int cout)
+    : cin_(cin), cout_(cout), packed_(static_cast<std::size_t>(cin) * 4 * cout),
+      bias_(static_cast<std::size_t>(cout), 0.0f) {
+  if (cin <= 0 || cout <= 0)
+    throw Error("ConvTranspose2x2: invalid size " + std::to_string(cin) + " -> " + std::to_string(cout));
+  for (int c = 0; c < cin; ++c)
+    for (int o = 0; o < cout; ++o)
+      for (int t = 0; t < 4; ++t)
+        packed_[(static_cast<std::size_t>(c) * 4 + t) * cout + o] = weight[(static_cast<std::size_t>(c) * cout + o) * 4 + t];
+  if (bias) std::copy_n(bias, cout, bias_.begin());
+}
+
+Tensor ConvTranspose2x2::forward(const Tensor& x, int threads) const {
+  require_hwc(x, cin_, "ConvTranspose2x2");
+  const int64_t h = x.dim(0), w = x.dim(1), n = 4 * static_cast<int64_t>(cout_);
+  Tensor out({2 * h, 2 * w, cout_});
+  count_flops(2 * h * w * cin_ * n);
+  int64_t rows = std::max<int64_t>(1, 1024 / w);
+  if (threads > 1) rows = std::min(rows, std::max<int64_t>(1, (h + threads - 1) / threads));
+  const int64_t tiles = (h + rows - 1) / rows;
+  parallel_for(tiles, threads, [&](int64_t t) {
+    const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;
+    float* prod = scratch(static_cast<std::size_t>(pixels * n));
+    ConstMap a(x.data() + y0 * w * cin_, pixels, cin_, Eigen::OuterStride<>(cin_));
+    ConstMap b(packed_.data(), cin_, n, Eigen::OuterStride<>(n));
+    MutMap o(prod, pixels, n, Eigen::OuterStride<>(n));
+    o.noalias() = a * b;
+    // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o]
+    for (int64_t y = y0; y < y1; ++y)
+      for (int64_t xi = 0; xi < w; ++xi) {
+        const float* src = prod + ((y - y0) * w + xi) * n;
+        for (int t2 = 0; t2 < 4; ++t2) {
+          float* dst = out.data() + ((2 * y + t2 / 2) * 2 * w + 2 * xi + t2 % 2) * cout_;
+          for (int k = 0; k < cout_; ++k) dst[k] = src[t2 * cout_ + k] + bias_[k];
+        }
+      }
+  });
+  return out;
+}
+
+// ---------------------------------------------------------------- element-wise
+
+void apply_activation(Tensor& x, Activation act) { activate(x.data(), x.size(), act); }
+void relu_inplace(Tensor& x) { apply_activation(x, Activation::ReLU); }
+void swish_inplace(Tensor& x) { apply_activation(x, Activation::Swish); }
+void sigmoid_inplace(Tensor& x) { apply_activation(x, Activation::Sigmoid); }
+
+void softmax_all_inplace(Tensor& x) {
+  if (x.empty()) return;
+  float* p = x.data();
+  const float m = *std::max_element(p, p + x.size());
+  double sum = 0.0;
+  for (int64_t i = 0; i < x.size(); ++i) sum += std::exp(static_cast<double>(p[i]) - m);
+  for (int64_t i = 0; i < x.size(); ++i) p[i] = static_cast<float>(std::exp(static_cast<double>(p[i]) - m) / sum);
+}
+
+Tensor l2_normalize_channels(const Tensor& x) {
+  if (x.rank() != 3) throw Error("l2_normalize_channels: expected [H, W, C], got " + shape_string(x.shape()));
+  Tensor out(x.shape());
+  const int64_t c = x.dim(2), pixels = x.dim(0) * x.dim(1);
+  for (int64_t p = 0; p < pixels; ++p) {
+    const float* v = x.data() + p * c;
+    double ss = 0.0;
+    for (int64_t k = 0; k < c; ++k) ss += static_cast<double>(v[k]) * v[k];
+    const float inv = static_cast<float>(1.0 / std::max(std::sqrt(ss), 1e-12));
+    float* o = out.data() + p * c;
+    for (int64_t k = 0; k < c; ++k) o[k] = v[k] * inv;
+  }
+  return out;
+}
+
+Tensor concat_channels(const std::vector<const Tensor*>& parts) {
+  if (parts.empty()) throw Error("concat_channels: nothing to concatenate");
+  const int64_t h = parts[0]->dim(0), w = parts[0]->dim(1);
+  int64_t c = 0;
+  for (const Tensor* t : parts) {
+    if (t->rank() != 3 || t->dim(0) != h || t->dim(1) != w)
+      throw Error("concat_channels: " + shape_string(t->shape()) + " does not match [" + std::to_string(h) +
+                  ", " + std::to_string(w) + ", C]");
+    c += t->dim(2);
+  }
+  Tensor out({h, w, c});
+  for (int64_t p = 0; p < h * w; ++p) {
+    float* dst = out.data() + p * c;
+    for (const Tensor* t : parts) {
+      const int64_t tc = t->dim(2);
+      dst = std::copy_n(t->data() + p * tc, tc, dst);
+    }
+  }
+  return out;
+}
+
+Tensor pad(const Tensor& x, Padding p, PadMode mode) {
+  if (x.rank() != 3) throw Error("pad: expected [H, W, C], got " + shape_string(x.shape()));
+  const int64_t h = x.dim(0), w = x.dim(1), c = x.dim(2);
+  Tensor out({h + p.top + p.bottom, w + p.left + p.right, c});
+  const int64_t wo = out.dim(1);
+  for (int64_t y = 0; y < h; ++y)
+    for (int64_t xo = 0; xo < wo; ++xo) {
+      int64_t ix = xo - p.left;
+      if (ix < 0 || ix >= w) {
+        if (mode == PadMode::Zero) continue;
+        ix = ((ix % w) + w) % w;
+      }
+      std::copy_n(x.data() + (y * w + ix) * c, c, out.data() + ((y + p.top) * wo + xo) * c);
+    }
+  return out;
+}
+
+}  // namespace ccvpe

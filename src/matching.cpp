@@ -1,0 +1,70 @@
+#include "ccvpe/matching.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "ccvpe/error.hpp"
+#include "ccvpe/parallel.hpp"
+
+namespace ccvpe {
+
+Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int orientations, int roll_step,
+                        MatchingWindow window, int threads) {
+  if (map.rank() != 3) throw Error("match_descriptor: expected a map [N, M, C], got " + shape_string(map.shape()));
+  const int64_t rows = map.dim(0), cols = map.dim(1), c = map.dim(2);
+  if (g_len <= 0 || g_len > c)
+    throw Error("match_descriptor: descriptor length " + std::to_string(g_len) + " does not fit map " +
+                shape_string(map.shape()));
+  if (orientations <= 0 || roll_step < 0)
+    throw Error("match_descriptor: invalid orientations " + std::to_string(orientations) + " / roll step " +
+                std::to_string(roll_step));
+  const int64_t start =
+      window == MatchingWindow::Front ? 0 : static_cast<int64_t>(c / 2.0 - static_cast<double>(g_len) / 2.0);
+  double g_norm2 = 0.0;
+  for (int64_t k = 0; k < g_len; ++k) g_norm2 += static_cast<double>(g[k]) * g[k];
+  const double g_norm = std::sqrt(g_norm2);
+
+  Tensor out({rows, cols, orientations});
+  parallel_for(rows, threads, [&](int64_t i) {
+    std::vector<float> ext(static_cast<std::size_t>(2 * c));  // the channel vector twice: windows are contiguous
+    for (int64_t j = 0; j < cols; ++j) {
+      const float* x = map.data() + (i * cols + j) * c;
+      std::copy_n(x, c, ext.begin());
+      std::copy_n(x, c, ext.begin() + c);
+      float* o = out.data() + (i * cols + j) * orientations;
+      for (int r = 0; r < orientations; ++r) {
+        const float* w = ext.data() + (start + static_cast<int64_t>(r) * roll_step) % c;
+        double dot = 0.0, w_norm2 = 0.0;
+        for (int64_t k = 0; k < g_len; ++k) {
+          dot += static_cast<double>(g[k]) * w[k];
+          w_norm2 += static_cast<double>(w[k]) * w[k];
+        }
+        const double denom = std::sqrt(w_norm2) * g_norm;
+        o[r] = denom > 0.0 ? static_cast<float>(dot / denom) : 0.0f;
+      }
+    }
+  });
+  return out;
+}
+
+Tensor max_over_channels(const Tensor& scores, const std::vector<int>& channels) {
+  if (scores.rank() != 3) throw Error("max_over_channels: expected [N, M, R], got " + shape_string(scores.shape()));
+  const int64_t pixels = scores.dim(0) * scores.dim(1), r = scores.dim(2);
+  for (int ch : channels)
+    if (ch < 0 || ch >= r) throw Error("max_over_channels: channel " + std::to_string(ch) + " not in [0, " +
+                                       std::to_string(r) + ")");
+  Tensor out({scores.dim(0), scores.dim(1), 1});
+  for (int64_t p = 0; p < pixels; ++p) {
+    const float* s = scores.data() + p * r;
+    float m = -std::numeric_limits<float>::infinity();
+    if (channels.empty())
+      for (int64_t k = 0; k < r; ++k) m = std::max(m, s[k]);
+    else
+      for (int ch : channels) m = std::max(m, s[ch]);
+    out[p] = m;
+  }
+  return out;
+}
+
+}  // namespace ccvpe

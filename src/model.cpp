@@ -1,0 +1,248 @@
+#include "ccvpe/model.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "ccvpe/error.hpp"
+#include "ccvpe/matching.hpp"
+#include "ccvpe/parallel.hpp"
+#include "ccvpe/pose.hpp"
+
+namespace ccvpe {
+namespace {
+
+Conv2d conv3x3(const WeightFile& w, const std::string& name, Activation act) {
+  const Shape s = w.shape_of(name + ".weight");  // [out, in, 3, 3]
+  if (s.size() != 4 || s[2] != 3 || s[3] != 3)
+    throw Error(w.path() + ": tensor " + name + ".weight has shape " + shape_string(s) + ", expected [O, I, 3, 3]");
+  return Conv2d(w.get(name + ".weight", s), w.get(name + ".bias", {s[0]}), static_cast<int>(s[1]),
+                static_cast<int>(s[0]), 3, 3, 1, Padding{1, 1, 1, 1}, 1, PadMode::Zero, act);
+}
+
+ConvTranspose2x2 deconv(const WeightFile& w, const std::string& name) {
+  const Shape s = w.shape_of(name + ".weight");  // [in, out, 2, 2]
+  if (s.size() != 4 || s[2] != 2 || s[3] != 2)
+    throw Error(w.path() + ": tensor " + name + ".weight has shape " + shape_string(s) + ", expected [I, O, 2, 2]");
+  return ConvTranspose2x2(w.get(name + ".weight", s), w.get(name + ".bias", {s[1]}), static_cast<int>(s[0]),
+                          static_cast<int>(s[1]));
+}
+
+void require_input(const Tensor& x, int64_t h, int64_t w, const char* what) {
+  if (x.rank() != 3 || x.dim(0) != h || x.dim(1) != w || x.dim(2) != 3)
+    throw Error(std::string(what) + ": expected a network input [" + std::to_string(h) + ", " + std::to_string(w) +
+                ", 3], got " + shape_string(x.shape()));
+}
+
+}  // namespace
+
+Model Model::load(const std::string& path) { return Model(WeightFile::load(path)); }
+
+Model::Model(const WeightFile& w) : config_(w.config()) {
+  const PadMode ground_mode = config_.ground_circular ? PadMode::CircularW : PadMode::Zero;
+  ground_encoder_ = EfficientNetB0(w, "grd_efficientnet", ground_mode);
+  aerial_encoder_ = EfficientNetB0(w, "sat_efficientnet", PadMode::Zero);
+  const int hf = config_.ground_feature_height;
+  for (int k = 0; k < 6; ++k) {
+    const std::string p = "grd_feature_to_descriptor" + std::to_string(k + 1);
+    const int ck = config_.descriptor_channels[k];
+    ground_channels_[k] = Conv2d(w.get(p + ".0.weight", {ck, 1280, 1, 1}), w.get(p + ".0.bias", {ck}), 1280, ck, 1,
+                                 1, 1, Padding{}, 1, PadMode::Zero, Activation::None);
+    const float* mix = w.get(p + ".2.weight", {1, hf, 1, 1});
+    ground_row_mix_[k].assign(mix, mix + hf);
+    ground_row_bias_[k] = *w.get(p + ".2.bias", {1});
+  }
+  const int d = config_.aerial_descriptor_length;
+  aerial_projector_ = Linear(w.get("sat_feature_to_descriptors.1.weight", {d, 5120}),
+                             w.get("sat_feature_to_descriptors.1.bias", {d}), 5120, d);
+  for (int l = 0; l < 6; ++l) {
+    const std::string n = std::to_string(6 - l);
+    loc_[l] = Level{deconv(w, "deconv" + n), {conv3x3(w, "conv" + n + ".0", Activation::ReLU),
+                                               conv3x3(w, "conv" + n + ".2", Activation::None)}};
+    ori_[l] = Level{deconv(w, "deconv" + n + "_ori"), {conv3x3(w, "conv" + n + "_ori.0", Activation::ReLU),
+                                                        conv3x3(w, "conv" + n + "_ori.2", Activation::None)}};
+  }
+}
+
+double Model::fov_of(const EstimateOptions& o) const {
+  if (o.fov_deg != 0 && o.crop_fov_deg != 0) throw Error("options: give either fov or crop_fov, not both");
+  const double f = o.fov_deg != 0 ? o.fov_deg : o.crop_fov_deg;
+  if (f == 0 || f == 360) return 360.0;
+  if (config_.family != Family::Vigor)
+    throw Error("options: a field of view applies to the VIGOR family only; this model is " + config_.family_name);
+  if (!(f > 0 && f < 360)) throw Error("options: field of view must be in (0, 360] degrees, got " + std::to_string(f));
+  if (config_.ground_circular)
+    throw Error("options: a limited field of view needs a zero-padding VIGOR model (convert with --no-circular); "
+                "this one pads circularly for 360 deg panoramas");
+  const int cols = static_cast<int>(config_.ground_width * f / 360.0);
+  if (cols < 32) throw Error("options: field of view " + std::to_string(f) + " deg keeps " + std::to_string(cols) +
+                             " columns, fewer than the encoder's 32");
+  return f;
+}
+
+Tensor Model::ground_input(const ImageView& ground, const EstimateOptions& o) const {
+  const double fov = fov_of(o);
+  const int h = config_.ground_height, full = config_.ground_width;
+  const int cols = static_cast<int>(full * fov / 360.0);
+  if (o.fov_deg != 0 && fov < 360.0)
+    return preprocess(ground, h, cols, config_.normalize_mean, config_.normalize_std);
+  Tensor x = preprocess(ground, h, full, config_.normalize_mean, config_.normalize_std);
+  if (cols == full) return x;
+  // Reference evaluation crop: the first `cols` columns of the resized panorama.
+  Tensor crop({h, cols, 3});
+  for (int y = 0; y < h; ++y) std::copy_n(x.data() + y * full * 3, cols * 3, crop.data() + y * cols * 3);
+  return crop;
+}
+
+Tensor Model::aerial_input(const ImageView& aerial) const {
+  return preprocess(aerial, config_.aerial_size, config_.aerial_size, config_.normalize_mean, config_.normalize_std);
+}
+
+GroundEncoding Model::encode_ground(const Tensor& x, int threads) const {
+  const int64_t full = config_.ground_width;
+  const bool narrower_ok = config_.family == Family::Vigor && !config_.ground_circular;
+  if (x.rank() != 3 || x.dim(0) != config_.ground_height || x.dim(2) != 3 || x.dim(1) > full ||
+      (x.dim(1) != full && !narrower_ok))
+    throw Error("encode_ground: expected a network input [" + std::to_string(config_.ground_height) + ", " +
+                std::to_string(full) + ", 3]" + (narrower_ok ? " (or narrower)" : "") + ", got " +
+                shape_string(x.shape()));
+  GroundEncoding g;
+  g.features = ground_encoder_.forward(x, threads);
+  const int64_t hf = g.features.dim(0), wf = g.features.dim(1);
+  if (hf != config_.ground_feature_height)
+    throw Error("encode_ground: feature volume " + shape_string(g.features.shape()) + " has " + std::to_string(hf) +
+                " rows, the model mixes " + std::to_string(config_.ground_feature_height));
+  for (int k = 0; k < 6; ++k) {
+    const Tensor y = ground_channels_[k].forward(g.features, threads);  // [H', W', C_k]
+    const int64_t ck = y.dim(2);
+    std::vector<float>& d = g.descriptors[k];
+    d.assign(static_cast<std::size_t>(wf * ck), ground_row_bias_[k]);
+    for (int64_t r = 0; r < hf; ++r)
+      for (int64_t i = 0; i < wf * ck; ++i) d[i] += ground_row_mix_[k][r] * y[r * wf * ck + i];
+  }
+  return g;
+}
+
+AerialEncoding Model::encode_aerial(const Tensor& x, int threads) const {
+  require_input(x, config_.aerial_size, config_.aerial_size, "encode_aerial");
+  AerialEncoding a;
+  a.features = aerial_encoder_.forward(x, threads, &a.taps);  // [16, 16, 1280]
+  const int64_t n = a.features.dim(0) / 2, c = a.features.dim(2);
+  // 2x2 cells flattened as (channel, dy, dx) -> Linear -> A_1 [8, 8, D]
+  Tensor cells({n * n, 4 * c});
+  for (int64_t i = 0; i < n; ++i)
+    for (int64_t j = 0; j < n; ++j)
+      for (int dy = 0; dy < 2; ++dy)
+        for (int dx = 0; dx < 2; ++dx)
+          for (int64_t k = 0; k < c; ++k)
+            cells[(i * n + j) * 4 * c + k * 4 + dy * 2 + dx] = a.features.at(2 * i + dy, 2 * j + dx, k);
+  const int d = aerial_projector_.out();
+  a.descriptor_map = Tensor({n, n, d});
+  parallel_for(n * n, threads, [&](int64_t p) {
+    aerial_projector_.apply(cells.data() + p * 4 * c, a.descriptor_map.data() + p * d);
+  });
+  return a;
+}
+
+DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, const std::vector<int>& prior,
+                            int threads, DecoderTrace* trace, DecodeTimings* timings) const {
+  using Clock = std::chrono::steady_clock;
+  auto seconds_since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
+  DecodeTimings local;
+  DecodeTimings& time = timings ? *timings : local;
+  if (a.taps.size() != 5) throw Error("decode: the aerial encoding lacks its five encoder taps");
+  const Tensor* skips[5] = {&a.taps[4], &a.taps[3], &a.taps[2], &a.taps[1], &a.taps[0]};  // 15, 10, 4, 2, 0
+  auto run_level = [&](const Level& level, const Tensor& in, int l) {
+    Tensor x = level.up.forward(in, threads);
+    if (l < 5) x = concat_channels({&x, skips[l]});
+    x = level.conv.first.forward(x, threads);
+    return level.conv.second.forward(x, threads);
+  };
+  Tensor* loc_trace[3] = {nullptr, nullptr, nullptr};
+  Tensor* ori_trace[3] = {nullptr, nullptr, nullptr};
+  if (trace) {
+    Tensor* l3[3] = {&trace->conv6, &trace->conv5, &trace->conv4};
+    Tensor* o3[3] = {&trace->conv6_ori, &trace->conv5_ori, &trace->conv4_ori};
+    std::copy(l3, l3 + 3, loc_trace);
+    std::copy(o3, o3 + 3, ori_trace);
+  }
+
+  // Localisation: at every level, match, then cat(max_r M_k, l2norm(A_k)).
+  Tensor scores1;
+  Tensor x = a.descriptor_map;
+  for (int l = 0; l < 6; ++l) {
+    const std::vector<float>& gk = g.descriptors[l];
+    auto t0 = Clock::now();
+    Tensor m = match_descriptor(x, gk.data(), static_cast<int64_t>(gk.size()), config_.orientations,
+                                config_.roll_steps[l], config_.window, threads);
+    const Tensor best = max_over_channels(m, prior);
+    const Tensor norm = l2_normalize_channels(x);
+    time.matching += seconds_since(t0);
+    t0 = Clock::now();
+    x = run_level(loc_[l], concat_channels({&best, &norm}), l);
+    time.localization += seconds_since(t0);
+    if (l < 3 && loc_trace[l]) *loc_trace[l] = x;
+    if (l == 0) scores1 = m;
+    if (trace) trace->scores[l] = std::move(m);
+  }
+  DecoderOutput out;
+  out.logits = std::move(x);
+
+  // Orientation: cat(M_1 with all R channels, l2norm(A_1)), then up without matching.
+  const auto t_ori = Clock::now();
+  const Tensor norm1 = l2_normalize_channels(a.descriptor_map);
+  Tensor y = concat_channels({&scores1, &norm1});
+  for (int l = 0; l < 6; ++l) {
+    y = run_level(ori_[l], y, l);
+    if (l < 3 && ori_trace[l]) *ori_trace[l] = y;
+  }
+  out.orientation = l2_normalize_channels(y);
+  time.orientation += seconds_since(t_ori);
+  return out;
+}
+
+Estimate Model::estimate(const cv::Mat& ground, const cv::Mat& aerial, const EstimateOptions& o) const {
+  return estimate(view_of(ground), view_of(aerial), o);
+}
+
+Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& o) const {
+  fov_of(o);  // reject bad options before the aerial encoder runs
+  const AerialEncoding a = encode_aerial(aerial_input(aerial), o.threads);
+  return estimate(ground, a, aerial.width, aerial.height, o);
+}
+
+Estimate Model::estimate(const ImageView& ground, const AerialEncoding& a, int aerial_width, int aerial_height,
+                         const EstimateOptions& o) const {
+  if (aerial_width <= 0 || aerial_height <= 0)
+    throw Error("estimate: aerial image size " + std::to_string(aerial_width) + "x" + std::to_string(aerial_height) +
+                " is not positive");
+  const double fov = fov_of(o);
+  std::vector<int> prior;
+  if (o.heading_prior_deg) prior = prior_channels(config_, *o.heading_prior_deg, o.prior_halfwidth_deg, fov);
+  const GroundEncoding g = encode_ground(ground_input(ground, o), o.threads);
+  DecoderTrace trace;
+  DecoderOutput d = decode(g, a, prior, o.threads, o.keep_scores ? &trace : nullptr);
+
+  Estimate e;
+  Tensor heatmap = d.logits;
+  softmax_all_inplace(heatmap);
+  const int64_t best = std::max_element(heatmap.data(), heatmap.data() + heatmap.size()) - heatmap.data();
+  const int64_t grid = heatmap.dim(1);
+  e.row = static_cast<int>(best / grid);
+  e.col = static_cast<int>(best % grid);
+  e.probability = heatmap[best];
+  e.u = (e.col + 0.5) * aerial_width / static_cast<double>(grid);
+  e.v = (e.row + 0.5) * aerial_height / static_cast<double>(heatmap.dim(0));
+  e.native_angle_deg = native_angle_deg(d.orientation[best * 2], d.orientation[best * 2 + 1]);
+  e.heading_deg = heading_from_native(config_, e.native_angle_deg, fov);
+  if (o.keep_maps) {
+    e.logits = std::move(d.logits);
+    e.heatmap = std::move(heatmap);
+    e.orientation = std::move(d.orientation);
+  }
+  if (o.keep_scores) e.scores.assign(std::make_move_iterator(trace.scores.begin()),
+                                     std::make_move_iterator(trace.scores.end()));
+  return e;
+}
+
+}  // namespace ccvpe
