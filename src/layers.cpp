@@ -178,10 +178,11 @@ Tensor Conv2d::forward_gemm(const Tensor& x, int threads) const {
                          pad_.bottom == 0 && pad_.left == 0 && pad_.right == 0;
 
   // Row tiles: enough pixels per GEMM to amortise packing the weights
-  // (>= 256), a bounded im2col buffer (~1M floats), and >= 1 tile per thread.
+  // (>= 256), a bounded im2col buffer (~1M floats), and at least 4 tiles so
+  // threads share small maps. The split ignores the thread count, so results
+  // are the same for any number of threads.
   const int64_t target_pixels = std::max<int64_t>(256, (int64_t{1} << 20) / std::max<int64_t>(k, 1));
-  int64_t rows = std::max<int64_t>(1, (target_pixels + wo - 1) / wo);
-  if (threads > 1) rows = std::min(rows, std::max<int64_t>(1, (ho + threads - 1) / threads));
+  const int64_t rows = std::clamp<int64_t>((target_pixels + wo - 1) / wo, 1, std::max<int64_t>(1, (ho + 3) / 4));
   const int64_t tiles = (ho + rows - 1) / rows;
 
   parallel_for(tiles, threads, [&](int64_t t) {
@@ -298,8 +299,7 @@ Tensor ConvTranspose2x2::forward(const Tensor& x, int threads) const {
   const int64_t h = x.dim(0), w = x.dim(1), n = 4 * static_cast<int64_t>(cout_);
   Tensor out({2 * h, 2 * w, cout_});
   count_flops(2 * h * w * cin_ * n);
-  int64_t rows = std::max<int64_t>(1, 1024 / w);
-  if (threads > 1) rows = std::min(rows, std::max<int64_t>(1, (h + threads - 1) / threads));
+  const int64_t rows = std::clamp<int64_t>(1024 / w, 1, std::max<int64_t>(1, (h + 3) / 4));  // as in Conv2d
   const int64_t tiles = (h + rows - 1) / rows;
   parallel_for(tiles, threads, [&](int64_t t) {
     const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;

@@ -3,7 +3,7 @@
 // Weights are repacked once, when a layer is built, into the layout its kernel
 // multiplies with; BatchNorm is folded into the preceding convolution then,
 // never per call. Every layer here has a naive NCHW reference implementation
-// in tests/test_layers.cpp that it is compared against.
+// in tests/reference_layers.hpp that tests/test_layers.cpp compares it with.
 #pragma once
 
 #include <cstdint>
@@ -37,7 +37,7 @@ struct BatchNorm {
 
 // 2-D convolution, any kernel, stride, per-side padding and groups.
 // Weight comes in PyTorch's OIHW layout [Cout, Cin/groups, KH, KW].
-// groups == Cin == Cout runs a depthwise kernel; 1x1 stride-1 unpadded runs a
+// groups == Cin == Cout > 1 runs a depthwise kernel; 1x1 stride-1 unpadded runs a
 // plain GEMM; everything else im2col over row tiles + one GEMM per tile.
 class Conv2d {
  public:
@@ -110,7 +110,7 @@ class SqueezeExcite {
 class ConvTranspose2x2 {
  public:
   ConvTranspose2x2() = default;
-  ConvTranspose2x2(const float* weight, const float* bias, int cin, int cout);
+  ConvTranspose2x2(const float* weight, const float* bias /* nullable */, int cin, int cout);
   Tensor forward(const Tensor& x, int threads = 1) const;  // [H, W, Cin] -> [2H, 2W, Cout]
   int cin() const { return cin_; }
   int cout() const { return cout_; }
@@ -136,7 +136,8 @@ Tensor l2_normalize_channels(const Tensor& x);
 // Concatenates [H, W, C_i] tensors along channels, in the order given.
 Tensor concat_channels(const std::vector<const Tensor*>& parts);
 
-// Pads an [H, W, C] tensor: zeros in H; zeros or wrap-around in W.
+// Pads an [H, W, C] tensor: zeros in H; zeros or wrap-around in W (modulo W,
+// so pads wider than the map wrap again). Conv2d pads the same way.
 Tensor pad(const Tensor& x, Padding p, PadMode mode);
 
 }  // namespace ccvpe

@@ -1,0 +1,162 @@
+// Model::estimate end to end, from the golden cases' PNG files.
+#include <catch2/catch.hpp>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "ccvpe/preprocess.hpp"
+#include "golden.hpp"
+
+using namespace ccvpe;
+using namespace ccvpe::test;
+
+namespace {
+
+nlohmann::json case_json(const std::string& c) {
+  std::ifstream f(golden_path(c, "case.json"));
+  return nlohmann::json::parse(f);
+}
+
+std::string model_of(const std::string& c) { return c == "vigor-pano" ? "vigor" : c; }
+
+EstimateOptions full_output(int threads) {
+  EstimateOptions o;
+  o.threads = threads;
+  o.keep_maps = o.keep_scores = true;
+  return o;
+}
+
+// A copy of an RGB image rolled right by `shift` columns.
+RgbImage roll_columns(const RgbImage& img, int shift) {
+  RgbImage out = img;
+  for (int y = 0; y < img.height; ++y)
+    for (int x = 0; x < img.width; ++x)
+      for (int c = 0; c < 3; ++c)
+        out.data[(static_cast<std::size_t>(y) * img.width + (x + shift) % img.width) * 3 + c] = img.at(y, x, c);
+  return out;
+}
+
+ImageView view(const RgbImage& img) {
+  return ImageView{img.data.data(), img.width, img.height, static_cast<std::ptrdiff_t>(img.width) * 3, 3,
+                   ImageView::ChannelOrder::RGB};
+}
+
+}  // namespace
+
+TEST_CASE("model: estimate from the PNGs matches every golden case", "[model][golden]") {
+  for (const std::string c : {"vigor-pano", "kitti", "oxford"}) {
+    INFO("case " << c);
+    const nlohmann::json ref = case_json(c)["reference_decode"];
+    const Model& m = cached_model(model_of(c));
+    const cv::Mat ground = read_image(golden_path(c, "ground.png"));
+    const cv::Mat aerial = read_image(golden_path(c, "aerial.png"));
+    const Estimate e = m.estimate(ground, aerial, full_output(2));
+
+    const Tensor logits = golden_tensor(c, "logits");
+    CHECK_CLOSE_TENSOR(e.logits, logits, 0, 1e-3);
+    CHECK_CLOSE_TENSOR(e.scores[0], golden_tensor(c, "scores1"), 0, 1e-4);
+    CHECK_CLOSE_TENSOR(e.scores[5], golden_tensor(c, "scores6"), 0, 1e-4);
+
+    // The arg-max cell; a different one only where the reference logit is
+    // within 1e-4 of the reference maximum (near-ties, golden README).
+    const int row = ref["row"], col = ref["col"];
+    const double best = logits[row * 512 + col];
+    if (e.row != row || e.col != col) {
+      INFO("cell (" << e.row << ", " << e.col << ") instead of (" << row << ", " << col << ")");
+      CHECK(best - logits[e.row * 512 + e.col] <= 1e-4);
+    }
+    CHECK(e.probability == Approx(ref["prob"].get<double>()).epsilon(1e-3));
+    CHECK(e.native_angle_deg == Approx(ref["angle_deg"].get<double>()).margin(0.05));
+    // Heading convention: VIGOR -theta (panorama centre), KITTI / Oxford theta.
+    const double theta = ref["angle_deg"];
+    const double heading = c == "vigor-pano" ? std::fmod(360.0 - theta, 360.0) : theta;
+    CHECK(e.heading_deg == Approx(heading).margin(0.05));
+    // Cell centre in the original aerial image.
+    CHECK(e.u == Approx((e.col + 0.5) * aerial.cols / 512.0));
+    CHECK(e.v == Approx((e.row + 0.5) * aerial.rows / 512.0));
+  }
+}
+
+TEST_CASE("model: VIGOR heatmap is invariant to 32-column rolls of the panorama", "[model][vigor]") {
+  // At the network's 640 columns a roll by 32 shifts the ground descriptor by
+  // one orientation step, which the max over orientations absorbs.
+  const cv::Mat pano = read_image(golden_path("vigor-pano", "ground.png"));
+  const RgbImage small = resize_bilinear_pil(view_of(pano), 320, 640);
+  const cv::Mat aerial = read_image(golden_path("vigor-pano", "aerial.png"));
+  const Model& m = cached_model("vigor");
+  const Estimate base = m.estimate(view(small), view_of(aerial), full_output(2));
+  for (int shift : {32, 96, 320}) {
+    INFO("roll by " << shift << " columns");
+    const Estimate rolled = m.estimate(view(roll_columns(small, shift)), view_of(aerial), full_output(2));
+    CHECK_CLOSE_TENSOR(rolled.heatmap, base.heatmap, 1e-5, 0);
+    CHECK(rolled.row == base.row);
+    CHECK(rolled.col == base.col);
+  }
+}
+
+TEST_CASE("model: concurrent estimates on one model equal sequential ones", "[model][threads]") {
+  const Model& m = cached_model("vigor");
+  const cv::Mat pano = read_image(golden_path("vigor-pano", "ground.png"));
+  const cv::Mat aerial = read_image(golden_path("vigor-pano", "aerial.png"));
+  cv::Mat flipped;
+  cv::flip(pano, flipped, 1);
+  const EstimateOptions o = full_output(2);
+  const Estimate a1 = m.estimate(pano, aerial, o);
+  const Estimate b1 = m.estimate(flipped, aerial, o);
+  Estimate a2, b2;
+  std::thread ta([&] { a2 = m.estimate(pano, aerial, o); });
+  std::thread tb([&] { b2 = m.estimate(flipped, aerial, o); });
+  ta.join();
+  tb.join();
+  CHECK_CLOSE_TENSOR(a2.logits, a1.logits, 0, 0);
+  CHECK_CLOSE_TENSOR(b2.logits, b1.logits, 0, 0);
+  CHECK_CLOSE_TENSOR(b2.orientation, b1.orientation, 0, 0);
+  CHECK(a2.heading_deg == a1.heading_deg);
+  CHECK(b2.heading_deg == b1.heading_deg);
+  // and the two inputs really are different problems
+  CHECK_FALSE(compare(b1.logits, a1.logits, 1e-3, 0).ok);
+}
+
+TEST_CASE("model: a heading prior restricts the localisation max only", "[model][vigor]") {
+  const Model& m = cached_model("vigor");
+  const cv::Mat pano = read_image(golden_path("vigor-pano", "ground.png"));
+  const cv::Mat aerial = read_image(golden_path("vigor-pano", "aerial.png"));
+  EstimateOptions o = full_output(2);
+  const Estimate free = m.estimate(pano, aerial, o);
+  o.heading_prior_deg = 0;
+  o.prior_halfwidth_deg = 36;
+  const Estimate prior = m.estimate(pano, aerial, o);
+  CHECK_CLOSE_TENSOR(prior.scores[0], free.scores[0], 0, 0);        // matching volumes unchanged
+  CHECK_CLOSE_TENSOR(prior.orientation, free.orientation, 0, 0);    // the OMU sees all R
+  CHECK_FALSE(compare(prior.logits, free.logits, 1e-4, 0).ok);      // the LMU sees 5 of 20
+}
+
+TEST_CASE("model: limited field of view options", "[model][vigor]") {
+  const cv::Mat pano = read_image(golden_path("vigor-pano", "ground.png"));
+  const cv::Mat aerial = read_image(golden_path("vigor-pano", "aerial.png"));
+  EstimateOptions o;
+  o.threads = 2;
+  o.crop_fov_deg = 180;
+  // A circular (360 deg) model refuses a crop; the zero-padding one takes it.
+  CHECK_THROWS_WITH(cached_model("vigor").estimate(pano, aerial, o), Catch::Contains("--no-circular"));
+  const Model& zero = cached_model("vigor-zero");
+  const Tensor crop = zero.ground_input(view_of(pano), o);
+  CHECK(crop.shape() == Shape{320, 320, 3});
+  // The crop is the first 320 columns of the full resized panorama.
+  EstimateOptions full;
+  const Tensor whole = zero.ground_input(view_of(pano), full);
+  CHECK(std::equal(crop.data(), crop.data() + 320 * 3, whole.data()));
+  const Estimate e = zero.estimate(pano, aerial, o);
+  CHECK(e.heading_deg >= 0);
+  CHECK(e.heading_deg < 360);
+  CHECK(std::isfinite(e.probability));
+  // --fov: a narrower image is resized to 320 x int(640 F / 360).
+  EstimateOptions narrow;
+  narrow.fov_deg = 90;
+  CHECK(zero.ground_input(view_of(pano), narrow).shape() == Shape{320, 160, 3});
+  EstimateOptions both = o;
+  both.fov_deg = 90;
+  CHECK_THROWS_WITH(zero.estimate(pano, aerial, both), Catch::Contains("either"));
+  CHECK_THROWS_WITH(cached_model("kitti").ground_input(view_of(pano), narrow), Catch::Contains("VIGOR"));
+}
