@@ -137,7 +137,7 @@ Tensor Conv2d::forward_depthwise(const Tensor& x, int threads) const {
   const int64_t ho = conv_output_size(h, kh_, stride_, pad_.top, pad_.bottom);
   const int64_t wo = conv_output_size(w, kw_, stride_, pad_.left, pad_.right);
   if (ho <= 0 || wo <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
-  Tensor out({ho, wo, c});
+  Tensor out = Tensor::uninitialized({ho, wo, c});
   count_flops(2 * ho * wo * c * kh_ * kw_);
   const float* in = x.data();
   parallel_for(ho, threads, [&](int64_t y) {
@@ -172,7 +172,7 @@ Tensor Conv2d::forward_gemm(const Tensor& x, int threads) const {
   if (ho <= 0 || wo <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
   const int64_t cin_g = cin_ / groups_, cout_g = cout_ / groups_;
   const int64_t k = static_cast<int64_t>(kh_) * kw_ * cin_g;
-  Tensor out({ho, wo, cout_});
+  Tensor out = Tensor::uninitialized({ho, wo, cout_});
   count_flops(2 * ho * wo * cout_ * k);
   const bool pointwise = kh_ == 1 && kw_ == 1 && stride_ == 1 && groups_ == 1 && pad_.top == 0 &&
                          pad_.bottom == 0 && pad_.left == 0 && pad_.right == 0;
@@ -297,7 +297,7 @@ ConvTranspose2x2::ConvTranspose2x2(const float* weight, const float* bias, int c
 Tensor ConvTranspose2x2::forward(const Tensor& x, int threads) const {
   require_hwc(x, cin_, "ConvTranspose2x2");
   const int64_t h = x.dim(0), w = x.dim(1), n = 4 * static_cast<int64_t>(cout_);
-  Tensor out({2 * h, 2 * w, cout_});
+  Tensor out = Tensor::uninitialized({2 * h, 2 * w, cout_});
   count_flops(2 * h * w * cin_ * n);
   const int64_t rows = std::clamp<int64_t>(1024 / w, 1, std::max<int64_t>(1, (h + 3) / 4));  // as in Conv2d
   const int64_t tiles = (h + rows - 1) / rows;
@@ -339,15 +339,12 @@ void softmax_all_inplace(Tensor& x) {
 
 Tensor l2_normalize_channels(const Tensor& x) {
   if (x.rank() != 3) throw Error("l2_normalize_channels: expected [H, W, C], got " + shape_string(x.shape()));
-  Tensor out(x.shape());
+  Tensor out = Tensor::uninitialized(x.shape());
   const int64_t c = x.dim(2), pixels = x.dim(0) * x.dim(1);
   for (int64_t p = 0; p < pixels; ++p) {
-    const float* v = x.data() + p * c;
-    double ss = 0.0;
-    for (int64_t k = 0; k < c; ++k) ss += static_cast<double>(v[k]) * v[k];
-    const float inv = static_cast<float>(1.0 / std::max(std::sqrt(ss), 1e-12));
-    float* o = out.data() + p * c;
-    for (int64_t k = 0; k < c; ++k) o[k] = v[k] * inv;
+    Eigen::Map<const Eigen::VectorXf> v(x.data() + p * c, c);
+    const double norm = std::sqrt(static_cast<double>(v.squaredNorm()));
+    Eigen::Map<Eigen::VectorXf>(out.data() + p * c, c) = v * static_cast<float>(1.0 / std::max(norm, 1e-12));
   }
   return out;
 }
@@ -362,7 +359,7 @@ Tensor concat_channels(const std::vector<const Tensor*>& parts) {
                   ", " + std::to_string(w) + ", C]");
     c += t->dim(2);
   }
-  Tensor out({h, w, c});
+  Tensor out = Tensor::uninitialized({h, w, c});
   for (int64_t p = 0; p < h * w; ++p) {
     float* dst = out.data() + p * c;
     for (const Tensor* t : parts) {

@@ -1,5 +1,6 @@
 #include "ccvpe/matching.hpp"
 
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -25,20 +26,21 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
   for (int64_t k = 0; k < g_len; ++k) g_norm2 += static_cast<double>(g[k]) * g[k];
   const double g_norm = std::sqrt(g_norm2);
 
-  Tensor out({rows, cols, orientations});
+  Tensor out = Tensor::uninitialized({rows, cols, orientations});
+  using Vec = Eigen::Map<const Eigen::VectorXf>;
   parallel_for(rows, threads, [&](int64_t i) {
-    std::vector<float> ext(static_cast<std::size_t>(2 * c));  // the channel vector twice: windows are contiguous
     for (int64_t j = 0; j < cols; ++j) {
       const float* x = map.data() + (i * cols + j) * c;
-      std::copy_n(x, c, ext.begin());
-      std::copy_n(x, c, ext.begin() + c);
       float* o = out.data() + (i * cols + j) * orientations;
       for (int r = 0; r < orientations; ++r) {
-        const float* w = ext.data() + (start + static_cast<int64_t>(r) * roll_step) % c;
-        double dot = 0.0, w_norm2 = 0.0;
-        for (int64_t k = 0; k < g_len; ++k) {
-          dot += static_cast<double>(g[k]) * w[k];
-          w_norm2 += static_cast<double>(w[k]) * w[k];
+        // The window wraps around the channel axis at most once: two segments.
+        const int64_t s0 = (start + static_cast<int64_t>(r) * roll_step) % c;
+        const int64_t n0 = std::min(g_len, c - s0), n1 = g_len - n0;
+        double dot = Vec(g, n0).dot(Vec(x + s0, n0));
+        double w_norm2 = Vec(x + s0, n0).squaredNorm();
+        if (n1 > 0) {
+          dot += Vec(g + n0, n1).dot(Vec(x, n1));
+          w_norm2 += Vec(x, n1).squaredNorm();
         }
         const double denom = std::sqrt(w_norm2) * g_norm;
         o[r] = denom > 0.0 ? static_cast<float>(dot / denom) : 0.0f;
@@ -54,7 +56,7 @@ Tensor max_over_channels(const Tensor& scores, const std::vector<int>& channels)
   for (int ch : channels)
     if (ch < 0 || ch >= r) throw Error("max_over_channels: channel " + std::to_string(ch) + " not in [0, " +
                                        std::to_string(r) + ")");
-  Tensor out({scores.dim(0), scores.dim(1), 1});
+  Tensor out = Tensor::uninitialized({scores.dim(0), scores.dim(1), 1});
   for (int64_t p = 0; p < pixels; ++p) {
     const float* s = scores.data() + p * r;
     float m = -std::numeric_limits<float>::infinity();

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cstdlib>
 #include <limits>
+#include <map>
+#include <mutex>
 #include <new>
 #include <sstream>
 #include <stdexcept>
@@ -17,7 +19,62 @@ std::string shape_string(const Shape& shape) {
   return s.str();
 }
 
-void Tensor::Free::operator()(float* p) const { std::free(p); }
+namespace {
+
+// Freed blocks of at least kMinCached bytes wait here, up to kMaxCached bytes
+// in all, for an allocation of a size they fit (best fit, at most twice the
+// request). Beyond the cap blocks go back to the OS.
+class BlockCache {
+ public:
+  static constexpr std::size_t kMinCached = std::size_t{1} << 16;
+  static constexpr std::size_t kMaxCached = std::size_t{192} << 20;
+
+  static BlockCache& instance() {
+    static BlockCache* cache = new BlockCache;  // never destroyed: tensors may outlive statics
+    return *cache;
+  }
+
+  // Returns a block of `bytes` or more; `block` receives its real size.
+  void* take(std::size_t bytes, std::size_t& block) {
+    block = bytes;
+    if (bytes >= kMinCached) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      auto it = free_.lower_bound(bytes);
+      if (it != free_.end() && it->first <= 2 * bytes) {
+        void* p = it->second;
+        block = it->first;
+        cached_ -= it->first;
+        free_.erase(it);
+        return p;
+      }
+    }
+    void* p = std::aligned_alloc(Tensor::kAlignment, bytes);
+    if (!p) throw std::bad_alloc();
+    return p;
+  }
+
+  // `bytes` is the block's real size, as take() reported it.
+  void give(void* p, std::size_t bytes) {
+    if (bytes >= kMinCached) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (cached_ + bytes <= kMaxCached) {
+        free_.emplace(bytes, p);
+        cached_ += bytes;
+        return;
+      }
+    }
+    std::free(p);
+  }
+
+ private:
+  std::mutex mutex_;
+  std::multimap<std::size_t, void*> free_;
+  std::size_t cached_ = 0;
+};
+
+}  // namespace
+
+void Tensor::Free::operator()(float* p) const { BlockCache::instance().give(p, bytes); }
 
 static int64_t element_count(const Shape& shape) {
   int64_t n = 1;
@@ -30,15 +87,19 @@ static int64_t element_count(const Shape& shape) {
   return n;
 }
 
-Tensor::Tensor(Shape shape) : shape_(std::move(shape)), size_(element_count(shape_)) {
+Tensor::Tensor(Shape shape, bool zero) : shape_(std::move(shape)), size_(element_count(shape_)) {
   if (size_ == 0) return;
   std::size_t bytes = static_cast<std::size_t>(size_) * sizeof(float);
   bytes = (bytes + kAlignment - 1) / kAlignment * kAlignment;
-  void* p = std::aligned_alloc(kAlignment, bytes);
-  if (!p) throw std::bad_alloc();
-  data_.reset(static_cast<float*>(p));
-  std::fill_n(data_.get(), size_, 0.0f);
+  std::size_t block = 0;
+  void* p = BlockCache::instance().take(bytes, block);
+  data_ = std::unique_ptr<float[], Free>(static_cast<float*>(p), Free{block});
+  if (zero) std::fill_n(data_.get(), size_, 0.0f);
 }
+
+Tensor::Tensor(Shape shape) : Tensor(std::move(shape), true) {}
+
+Tensor Tensor::uninitialized(Shape shape) { return Tensor(std::move(shape), false); }
 
 Tensor::Tensor(const Tensor& other) : Tensor(other.shape_) {
   std::copy_n(other.data(), size_, data());

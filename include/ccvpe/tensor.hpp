@@ -5,6 +5,11 @@
 // per-pixel operations (L2 norm, matching) read contiguous vectors. The
 // reference and its golden tensors use NCHW; from_chw()/to_chw() are the only
 // conversions between the two.
+//
+// Storage of large tensors is recycled through a small process-wide cache of
+// freed blocks (bounded, see tensor.cpp): a forward pass allocates and frees
+// about a gigabyte of activations, and fresh pages from the OS cost a page
+// fault each.
 #pragma once
 
 #include <cstddef>
@@ -27,6 +32,8 @@ class Tensor {
   Tensor() = default;
   explicit Tensor(Shape shape);  // zero-filled
   Tensor(std::initializer_list<int64_t> shape) : Tensor(Shape(shape)) {}
+  // Contents undefined: for outputs a kernel overwrites completely.
+  static Tensor uninitialized(Shape shape);
   Tensor(const Tensor& other);
   Tensor& operator=(const Tensor& other);
   Tensor(Tensor&&) noexcept = default;
@@ -52,8 +59,12 @@ class Tensor {
 
  private:
   struct Free {
+    Free() : bytes(0) {}
+    explicit Free(std::size_t n) : bytes(n) {}
+    std::size_t bytes;  // the block's size, for the block cache
     void operator()(float* p) const;
   };
+  Tensor(Shape shape, bool zero);
   Shape shape_;
   int64_t size_ = 0;
   std::unique_ptr<float[], Free> data_;
