@@ -15,20 +15,14 @@ using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::Ro
 using ConstMap = Eigen::Map<const RowMatrix, Eigen::Unaligned, Eigen::OuterStride<>>;
 using MutMap = Eigen::Map<RowMatrix, Eigen::Unaligned, Eigen::OuterStride<>>;
 
-inline float sigmoid(float v) { return 1.0f / (1.0f + std::exp(-v)); }
-
+// Eigen's vectorised exp (a few ulp) instead of a scalar std::exp per element.
 inline void activate(float* p, int64_t n, Activation act) {
+  Eigen::Map<Eigen::ArrayXf> a(p, n);
   switch (act) {
     case Activation::None: break;
-    case Activation::ReLU:
-      for (int64_t i = 0; i < n; ++i) p[i] = p[i] > 0.0f ? p[i] : 0.0f;
-      break;
-    case Activation::Swish:
-      for (int64_t i = 0; i < n; ++i) p[i] = p[i] * sigmoid(p[i]);
-      break;
-    case Activation::Sigmoid:
-      for (int64_t i = 0; i < n; ++i) p[i] = sigmoid(p[i]);
-      break;
+    case Activation::ReLU: a = a.max(0.0f); break;
+    case Activation::Swish: a = a / (1.0f + (-a).exp()); break;
+    case Activation::Sigmoid: a = 1.0f / (1.0f + (-a).exp()); break;
   }
 }
 
@@ -116,6 +110,7 @@ void Conv2d::fold_batchnorm(const BatchNorm& bn) {
     scale[o] = static_cast<float>(s);
     bias_[o] = static_cast<float>((static_cast<double>(bias_[o]) - bn.mean[o]) * s + bn.beta[o]);
   }
+  if (winograd_) throw Error("fold_batchnorm: fold before use_winograd()");
   // Both packings keep the output channel innermost within a group.
   const bool depthwise = groups_ > 1 && groups_ == cin_ && groups_ == cout_;
   const std::size_t cols = depthwise ? n : n / groups_;
@@ -128,6 +123,7 @@ void Conv2d::fold_batchnorm(const BatchNorm& bn) {
 
 Tensor Conv2d::forward(const Tensor& x, int threads) const {
   require_hwc(x, cin_, "Conv2d");
+  if (winograd_) return forward_winograd(x, threads);
   if (groups_ > 1 && groups_ == cin_ && groups_ == cout_) return forward_depthwise(x, threads);
   return forward_gemm(x, threads);
 }
@@ -178,10 +174,12 @@ Tensor Conv2d::forward_gemm(const Tensor& x, int threads) const {
                          pad_.bottom == 0 && pad_.left == 0 && pad_.right == 0;
 
   // Row tiles: enough pixels per GEMM to amortise packing the weights
-  // (>= 256), a bounded im2col buffer (~1M floats), and at least 4 tiles so
+  // (>= 256), a bounded im2col buffer (~1M floats), an output tile that stays
+  // in L2 for the fused epilogue (~128K floats), and at least 4 tiles so
   // threads share small maps. The split ignores the thread count, so results
   // are the same for any number of threads.
-  const int64_t target_pixels = std::max<int64_t>(256, (int64_t{1} << 20) / std::max<int64_t>(k, 1));
+  const int64_t target_pixels = std::max<int64_t>(
+      256, std::min((int64_t{1} << 20) / std::max<int64_t>(k, 1), (int64_t{1} << 17) / cout_));
   const int64_t rows = std::clamp<int64_t>((target_pixels + wo - 1) / wo, 1, std::max<int64_t>(1, (ho + 3) / 4));
   const int64_t tiles = (ho + rows - 1) / rows;
 
@@ -222,6 +220,132 @@ Tensor Conv2d::forward_gemm(const Tensor& x, int threads) const {
       }
     }
     bias_activate(otile, pixels, cout_, cout_, bias_.data(), act_);
+  });
+  return out;
+}
+
+// ---------------------------------------------------------------- Winograd F(4x4, 3x3)
+//
+// Lavin & Gray's F(4, 3) with points 0, +-1, +-2, inf:
+//   Y = A^T [ (G g G^T) .* (B^T d B) ] A   per 6x6 input tile d -> 4x4 output tile.
+namespace {
+
+constexpr double kG[6][3] = {{1.0 / 4, 0, 0},           {-1.0 / 6, -1.0 / 6, -1.0 / 6}, {-1.0 / 6, 1.0 / 6, -1.0 / 6},
+                             {1.0 / 24, 1.0 / 12, 1.0 / 6}, {1.0 / 24, -1.0 / 12, 1.0 / 6}, {0, 0, 1}};
+
+// r = B^T d over six channel vectors (d_k at d + k * stride), n channels.
+inline void input_transform(const float* d, int64_t stride, float* r, int64_t rstride, int64_t n) {
+  const float *d0 = d, *d1 = d + stride, *d2 = d + 2 * stride, *d3 = d + 3 * stride, *d4 = d + 4 * stride,
+              *d5 = d + 5 * stride;
+  float *r0 = r, *r1 = r + rstride, *r2 = r + 2 * rstride, *r3 = r + 3 * rstride, *r4 = r + 4 * rstride,
+        *r5 = r + 5 * rstride;
+  for (int64_t c = 0; c < n; ++c) {
+    r0[c] = 4 * d0[c] - 5 * d2[c] + d4[c];
+    r1[c] = -4 * d1[c] - 4 * d2[c] + d3[c] + d4[c];
+    r2[c] = 4 * d1[c] - 4 * d2[c] - d3[c] + d4[c];
+    r3[c] = -2 * d1[c] - d2[c] + 2 * d3[c] + d4[c];
+    r4[c] = 2 * d1[c] - d2[c] - 2 * d3[c] + d4[c];
+    r5[c] = 4 * d1[c] - 5 * d3[c] + d5[c];
+  }
+}
+
+// o = A^T m over six channel vectors -> four.
+inline void output_transform(const float* m, int64_t stride, float* o, int64_t ostride, int64_t n) {
+  const float *m0 = m, *m1 = m + stride, *m2 = m + 2 * stride, *m3 = m + 3 * stride, *m4 = m + 4 * stride,
+              *m5 = m + 5 * stride;
+  float *o0 = o, *o1 = o + ostride, *o2 = o + 2 * ostride, *o3 = o + 3 * ostride;
+  for (int64_t c = 0; c < n; ++c) {
+    const float a = m1[c] + m2[c], b = m1[c] - m2[c], p = m3[c] + m4[c], q = m3[c] - m4[c];
+    o0[c] = m0[c] + a + p;
+    o1[c] = b + 2 * q;
+    o2[c] = a + 4 * p;
+    o3[c] = b + 8 * q + m5[c];
+  }
+}
+
+}  // namespace
+
+void Conv2d::use_winograd() {
+  if (winograd_) return;
+  if (kh_ != 3 || kw_ != 3 || stride_ != 1 || groups_ != 1 || mode_ != PadMode::Zero || pad_.top != 1 ||
+      pad_.bottom != 1 || pad_.left != 1 || pad_.right != 1)
+    throw Error("use_winograd: needs a 3x3, stride 1, pad 1, zero-padded, ungrouped conv");
+  // packed_ rows are (ky, kx, ci), columns co.
+  std::vector<float> u(static_cast<std::size_t>(36) * cin_ * cout_);
+  for (int ci = 0; ci < cin_; ++ci)
+    for (int co = 0; co < cout_; ++co) {
+      double g[3][3], t[6][3];
+      for (int ky = 0; ky < 3; ++ky)
+        for (int kx = 0; kx < 3; ++kx)
+          g[ky][kx] = packed_[(static_cast<std::size_t>(ky * 3 + kx) * cin_ + ci) * cout_ + co];
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 3; ++j) t[i][j] = kG[i][0] * g[0][j] + kG[i][1] * g[1][j] + kG[i][2] * g[2][j];
+      for (int i = 0; i < 6; ++i)
+        for (int j = 0; j < 6; ++j)
+          u[(static_cast<std::size_t>(i * 6 + j) * cin_ + ci) * cout_ + co] =
+              static_cast<float>(t[i][0] * kG[j][0] + t[i][1] * kG[j][1] + t[i][2] * kG[j][2]);
+    }
+  packed_ = std::move(u);
+  winograd_ = true;
+}
+
+Tensor Conv2d::forward_winograd(const Tensor& x, int threads) const {
+  const int64_t h = x.dim(0), w = x.dim(1), ci = cin_, co = cout_;
+  const int64_t tiles_y = (h + 3) / 4, tiles_x = (w + 3) / 4;
+  Tensor out = Tensor::uninitialized({h, w, co});
+  count_flops(2 * h * w * co * 9 * ci);  // counted as the direct conv it replaces
+  // Blocks of whole tile rows, >= 64 tiles where the map allows, >= 4 blocks;
+  // independent of the thread count.
+  const int64_t band = std::clamp<int64_t>((64 + tiles_x - 1) / tiles_x, 1, std::max<int64_t>(1, (tiles_y + 3) / 4));
+  const int64_t blocks = (tiles_y + band - 1) / band;
+
+  parallel_for(blocks, threads, [&](int64_t b) {
+    const int64_t ty0 = b * band, ty1 = std::min(tiles_y, ty0 + band), nt = (ty1 - ty0) * tiles_x;
+    // V [36, nt, Cin], M [36, nt, Cout], tile scratch d [36, Cin] and r [36, max(Cin, Cout)].
+    const std::size_t v_size = 36 * nt * ci, m_size = 36 * nt * co, t_size = 36 * std::max(ci, co);
+    float* v = scratch(v_size + m_size + 2 * t_size);
+    float* m = v + v_size;
+    float* d = m + m_size;
+    float* r = d + t_size;
+    for (int64_t ty = ty0; ty < ty1; ++ty)
+      for (int64_t tx = 0; tx < tiles_x; ++tx) {
+        const int64_t t = (ty - ty0) * tiles_x + tx;
+        for (int i = 0; i < 6; ++i) {  // gather the 6x6 tile, zeros outside the map
+          const int64_t iy = ty * 4 - 1 + i;
+          for (int j = 0; j < 6; ++j) {
+            const int64_t ix = tx * 4 - 1 + j;
+            float* dst = d + (i * 6 + j) * ci;
+            if (iy < 0 || iy >= h || ix < 0 || ix >= w)
+              std::fill_n(dst, ci, 0.0f);
+            else
+              std::copy_n(x.data() + (iy * w + ix) * ci, ci, dst);
+          }
+        }
+        for (int j = 0; j < 6; ++j) input_transform(d + j * ci, 6 * ci, r + j * ci, 6 * ci, ci);  // columns
+        for (int i = 0; i < 6; ++i)  // rows, scattered into V[e = i*6 + j][t]
+          input_transform(r + i * 6 * ci, ci, v + (i * 6 * nt + t) * ci, nt * ci, ci);
+      }
+    for (int e = 0; e < 36; ++e) {
+      ConstMap a(v + e * nt * ci, nt, ci, Eigen::OuterStride<>(ci));
+      ConstMap u(packed_.data() + e * ci * co, ci, co, Eigen::OuterStride<>(co));
+      MutMap o(m + e * nt * co, nt, co, Eigen::OuterStride<>(co));
+      o.noalias() = a * u;
+    }
+    for (int64_t ty = ty0; ty < ty1; ++ty)
+      for (int64_t tx = 0; tx < tiles_x; ++tx) {
+        const int64_t t = (ty - ty0) * tiles_x + tx;
+        // M[e][t] rows of one tile -> A^T m over i (columns j stay) -> r [4][6][Cout]
+        for (int j = 0; j < 6; ++j) output_transform(m + (j * nt + t) * co, 6 * nt * co, r + j * co, 6 * co, co);
+        for (int i = 0; i < 4; ++i) {
+          const int64_t oy = ty * 4 + i;
+          if (oy >= h) break;
+          float* row = d + i * 4 * co;  // 4 outputs of this tile row
+          output_transform(r + i * 6 * co, co, row, co, co);
+          const int64_t valid = std::min<int64_t>(4, w - tx * 4);
+          bias_activate(row, valid, co, co, bias_.data(), act_);
+          std::copy_n(row, valid * co, out.data() + (oy * w + tx * 4) * co);
+        }
+      }
   });
   return out;
 }

@@ -61,6 +61,11 @@ Model::Model(const WeightFile& w) : config_(w.config()) {
                                                conv3x3(w, "conv" + n + ".2", Activation::None)}};
     ori_[l] = Level{deconv(w, "deconv" + n + "_ori"), {conv3x3(w, "conv" + n + "_ori.0", Activation::ReLU),
                                                         conv3x3(w, "conv" + n + "_ori.2", Activation::None)}};
+    // Winograd from 32x32 up; conv6 (16x16, up to 1344 channels) would hold
+    // 4x its 46 MB of weights for few tiles.
+    if (l >= 1)
+      for (Conv2d* c : {&loc_[l].conv.first, &loc_[l].conv.second, &ori_[l].conv.first, &ori_[l].conv.second})
+        c->use_winograd();
   }
 }
 

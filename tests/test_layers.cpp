@@ -338,14 +338,16 @@ ref::Tensor ref_conv(const ConvCase& cc, const ConvData& d, const ref::Tensor& x
 
 // Runs one conv case at threads 1, 2, 3: threads 1 against the reference,
 // threads 2 and 3 against threads 1.
-void run_conv_case(const ConvCase& cc, uint64_t seed, Tally& tally) {
+// winograd: switch the conv to its Winograd F(4x4, 3x3) path first.
+void run_conv_case(const ConvCase& cc, uint64_t seed, Tally& tally, bool winograd = false) {
   tally.combo();
   const Input in = random_input(cc.cin, cc.h, cc.w, seed);
   const ConvData d = conv_data(cc, seed + 7);
   const ref::Tensor want = ref_conv(cc, d, in.chw);
   ccvpe::Tensor got1;
   try {
-    const ccvpe::Conv2d conv = build_conv(cc, d);
+    ccvpe::Conv2d conv = build_conv(cc, d);
+    if (winograd) conv.use_winograd();
     got1 = conv.forward(in.hwc, 1);
     if (!tally.check(compare(got1, want, cc.name() + " threads=1"))) return;
     for (int t : {2, 3}) {
@@ -1142,4 +1144,40 @@ TEST_CASE("layers: bad input throws ccvpe::Error") {
   CHECK_THROWS_AS(lin.forward(ccvpe::Tensor(ccvpe::Shape{5})), ccvpe::Error);
   const ccvpe::ConvTranspose2x2 up(w.data(), w.data(), 4, 2);
   CHECK_THROWS_AS(up.forward(make_hwc(3, 3, 5)), ccvpe::Error);
+}
+
+TEST_CASE("layers: Winograd F(4x4, 3x3) conv matches the NCHW reference") {
+  Tally tally("winograd conv2d");
+  const int sizes[][2] = {{1, 1}, {3, 5}, {4, 4}, {15, 7}, {17, 33}, {33, 9}, {64, 20}};
+  const int channels[][2] = {{1, 1}, {3, 5}, {16, 17}, {33, 8}, {56, 40}};
+  int idx = 0;
+  for (const auto& hw : sizes)
+    for (const auto& c : channels) {
+      ++idx;
+      ConvCase cc{};
+      cc.h = hw[0], cc.w = hw[1], cc.cin = c[0], cc.cout = c[1], cc.kh = cc.kw = 3, cc.stride = 1, cc.groups = 1;
+      cc.pad = make_pad(1, 1, 1, 1);
+      cc.mode = ccvpe::PadMode::Zero;
+      cc.act = kActs[idx % 4];
+      cc.bias = idx % 2 == 0;
+      run_conv_case(cc, 12000 + static_cast<uint64_t>(idx), tally, true);
+    }
+  tally.finish();
+}
+
+TEST_CASE("layers: Winograd is refused for convs it does not compute") {
+  const std::vector<float> w = random_vec(4 * 4 * 25, 5);
+  const ccvpe::Padding p1 = make_pad(1, 1, 1, 1);
+  auto refuses = [&](ccvpe::Conv2d c) { CHECK_THROWS_AS(c.use_winograd(), ccvpe::Error); };
+  refuses(ccvpe::Conv2d(w.data(), nullptr, 4, 4, 3, 3, 2, p1));                         // stride 2
+  refuses(ccvpe::Conv2d(w.data(), nullptr, 4, 4, 5, 5, 1, make_pad(2, 2, 2, 2)));       // 5x5
+  refuses(ccvpe::Conv2d(w.data(), nullptr, 4, 4, 3, 3, 1, make_pad(0, 1, 1, 1)));       // other padding
+  refuses(ccvpe::Conv2d(w.data(), nullptr, 4, 4, 3, 3, 1, p1, 2));                      // grouped
+  refuses(ccvpe::Conv2d(w.data(), nullptr, 4, 4, 3, 3, 1, p1, 1, ccvpe::PadMode::CircularW));
+  ccvpe::Conv2d ok(w.data(), nullptr, 4, 4, 3, 3, 1, p1);
+  ok.use_winograd();
+  CHECK(ok.winograd());
+  ccvpe::BatchNorm bn;
+  bn.gamma = bn.beta = bn.mean = bn.var = std::vector<float>(4, 1.0f);
+  CHECK_THROWS_AS(ok.fold_batchnorm(bn), ccvpe::Error);
 }

@@ -50,6 +50,14 @@ class Conv2d {
   void fold_batchnorm(const BatchNorm& bn);
   void set_activation(Activation act) { act_ = act; }
 
+  // Switches a 3x3, stride 1, pad 1, zero-padded, ungrouped conv to Winograd
+  // F(4x4, 3x3): 36 GEMMs on transformed 6x6 tiles instead of 144 multiplies
+  // per 4x4 outputs. The weights are transformed once here (4x their size,
+  // so this suits the decoder's larger maps, not its 1344-channel one).
+  // Call after fold_batchnorm; throws for any other kind of conv.
+  void use_winograd();
+  bool winograd() const { return winograd_; }
+
   // [H, W, Cin] -> [H', W', Cout]
   Tensor forward(const Tensor& x, int threads = 1) const;
 
@@ -63,14 +71,16 @@ class Conv2d {
  private:
   Tensor forward_depthwise(const Tensor& x, int threads) const;
   Tensor forward_gemm(const Tensor& x, int threads) const;
+  Tensor forward_winograd(const Tensor& x, int threads) const;
 
   int cin_ = 0, cout_ = 0, kh_ = 0, kw_ = 0, stride_ = 1, groups_ = 1;
   Padding pad_;
   PadMode mode_ = PadMode::Zero;
   Activation act_ = Activation::None;
   // GEMM path: per group [KH*KW*Cin_g, Cout_g] row-major, rows ordered (ky, kx, ci).
-  // Depthwise path: [KH*KW, C].
+  // Depthwise path: [KH*KW, C]. Winograd: [36, Cin, Cout], U = G g G^T.
   std::vector<float> packed_;
+  bool winograd_ = false;
   std::vector<float> bias_;  // [Cout], zeros when the conv has none
 };
 
