@@ -6,7 +6,7 @@
 
 using namespace ccvpe;
 
-TEST_CASE("pose: native angle is atan2(sin, cos) in [0, 360)", "[pose]") {
+TEST_CASE("pose: native angle is atan2(sin, cos) from 0 up to 360", "[pose]") {
   CHECK(native_angle_deg(1, 0) == Approx(0));
   CHECK(native_angle_deg(0, 1) == Approx(90));
   CHECK(native_angle_deg(-1, 0) == Approx(180));
