@@ -40,8 +40,12 @@ Model Model::load(const std::string& path) { return Model(WeightFile::load(path)
 
 Model::Model(const WeightFile& w) : config_(w.config()) {
   const PadMode ground_mode = config_.ground_circular ? PadMode::CircularW : PadMode::Zero;
+  // release_pages() after each part: the file's pages and the repacked
+  // weights are then not resident together (peak RSS).
   ground_encoder_ = EfficientNetB0(w, "grd_efficientnet", ground_mode);
+  w.release_pages();
   aerial_encoder_ = EfficientNetB0(w, "sat_efficientnet", PadMode::Zero);
+  w.release_pages();
   const int hf = config_.ground_feature_height;
   for (int k = 0; k < 6; ++k) {
     const std::string p = "grd_feature_to_descriptor" + std::to_string(k + 1);
@@ -66,6 +70,7 @@ Model::Model(const WeightFile& w) : config_(w.config()) {
     if (l >= 1)
       for (Conv2d* c : {&loc_[l].conv.first, &loc_[l].conv.second, &ori_[l].conv.first, &ori_[l].conv.second})
         c->use_winograd();
+    w.release_pages();
   }
 }
 

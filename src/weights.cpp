@@ -237,6 +237,14 @@ class Mapping {
   const unsigned char* data() const { return static_cast<const unsigned char*>(addr_); }
   uint64_t size() const { return size_; }
 
+  // Drops this process's resident pages of the mapping; reads fault them
+  // back in from the page cache (the mapping is read-only, so nothing is lost).
+  void release_resident() const {
+#if CCVPE_WEIGHTS_MMAP
+    if (addr_ != nullptr) madvise(addr_, static_cast<size_t>(size_), MADV_DONTNEED);
+#endif
+  }
+
   // Opens `path`; if it has fewer than `min_size` bytes, returns with size()
   // set and no mapping, so the caller can report the truncation.
   void open(const std::string& path, uint64_t min_size) {
@@ -950,6 +958,7 @@ WeightFile WeightFile::load(const std::string& path) {
     throw Error(path + ": truncated fixed header: the file has " + std::to_string(impl->map.size()) +
                 " bytes, the header alone needs 56");
   impl->parse_and_check();
+  impl->map.release_resident();  // validation read every byte
   return WeightFile(std::move(impl));
 }
 
@@ -960,6 +969,7 @@ const Shape& WeightFile::shape_of(const std::string& name) const { return impl_-
 DType WeightFile::dtype_of(const std::string& name) const { return impl_->entry(name).dtype; }
 std::size_t WeightFile::size() const { return impl_->entries.size(); }
 std::size_t WeightFile::owned_bytes() const { return impl_->owned_bytes; }
+void WeightFile::release_pages() const { impl_->map.release_resident(); }
 
 const float* WeightFile::get(const std::string& name, const Shape& expected) const {
   const Entry& e = impl_->entry(name);

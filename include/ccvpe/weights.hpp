@@ -91,6 +91,11 @@ class WeightFile {
   // Bytes of float32 buffers this object owns (the converted float16
   // tensors); float32 tensors are read in place from the mapping.
   std::size_t owned_bytes() const;
+  // Drops the process's resident copy of the mapped file (load() does so
+  // after validating it): pointers from get() stay valid, their pages come
+  // back from the page cache when read. Model's constructor calls it as it
+  // repacks, so the file and the packed weights are not resident at once.
+  void release_pages() const;
 
  private:
   struct Impl;
