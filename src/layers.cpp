@@ -38,9 +38,12 @@ inline void bias_activate(float* out, int64_t rows, int64_t row_stride, int64_t 
 }
 
 // A scratch buffer per thread, reused across calls so tiles do not allocate.
+// 64-byte aligned like every Tensor: Eigen's vectorised reductions (GEMV,
+// dot) peel by alignment, so a varying alignment would vary the rounding and
+// make results differ from call to call.
 float* scratch(std::size_t n) {
-  thread_local std::vector<float> buffer;
-  if (buffer.size() < n) buffer.resize(n);
+  thread_local Tensor buffer;
+  if (buffer.size() < static_cast<int64_t>(n)) buffer = Tensor::uninitialized({static_cast<int64_t>(n)});
   return buffer.data();
 }
 
@@ -125,7 +128,43 @@ Tensor Conv2d::forward(const Tensor& x, int threads) const {
   require_hwc(x, cin_, "Conv2d");
   if (winograd_) return forward_winograd(x, threads);
   if (groups_ > 1 && groups_ == cin_ && groups_ == cout_) return forward_depthwise(x, threads);
+  // Wide rows: one GEMM per (row, tap) straight from the input beats im2col.
+  if (groups_ == 1 && kh_ * kw_ > 1 && stride_ == 1 && mode_ == PadMode::Zero &&
+      conv_output_size(x.dim(1), kw_, 1, pad_.left, pad_.right) >= kImplicitMinWidth)
+    return forward_implicit(x, threads);
   return forward_gemm(x, threads);
+}
+
+// Implicit GEMM for stride-1, zero-padded convs on wide maps: per output row
+// and tap, the run of input pixels the tap reads is one [n, Cin] x [Cin, Cout]
+// product added into the output row, straight from the input. No im2col
+// buffer (which for the 16 -> 1 head at 512 x 512 moves 144 floats per output).
+Tensor Conv2d::forward_implicit(const Tensor& x, int threads) const {
+  const int64_t h = x.dim(0), w = x.dim(1), ci = cin_, co = cout_;
+  const int64_t ho = conv_output_size(h, kh_, 1, pad_.top, pad_.bottom);
+  const int64_t wo = conv_output_size(w, kw_, 1, pad_.left, pad_.right);
+  if (ho <= 0 || wo <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
+  Tensor out = Tensor::uninitialized({ho, wo, co});
+  count_flops(2 * ho * wo * co * kh_ * kw_ * ci);
+  parallel_for(ho, threads, [&](int64_t y) {
+    float* orow = out.data() + y * wo * co;
+    for (int64_t xo = 0; xo < wo; ++xo) std::copy_n(bias_.data(), co, orow + xo * co);
+    for (int ky = 0; ky < kh_; ++ky) {
+      const int64_t iy = y - pad_.top + ky;
+      if (iy < 0 || iy >= h) continue;
+      for (int kx = 0; kx < kw_; ++kx) {
+        // outputs xo read input column xo - left + kx, which must lie in [0, w)
+        const int64_t x0 = std::max<int64_t>(0, pad_.left - kx), x1 = std::min<int64_t>(wo, w + pad_.left - kx);
+        if (x1 <= x0) continue;
+        ConstMap in(x.data() + (iy * w + x0 - pad_.left + kx) * ci, x1 - x0, ci, Eigen::OuterStride<>(ci));
+        ConstMap wt(packed_.data() + (static_cast<int64_t>(ky) * kw_ + kx) * ci * co, ci, co, Eigen::OuterStride<>(co));
+        MutMap o(orow + x0 * co, x1 - x0, co, Eigen::OuterStride<>(co));
+        o.noalias() += in * wt;
+      }
+    }
+    activate(orow, wo * co, act_);
+  });
+  return out;
 }
 
 Tensor Conv2d::forward_depthwise(const Tensor& x, int threads) const {
@@ -391,8 +430,8 @@ void SqueezeExcite::apply(Tensor& x) const {
     const float* v = x.data() + p * c;
     for (int64_t k = 0; k < c; ++k) sum[k] += v[k];
   }
-  std::vector<float> mean(static_cast<std::size_t>(c)), squeezed(static_cast<std::size_t>(reduce_.out())),
-      gate(static_cast<std::size_t>(c));
+  // Tensors, not std::vector: 64-byte aligned, so the GEMVs round the same way every call.
+  Tensor mean({c}), squeezed({reduce_.out()}), gate({c});
   for (int64_t k = 0; k < c; ++k) mean[k] = static_cast<float>(sum[k] / static_cast<double>(pixels));
   reduce_.apply(mean.data(), squeezed.data());
   activate(squeezed.data(), reduce_.out(), Activation::Swish);

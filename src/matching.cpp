@@ -22,6 +22,11 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
                 std::to_string(roll_step));
   const int64_t start =
       window == MatchingWindow::Front ? 0 : static_cast<int64_t>(c / 2.0 - static_cast<double>(g_len) / 2.0);
+  // An aligned copy of g: Eigen's dot peels by alignment, so the caller's
+  // alignment would otherwise change the rounding from call to call.
+  Tensor g_copy = Tensor::uninitialized({g_len});
+  std::copy_n(g, g_len, g_copy.data());
+  g = g_copy.data();
   double g_norm2 = 0.0;
   for (int64_t k = 0; k < g_len; ++k) g_norm2 += static_cast<double>(g[k]) * g[k];
   const double g_norm = std::sqrt(g_norm2);

@@ -1181,3 +1181,27 @@ TEST_CASE("layers: Winograd is refused for convs it does not compute") {
   bn.gamma = bn.beta = bn.mean = bn.var = std::vector<float>(4, 1.0f);
   CHECK_THROWS_AS(ok.fold_batchnorm(bn), ccvpe::Error);
 }
+
+TEST_CASE("layers: implicit-GEMM conv on wide rows matches the NCHW reference") {
+  // Output rows of >= 64 pixels take the implicit-GEMM path (stride 1, zero
+  // padding, ungrouped); narrower maps and other convs stay on im2col.
+  Tally tally("implicit conv2d");
+  const int sizes[][2] = {{1, 64}, {3, 67}, {5, 130}, {2, 200}};
+  const int channels[][2] = {{1, 1}, {3, 2}, {16, 16}, {17, 5}, {40, 33}};
+  const int kernels[][2] = {{3, 3}, {5, 5}, {2, 3}};
+  int idx = 0;
+  for (const auto& hw : sizes)
+    for (const auto& c : channels)
+      for (const auto& k : kernels) {
+        ++idx;
+        ConvCase cc{};
+        cc.h = hw[0], cc.w = hw[1], cc.cin = c[0], cc.cout = c[1], cc.kh = k[0], cc.kw = k[1], cc.stride = 1;
+        cc.groups = 1;
+        cc.pad = idx % 3 == 0 ? make_pad(0, 2, 3, 1) : make_pad(k[0] / 2, k[0] / 2, k[1] / 2, (k[1] - 1) / 2);
+        cc.mode = ccvpe::PadMode::Zero;
+        cc.act = kActs[idx % 4];
+        cc.bias = idx % 2 == 0;
+        if (cc.output_nonempty()) run_conv_case(cc, 15000 + static_cast<uint64_t>(idx), tally);
+      }
+  tally.finish();
+}

@@ -38,7 +38,9 @@ struct BatchNorm {
 // 2-D convolution, any kernel, stride, per-side padding and groups.
 // Weight comes in PyTorch's OIHW layout [Cout, Cin/groups, KH, KW].
 // groups == Cin == Cout > 1 runs a depthwise kernel; 1x1 stride-1 unpadded runs a
-// plain GEMM; everything else im2col over row tiles + one GEMM per tile.
+// plain GEMM; ungrouped, stride-1, zero-padded convs with output rows of 64
+// or more pixels multiply each tap straight from the input (implicit GEMM);
+// everything else im2col over row tiles + one GEMM per tile.
 class Conv2d {
  public:
   Conv2d() = default;
@@ -72,6 +74,8 @@ class Conv2d {
   Tensor forward_depthwise(const Tensor& x, int threads) const;
   Tensor forward_gemm(const Tensor& x, int threads) const;
   Tensor forward_winograd(const Tensor& x, int threads) const;
+  Tensor forward_implicit(const Tensor& x, int threads) const;
+  static constexpr int64_t kImplicitMinWidth = 64;  // output columns
 
   int cin_ = 0, cout_ = 0, kh_ = 0, kw_ = 0, stride_ = 1, groups_ = 1;
   Padding pad_;
