@@ -1,5 +1,5 @@
 find_package(Catch2 2 REQUIRED)
-find_package(Python3 REQUIRED COMPONENTS Interpreter)
+
 include(Catch)
 
 set(CCVPE_MODELS_DIR ${CMAKE_BINARY_DIR}/models)
@@ -28,3 +28,7 @@ set_tests_properties(make_models PROPERTIES FIXTURES_SETUP models TIMEOUT 900)
 catch_discover_tests(ccvpe_tests PROPERTIES FIXTURES_REQUIRED models TIMEOUT 900)
 
 add_test(NAME converter COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_convert.py)
+
+add_test(NAME cli COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py
+  $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(cli PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)

@@ -1,0 +1,129 @@
+#!/usr/bin/env python3
+"""End-to-end tests of the ccvpe command line (standard library only).
+
+    cli_test.py CCVPE_BINARY MODELS_DIR DATA_DIR
+"""
+import json
+import os
+import struct
+import subprocess
+import sys
+import tempfile
+import unittest
+
+CCVPE, MODELS, DATA = sys.argv[1:4]
+GOLDEN = os.path.join(DATA, 'golden', 'vigor-pano')
+GROUND = os.path.join(GOLDEN, 'ground.png')
+AERIAL = os.path.join(GOLDEN, 'aerial.png')
+VIGOR = os.path.join(MODELS, 'vigor-s1.ccvpe')
+KITTI = os.path.join(MODELS, 'kitti-s1.ccvpe')
+
+
+def run(*args):
+    p = subprocess.run([CCVPE, *args], capture_output=True, text=True)
+    return p.returncode, p.stdout, p.stderr
+
+
+def npy_shape(path):
+    with open(path, 'rb') as f:
+        assert f.read(6) == b'\x93NUMPY'
+        major = f.read(2)[0]
+        n = struct.unpack('<H' if major == 1 else '<I', f.read(2 if major == 1 else 4))[0]
+        header = f.read(n).decode('latin1')
+    assert "'descr': '<f4'" in header and "'fortran_order': False" in header, header
+    shape = header[header.index('(') + 1:header.index(')')]
+    return tuple(int(v) for v in shape.split(',') if v.strip())
+
+
+class Estimate(unittest.TestCase):
+    def test_json_and_summary(self):
+        with tempfile.TemporaryDirectory() as d:
+            out = os.path.join(d, 'pose.json')
+            rc, stdout, stderr = run('estimate', '--model', VIGOR, '--ground', GROUND, '--aerial', AERIAL,
+                                     '--threads', '2', '--json', out)
+            self.assertEqual(rc, 0, stderr)
+            self.assertIn('heading', stdout)
+            with open(out) as f:
+                j = json.load(f)
+            # the golden case's arg-max cell and angle (case.json reference_decode)
+            self.assertEqual((j['map_cell']['row'], j['map_cell']['col']), (119, 258))
+            self.assertAlmostEqual(j['native_angle_deg'], 108.7736, delta=0.05)
+            self.assertAlmostEqual(j['heading_deg'], 360 - 108.7736, delta=0.05)
+            self.assertAlmostEqual(j['pixel']['u'], (258 + 0.5) * 640 / 512, places=6)
+            self.assertAlmostEqual(j['pixel']['v'], (119 + 0.5) * 640 / 512, places=6)
+            self.assertAlmostEqual(j['probability'], 9.541e-6, delta=1e-8)
+            self.assertEqual(os.listdir(d), ['pose.json'])  # no temporary left
+
+    def test_dump(self):
+        with tempfile.TemporaryDirectory() as d:
+            rc, _, stderr = run('estimate', '--model', VIGOR, '--ground', GROUND, '--aerial', AERIAL,
+                                '--threads', '2', '--dump', d)
+            self.assertEqual(rc, 0, stderr)
+            want = {'logits.npy': (1, 1, 512, 512), 'heatmap.npy': (1, 1, 512, 512),
+                    'orientation.npy': (1, 2, 512, 512)}
+            for k, n in enumerate([8, 16, 32, 64, 128, 256], 1):
+                want['scores%d.npy' % k] = (1, 20, n, n)
+            self.assertEqual(sorted(os.listdir(d)), sorted(want))
+            for name, shape in want.items():
+                self.assertEqual(npy_shape(os.path.join(d, name)), shape, name)
+
+    def test_stdout_json(self):
+        rc, stdout, stderr = run('estimate', '--model', VIGOR, '--ground', GROUND, '--aerial', AERIAL,
+                                 '--threads', '2', '--json', '-', '--heading-prior', '250', '--prior-halfwidth', '40')
+        self.assertEqual(rc, 0, stderr)
+        j = json.loads(stdout)
+        self.assertEqual(j['heading_prior'], {'heading_deg': 250, 'halfwidth_deg': 40})
+
+
+class Errors(unittest.TestCase):
+    def assert_fails(self, args, needle, code=1):
+        with tempfile.TemporaryDirectory() as d:
+            out = os.path.join(d, 'pose.json')
+            rc, stdout, stderr = run(*args, '--json', out) if args[0] == 'estimate' else run(*args)
+            self.assertEqual(rc, code, stderr)
+            self.assertIn(needle, stderr)
+            if code == 1:
+                self.assertEqual(len(stderr.strip().splitlines()), 1, stderr)
+                self.assertTrue(stderr.startswith('ccvpe: error: '), stderr)
+            self.assertEqual(os.listdir(d), [])  # nothing half-written
+
+    def test_missing_image(self):
+        self.assert_fails(['estimate', '--model', VIGOR, '--ground', '/nonexistent.png', '--aerial', AERIAL],
+                          '/nonexistent.png')
+
+    def test_not_an_image(self):
+        self.assert_fails(['estimate', '--model', VIGOR, '--ground', VIGOR, '--aerial', AERIAL], VIGOR)
+
+    def test_not_a_model(self):
+        self.assert_fails(['estimate', '--model', GROUND, '--ground', GROUND, '--aerial', AERIAL], GROUND)
+
+    def test_fov_on_kitti(self):
+        self.assert_fails(['estimate', '--model', KITTI, '--ground', GROUND, '--aerial', AERIAL, '--fov', '90'],
+                          'VIGOR')
+
+    def test_crop_on_circular_model(self):
+        self.assert_fails(['estimate', '--model', VIGOR, '--ground', GROUND, '--aerial', AERIAL,
+                           '--crop-fov', '90'], '--no-circular')
+
+    def test_usage_errors(self):
+        self.assert_fails(['estimate', '--model', VIGOR, '--ground', GROUND], '--aerial', code=2)
+        self.assert_fails(['estimate', '--model', VIGOR, '--ground', GROUND, '--aerial', AERIAL, '--fov', '400'],
+                          '--fov', code=2)
+        self.assert_fails(['estimate', '--model', VIGOR, '--ground', GROUND, '--aerial', AERIAL,
+                           '--prior-halfwidth', '10'], 'heading-prior', code=2)
+
+
+class Info(unittest.TestCase):
+    def test_info(self):
+        rc, stdout, stderr = run('info', '--model', KITTI)
+        self.assertEqual(rc, 0, stderr)
+        j = json.loads(stdout)
+        self.assertEqual(j['family'], 'kitti')
+        self.assertEqual(j['ground_input'], [256, 1024])
+        self.assertEqual(j['orientations'], 16)
+        self.assertEqual(j['angle_convention'], 'cw_camera')
+        self.assertEqual(j['tensors'], 716)
+
+
+if __name__ == '__main__':
+    unittest.main(argv=sys.argv[:1], verbosity=2)
