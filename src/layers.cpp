@@ -408,6 +408,20 @@ void Linear::apply(const float* x, float* y) const {
   yv += b;
 }
 
+void Linear::apply_rows(const float* x, int64_t rows, float* y, int threads) const {
+  count_flops(2 * rows * in_ * out_);
+  constexpr int64_t kBlock = 256;  // outputs per GEMM; fixed, so results do not depend on threads
+  const int64_t blocks = (out_ + kBlock - 1) / kBlock;
+  parallel_for(blocks, threads, [&](int64_t b) {
+    const int64_t o0 = b * kBlock, n = std::min<int64_t>(kBlock, out_ - o0);
+    ConstMap xm(x, rows, in_, Eigen::OuterStride<>(in_));
+    ConstMap w(weight_.data() + o0 * in_, n, in_, Eigen::OuterStride<>(in_));
+    MutMap ym(y + o0, rows, n, Eigen::OuterStride<>(out_));
+    ym.noalias() = xm * w.transpose();
+    ym.rowwise() += Eigen::Map<const Eigen::RowVectorXf>(bias_.data() + o0, n);
+  });
+}
+
 Tensor Linear::forward(const Tensor& x) const {
   if (x.size() != in_)
     throw Error("Linear: expected " + std::to_string(in_) + " inputs, got " + shape_string(x.shape()));

@@ -141,18 +141,15 @@ AerialEncoding Model::encode_aerial(const Tensor& x, int threads) const {
   a.features = aerial_encoder_.forward(x, threads, &a.taps);  // [16, 16, 1280]
   const int64_t n = a.features.dim(0) / 2, c = a.features.dim(2);
   // 2x2 cells flattened as (channel, dy, dx) -> Linear -> A_1 [8, 8, D]
-  Tensor cells({n * n, 4 * c});
+  Tensor cells = Tensor::uninitialized({n * n, 4 * c});
   for (int64_t i = 0; i < n; ++i)
     for (int64_t j = 0; j < n; ++j)
       for (int dy = 0; dy < 2; ++dy)
         for (int dx = 0; dx < 2; ++dx)
           for (int64_t k = 0; k < c; ++k)
             cells[(i * n + j) * 4 * c + k * 4 + dy * 2 + dx] = a.features.at(2 * i + dy, 2 * j + dx, k);
-  const int d = aerial_projector_.out();
-  a.descriptor_map = Tensor({n, n, d});
-  parallel_for(n * n, threads, [&](int64_t p) {
-    aerial_projector_.apply(cells.data() + p * 4 * c, a.descriptor_map.data() + p * d);
-  });
+  a.descriptor_map = Tensor::uninitialized({n, n, aerial_projector_.out()});
+  aerial_projector_.apply_rows(cells.data(), n * n, a.descriptor_map.data(), threads);
   return a;
 }
 

@@ -97,6 +97,9 @@ class Linear {
   Tensor forward(const Tensor& x) const;
   // Raw [in] -> [out] on plain pointers.
   void apply(const float* x, float* y) const;
+  // [rows, in] -> [rows, out], row-major, as GEMMs over blocks of outputs
+  // (the weights are read once, threads split the outputs).
+  void apply_rows(const float* x, int64_t rows, float* y, int threads = 1) const;
   int in() const { return in_; }
   int out() const { return out_; }
 

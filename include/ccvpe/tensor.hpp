@@ -7,7 +7,7 @@
 // conversions between the two.
 //
 // Storage of large tensors is recycled through a small process-wide cache of
-// freed blocks (bounded, see tensor.cpp): a forward pass allocates and frees
+// freed blocks (192 MiB at most, see tensor.cpp): a forward pass allocates and frees
 // about a gigabyte of activations, and fresh pages from the OS cost a page
 // fault each.
 #pragma once
