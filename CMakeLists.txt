@@ -56,6 +56,21 @@ endif()
 add_executable(ccvpe-seeded-weights tools/seeded_weights.cpp)
 target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe nlohmann_json::nlohmann_json ZLIB::ZLIB)
 
+# build/models/vigor-s1.ccvpe: the seeded VIGOR checkpoint of the golden
+# tests, made and converted here (README's first command).
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_custom_target(sample-model
+  COMMAND ${CMAKE_COMMAND}
+    -DGENERATOR=$<TARGET_FILE:ccvpe-seeded-weights>
+    -DCONVERTER=${PROJECT_SOURCE_DIR}/tools/ccvpe-convert
+    -DPYTHON=${Python3_EXECUTABLE}
+    -DDATA=${PROJECT_SOURCE_DIR}/tests/data
+    -DOUT=${CMAKE_BINARY_DIR}/models
+    -DMODELS=vigor
+    -P ${PROJECT_SOURCE_DIR}/tests/make_models.cmake
+  DEPENDS ccvpe-seeded-weights
+  COMMENT "Making the seeded sample model")
+
 if(CCVPE_BUILD_CLI)
   add_executable(ccvpe-cli src/cli/main.cpp)
   set_target_properties(ccvpe-cli PROPERTIES OUTPUT_NAME ccvpe)

@@ -1,8 +1,13 @@
+cmake_minimum_required(VERSION 3.16)
 # Makes ${OUT}/<family>-s1.ccvpe for the three families (and vigor-zero-s1,
 # the same VIGOR weights with zero ground padding) unless already there.
+# -DMODELS=vigor;kitti limits the set.
 file(MAKE_DIRECTORY ${OUT})
 foreach(spec "vigor;vigor;--circular" "kitti;kitti;" "oxford;oxford;" "vigor-zero;vigor;--no-circular")
   list(GET spec 0 name)
+  if(DEFINED MODELS AND NOT name IN_LIST MODELS)
+    continue()
+  endif()
   list(GET spec 1 family)
   list(GET spec 2 padding)
   set(model ${OUT}/${name}-s1.ccvpe)

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Sets up a Debian machine for ccvpe-cpp and builds it: installs the Debian
+# packages it needs (when missing), configures and builds in ./build, and
+# makes the seeded sample model build/models/vigor-s1.ccvpe (random weights
+# for checking the pipeline, see README.md).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+packages=(cmake g++ ninja-build pkg-config python3 zlib1g-dev libeigen3-dev libopencv-dev
+          libgeographiclib-dev catch2 nlohmann-json3-dev libcli11-dev)
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  echo "setup: installing ${missing[*]}"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release ${CCVPE_CMAKE_ARGS:-}
+cmake --build build -j"$(nproc)"
+cmake --build build --target sample-model
