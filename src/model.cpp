@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <future>
 #include <cmath>
 
 #include "ccvpe/error.hpp"
@@ -161,52 +162,61 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   DecodeTimings& time = timings ? *timings : local;
   if (a.taps.size() != 5) throw Error("decode: the aerial encoding lacks its five encoder taps");
   const Tensor* skips[5] = {&a.taps[4], &a.taps[3], &a.taps[2], &a.taps[1], &a.taps[0]};  // 15, 10, 4, 2, 0
-  auto run_level = [&](const Level& level, const Tensor& in, int l) {
-    Tensor x = level.up.forward(in, threads);
+  auto run_level = [&](const Level& level, const Tensor& in, int l, int t) {
+    Tensor x = level.up.forward(in, t);
     if (l < 5) x = concat_channels({&x, skips[l]});
-    x = level.conv.first.forward(x, threads);
-    return level.conv.second.forward(x, threads);
+    x = level.conv.first.forward(x, t);
+    return level.conv.second.forward(x, t);
   };
-  Tensor* loc_trace[3] = {nullptr, nullptr, nullptr};
-  Tensor* ori_trace[3] = {nullptr, nullptr, nullptr};
-  if (trace) {
-    Tensor* l3[3] = {&trace->conv6, &trace->conv5, &trace->conv4};
-    Tensor* o3[3] = {&trace->conv6_ori, &trace->conv5_ori, &trace->conv4_ori};
-    std::copy(l3, l3 + 3, loc_trace);
-    std::copy(o3, o3 + 3, ori_trace);
-  }
+  auto match = [&](const Tensor& map, int l, int t) {
+    const std::vector<float>& gk = g.descriptors[l];
+    return match_descriptor(map, gk.data(), static_cast<int64_t>(gk.size()), config_.orientations,
+                            config_.roll_steps[l], config_.window, t);
+  };
+  auto t0 = Clock::now();
+  Tensor scores1 = match(a.descriptor_map, 0, threads);
+  time.matching += seconds_since(t0);
+
+  // Orientation: cat(M_1 with all R channels, l2norm(A_1)), then up without
+  // matching. It needs only M_1, so with two threads or more it runs beside
+  // the localisation decoder, each with half the threads.
+  auto orientation = [&](int t) {
+    const auto t_ori = Clock::now();
+    const Tensor norm1 = l2_normalize_channels(a.descriptor_map);
+    Tensor y = concat_channels({&scores1, &norm1});
+    Tensor* ori_trace[3] = {nullptr, nullptr, nullptr};
+    if (trace) ori_trace[0] = &trace->conv6_ori, ori_trace[1] = &trace->conv5_ori, ori_trace[2] = &trace->conv4_ori;
+    for (int l = 0; l < 6; ++l) {
+      y = run_level(ori_[l], y, l, t);
+      if (l < 3 && ori_trace[l]) *ori_trace[l] = y;
+    }
+    Tensor field = l2_normalize_channels(y);
+    time.orientation += seconds_since(t_ori);
+    return field;
+  };
+  const int ori_threads = threads / 2, loc_threads = threads - ori_threads;
+  std::future<Tensor> concurrent;
+  if (threads >= 2) concurrent = std::async(std::launch::async, orientation, ori_threads);
 
   // Localisation: at every level, match, then cat(max_r M_k, l2norm(A_k)).
-  Tensor scores1;
+  Tensor* loc_trace[3] = {nullptr, nullptr, nullptr};
+  if (trace) loc_trace[0] = &trace->conv6, loc_trace[1] = &trace->conv5, loc_trace[2] = &trace->conv4;
   Tensor x = a.descriptor_map;
   for (int l = 0; l < 6; ++l) {
-    const std::vector<float>& gk = g.descriptors[l];
-    auto t0 = Clock::now();
-    Tensor m = match_descriptor(x, gk.data(), static_cast<int64_t>(gk.size()), config_.orientations,
-                                config_.roll_steps[l], config_.window, threads);
+    t0 = Clock::now();
+    Tensor m = l == 0 ? scores1 : match(x, l, loc_threads);
     const Tensor best = max_over_channels(m, prior);
     const Tensor norm = l2_normalize_channels(x);
     time.matching += seconds_since(t0);
     t0 = Clock::now();
-    x = run_level(loc_[l], concat_channels({&best, &norm}), l);
+    x = run_level(loc_[l], concat_channels({&best, &norm}), l, loc_threads);
     time.localization += seconds_since(t0);
     if (l < 3 && loc_trace[l]) *loc_trace[l] = x;
-    if (l == 0) scores1 = m;
     if (trace) trace->scores[l] = std::move(m);
   }
   DecoderOutput out;
   out.logits = std::move(x);
-
-  // Orientation: cat(M_1 with all R channels, l2norm(A_1)), then up without matching.
-  const auto t_ori = Clock::now();
-  const Tensor norm1 = l2_normalize_channels(a.descriptor_map);
-  Tensor y = concat_channels({&scores1, &norm1});
-  for (int l = 0; l < 6; ++l) {
-    y = run_level(ori_[l], y, l);
-    if (l < 3 && ori_trace[l]) *ori_trace[l] = y;
-  }
-  out.orientation = l2_normalize_channels(y);
-  time.orientation += seconds_since(t_ori);
+  out.orientation = concurrent.valid() ? concurrent.get() : orientation(threads);
   return out;
 }
 
@@ -215,20 +225,27 @@ Estimate Model::estimate(const cv::Mat& ground, const cv::Mat& aerial, const Est
 }
 
 Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& o) const {
-  fov_of(o);  // reject bad options before the aerial encoder runs
+  fov_of(o);  // reject bad options before anything runs
+  // The encoders run one after the other with all threads: side by side they
+  // are unbalanced (Oxford's ground input is a tenth of its aerial one).
   const AerialEncoding a = encode_aerial(aerial_input(aerial), o.threads);
-  return estimate(ground, a, aerial.width, aerial.height, o);
+  return finish(encode_ground(ground_input(ground, o), o.threads), a, aerial.width, aerial.height, o);
 }
 
 Estimate Model::estimate(const ImageView& ground, const AerialEncoding& a, int aerial_width, int aerial_height,
                          const EstimateOptions& o) const {
+  fov_of(o);
+  return finish(encode_ground(ground_input(ground, o), o.threads), a, aerial_width, aerial_height, o);
+}
+
+Estimate Model::finish(const GroundEncoding& g, const AerialEncoding& a, int aerial_width, int aerial_height,
+                       const EstimateOptions& o) const {
   if (aerial_width <= 0 || aerial_height <= 0)
     throw Error("estimate: aerial image size " + std::to_string(aerial_width) + "x" + std::to_string(aerial_height) +
                 " is not positive");
   const double fov = fov_of(o);
   std::vector<int> prior;
   if (o.heading_prior_deg) prior = prior_channels(config_, *o.heading_prior_deg, o.prior_halfwidth_deg, fov);
-  const GroundEncoding g = encode_ground(ground_input(ground, o), o.threads);
   DecoderTrace trace;
   DecoderOutput d = decode(g, a, prior, o.threads, o.keep_scores ? &trace : nullptr);
 

@@ -60,7 +60,8 @@ struct DecoderTrace {
   std::array<Tensor, 6> scores;  // [N_k, N_k, R]
   Tensor conv6, conv5, conv4, conv6_ori, conv5_ori, conv4_ori;
 };
-// Wall time of the decoder's parts, seconds.
+// Wall time of the decoder's parts, seconds. With two threads or more the
+// orientation decoder runs beside the other two, so the times overlap.
 struct DecodeTimings {
   double matching = 0, localization = 0, orientation = 0;
 };
@@ -104,6 +105,9 @@ class Model {
   };
 
   double fov_of(const EstimateOptions& options) const;
+  // decode + read-out of the pose
+  Estimate finish(const GroundEncoding& ground, const AerialEncoding& aerial, int aerial_width, int aerial_height,
+                  const EstimateOptions& options) const;
 
   ModelConfig config_;
   EfficientNetB0 ground_encoder_, aerial_encoder_;

@@ -179,6 +179,9 @@ double median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
+// Stages are timed one after another, each with all threads; "estimate" is
+// one Model::estimate call from decoded images, where the two encoders, and
+// then the two decoders, run side by side when there are two threads or more.
 int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
   auto t0 = Clock::now();
   const ccvpe::Model model = ccvpe::Model::load(a.model);
@@ -190,42 +193,50 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
   std::vector<int> prior;
   if (o.heading_prior_deg) prior = ccvpe::prior_channels(model.config(), *o.heading_prior_deg, o.prior_halfwidth_deg);
 
-  const char* names[] = {"preprocess", "ground_encoder", "aerial_encoder", "matching", "localization_decoder",
-                         "orientation_decoder", "total"};
-  std::vector<std::vector<double>> times(7);
+  enum { kPre, kGround, kAerial, kMatch, kLoc, kOri, kEstimate, kReuse, kCount };
+  const char* names[kCount] = {"preprocess", "ground_encoder", "aerial_encoder", "matching", "localization_decoder",
+                               "orientation_decoder", "estimate", "estimate_aerial_reused"};
+  std::vector<std::vector<double>> times(kCount);
   int64_t flops = 0;
   for (int run = -1; run < a.runs; ++run) {  // run -1 warms up
-    const int64_t f0 = ccvpe::flops_counted();
-    const auto start = Clock::now();
+    double v[kCount];
     t0 = Clock::now();
     const ccvpe::Tensor gi = model.ground_input(ground, o);
     const ccvpe::Tensor ai = model.aerial_input(aerial);
-    const double pre = seconds_since(t0);
+    v[kPre] = seconds_since(t0);
     t0 = Clock::now();
     const ccvpe::GroundEncoding g = model.encode_ground(gi, o.threads);
-    const double genc = seconds_since(t0);
+    v[kGround] = seconds_since(t0);
     t0 = Clock::now();
     const ccvpe::AerialEncoding ae = model.encode_aerial(ai, o.threads);
-    const double aenc = seconds_since(t0);
+    v[kAerial] = seconds_since(t0);
     ccvpe::DecodeTimings dt;
-    ccvpe::DecoderOutput d = model.decode(g, ae, prior, o.threads, nullptr, &dt);
-    ccvpe::softmax_all_inplace(d.logits);
-    const double total = seconds_since(start);
-    if (run < 0) continue;
+    model.decode(g, ae, prior, o.threads, nullptr, &dt);
+    v[kMatch] = dt.matching, v[kLoc] = dt.localization, v[kOri] = dt.orientation;
+
+    const int64_t f0 = ccvpe::flops_counted();
+    t0 = Clock::now();
+    model.estimate(ground, aerial, o);
+    v[kEstimate] = seconds_since(t0);
     flops = ccvpe::flops_counted() - f0;
-    const double v[] = {pre, genc, aenc, dt.matching, dt.localization, dt.orientation, total};
-    for (int k = 0; k < 7; ++k) times[k].push_back(v[k]);
+    t0 = Clock::now();
+    model.estimate(ground, ae, aerial.width, aerial.height, o);
+    v[kReuse] = seconds_since(t0);
+    if (run >= 0)
+      for (int k = 0; k < kCount; ++k) times[k].push_back(v[k]);
   }
   json j{{"model", a.model}, {"family", model.config().family_name}, {"threads", a.threads}, {"runs", a.runs},
          {"load_s", load_s}};
   std::printf("%s model, %d thread(s), median of %d runs after a warm-up (load %.2f s)\n",
               model.config().family_name.c_str(), a.threads, a.runs, load_s);
-  for (int k = 0; k < 7; ++k) {
+  const char* notes[kCount] = {"", "", "", "", "", a.threads > 1 ? "(beside the localisation decoder)" : "",
+                               "(whole call, from decoded images)", "(Model::encode_aerial done once)"};
+  for (int k = 0; k < kCount; ++k) {
     const double m = median(times[k]);
     j["median_s"][names[k]] = m;
-    std::printf("  %-22s %8.1f ms\n", names[k], m * 1e3);
+    std::printf("  %-24s %8.1f ms %s\n", names[k], m * 1e3, notes[k]);
   }
-  const double total = median(times[6]);
+  const double total = median(times[kEstimate]);
   j["gflop"] = flops / 1e9;
   j["gflops_per_s"] = flops / 1e9 / total;
   j["peak_rss_mb"] = peak_rss_mb();
