@@ -19,6 +19,9 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(ZLIB REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+# Debian ships GeographicLib's CMake support as a find module only.
+list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
+find_package(GeographicLib REQUIRED)
 
 add_library(ccvpe
   src/tensor.cpp
@@ -29,6 +32,9 @@ add_library(ccvpe
   src/model.cpp
   src/pose.cpp
   src/matching.cpp
+  src/geo.cpp
+  src/hypotheses.cpp
+  src/viz.cpp
   src/weights.cpp
   src/preprocess.cpp
   src/npy.cpp
@@ -39,7 +45,8 @@ target_include_directories(ccvpe PUBLIC
   $<INSTALL_INTERFACE:include>)
 target_link_libraries(ccvpe
   PUBLIC Eigen3::Eigen ${OpenCV_LIBS}
-  PRIVATE OpenMP::OpenMP_CXX ZLIB::ZLIB)
+  PRIVATE OpenMP::OpenMP_CXX ZLIB::ZLIB ${GeographicLib_LIBRARIES})
+target_include_directories(ccvpe PRIVATE ${GeographicLib_INCLUDE_DIRS})
 # Threads are ours (split over output rows); Eigen's own GEMM stays single-threaded.
 target_compile_definitions(ccvpe PUBLIC EIGEN_DONT_PARALLELIZE)
 target_compile_options(ccvpe PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
