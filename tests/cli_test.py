@@ -4,6 +4,7 @@
     cli_test.py CCVPE_BINARY MODELS_DIR DATA_DIR
 """
 import json
+import math
 import os
 import struct
 import subprocess
@@ -73,6 +74,66 @@ class Estimate(unittest.TestCase):
         self.assertEqual(rc, 0, stderr)
         j = json.loads(stdout)
         self.assertEqual(j['heading_prior'], {'heading_deg': 250, 'halfwidth_deg': 40})
+
+
+class GeoAndHypotheses(unittest.TestCase):
+    def test_geo_tile_modes_and_pictures(self):
+        with tempfile.TemporaryDirectory() as d:
+            out, viz, heat = (os.path.join(d, n) for n in ('pose.json', 'viz.png', 'heat.png'))
+            rc, _, stderr = run('estimate', '--model', VIGOR, '--ground', GROUND, '--aerial', AERIAL, '--threads', '2',
+                                '--geo-tile', '40.75,-73.99,20', '--top-k', '4', '--refine', '--json', out,
+                                '--viz', viz, '--heatmap', heat)
+            self.assertEqual(rc, 0, stderr)
+            with open(out) as f:
+                j = json.load(f)
+            # 156543.03392 cos(40.75 deg) / 2^20 m per image pixel, 640/512 image pixels per cell
+            mpp = 156543.03392 * math.cos(math.radians(40.75)) / 2 ** 20
+            self.assertAlmostEqual(j['geo']['metres_per_pixel'], mpp, delta=mpp * 1e-4)
+            self.assertAlmostEqual(j['metres_per_cell'], mpp * 640 / 512, delta=mpp * 1e-4)
+            # the estimate (v 149.4) lies above the tile's centre row (320), so north of it
+            self.assertGreater(j['geo']['lat'], 40.75)
+            self.assertAlmostEqual(j['geo']['heading_true_deg'], j['heading_deg'], places=6)  # tiles are north-up
+            self.assertEqual(j['modes'][0]['map_cell'], j['map_cell'])
+            self.assertLessEqual(len(j['modes']), 4)
+            self.assertTrue(0 < j['confidence'] <= 1)
+            self.assertTrue(j['accepted'])
+            self.assertGreater(j['uncertainty']['radius95_m'], 0)
+            self.assertIn('pixel_refined', j)
+            for png in (viz, heat):
+                with open(png, 'rb') as f:
+                    self.assertEqual(f.read(8), b'\x89PNG\r\n\x1a\n')
+
+    def test_map_crop_around_gnss(self):
+        with tempfile.TemporaryDirectory() as d:
+            out = os.path.join(d, 'pose.json')
+            # aerial.png (640 px) as a zoom-19 tile: VIGOR's 72.5 m are 320 px of it
+            rc, _, stderr = run('estimate', '--model', VIGOR, '--ground', GROUND, '--map', AERIAL, '--threads', '2',
+                                '--geo-tile', '40.75,-73.99,19', '--gnss', '40.75,-73.99', '--json', out)
+            self.assertEqual(rc, 0, stderr)
+            with open(out) as f:
+                j = json.load(f)
+            c = j['crop']
+            self.assertEqual((c['width'], c['height']), (320, 320))
+            self.assertEqual((c['x'], c['y']), (160, 160))
+            self.assertFalse(c['shifted'])
+            self.assertAlmostEqual(j['map_pixel']['u'], c['x'] + j['pixel']['u'], places=6)
+            self.assertAlmostEqual(j['map_pixel']['v'], c['y'] + j['pixel']['v'], places=6)
+
+    def test_gnss_off_the_map(self):
+        rc, _, stderr = run('estimate', '--model', VIGOR, '--ground', GROUND, '--map', AERIAL,
+                            '--geo-tile', '40.75,-73.99,19', '--gnss', '41.75,-73.99')
+        self.assertEqual(rc, 1, stderr)
+        self.assertIn('41.75', stderr)
+
+    def test_min_confidence_rejects(self):
+        with tempfile.TemporaryDirectory() as d:
+            out = os.path.join(d, 'pose.json')
+            rc, _, stderr = run('estimate', '--model', VIGOR, '--ground', GROUND, '--aerial', AERIAL, '--threads', '2',
+                                '--min-confidence', '0.99', '--json', out)
+            self.assertEqual(rc, 3, stderr)
+            self.assertIn('rejected', stderr)
+            with open(out) as f:
+                self.assertFalse(json.load(f)['accepted'])
 
 
 class Errors(unittest.TestCase):

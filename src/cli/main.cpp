@@ -10,13 +10,17 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <nlohmann/json.hpp>
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/flops.hpp"
+#include "ccvpe/geo.hpp"
+#include "ccvpe/hypotheses.hpp"
 #include "ccvpe/model.hpp"
 #include "ccvpe/npy.hpp"
 #include "ccvpe/pose.hpp"
+#include "ccvpe/viz.hpp"
 #include "ccvpe/preprocess.hpp"
 
 namespace fs = std::filesystem;
@@ -111,9 +115,15 @@ json config_json(const ccvpe::ModelConfig& c) {
 struct EstimateArgs {
   std::string model, ground, aerial, json_out, dump_dir;
   double fov = 0, crop_fov = 0, prior = 0, halfwidth = 0;
-  bool has_prior = false;
   int threads = 1;
   int runs = 5;
+  // geo-reference, map crop
+  std::string geo_tile, world_file, utm_zone, map, gnss;
+  // hypotheses, confidence, pictures
+  int top_k = 3;
+  double nms_radius_m = 5, confidence_radius_m = 3, min_confidence = 0;
+  bool refine = false;
+  std::string viz_out, heatmap_out;
 };
 
 ccvpe::EstimateOptions options_of(const EstimateArgs& a, CLI::Option* prior_opt) {
@@ -128,39 +138,144 @@ ccvpe::EstimateOptions options_of(const EstimateArgs& a, CLI::Option* prior_opt)
   return o;
 }
 
+// The geo-reference given by --geo-tile or --world-file/--utm-zone for an
+// image of w x h pixels, if any.
+std::optional<ccvpe::GeoReference> geo_reference_of(const EstimateArgs& a, int w, int h) {
+  if (!a.geo_tile.empty()) return ccvpe::parse_geo_tile_arg(a.geo_tile, w, h);
+  if (!a.world_file.empty()) {
+    const ccvpe::UtmZone z = ccvpe::parse_utm_zone_arg(a.utm_zone);
+    return ccvpe::GeoReference::world_file(a.world_file, z.zone, z.northern, w, h);
+  }
+  return std::nullopt;
+}
+
+json geo_json(const ccvpe::GeoPose& g) {
+  return json{{"lat", g.lat},           {"lon", g.lon},
+              {"utm", {{"zone", g.utm_zone}, {"northern", g.northern}, {"easting", g.easting}, {"northing", g.northing}}},
+              {"heading_true_deg", g.heading_true_deg}, {"metres_per_pixel", g.metres_per_pixel}};
+}
+
 int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   const ccvpe::Model model = ccvpe::Model::load(a.model);
+  const ccvpe::ModelConfig& cfg = model.config();
   const cv::Mat ground = ccvpe::read_image(a.ground);
-  const cv::Mat aerial = ccvpe::read_image(a.aerial);
-  ccvpe::EstimateOptions o = options_of(a, prior_opt);
-  o.keep_maps = o.keep_scores = !a.dump_dir.empty();
-  const ccvpe::Estimate e = model.estimate(ground, aerial, o);
 
-  const double mpp = model.config().metres_per_pixel;
+  // The aerial image: given, or cut from a geo-referenced map around a GNSS fix.
+  cv::Mat aerial;
+  std::optional<ccvpe::GeoReference> geo;
+  std::optional<ccvpe::MapCrop> crop;
+  std::optional<ccvpe::GeoReference> map_geo;
+  if (!a.map.empty()) {
+    const cv::Mat map = ccvpe::read_image(a.map);
+    map_geo = geo_reference_of(a, map.cols, map.rows);
+    if (!map_geo) throw ccvpe::Error("--map " + a.map + " needs --world-file and --utm-zone, or --geo-tile");
+    const auto [lat, lon] = ccvpe::parse_lat_lon_arg(a.gnss);
+    crop = ccvpe::crop_around(*map_geo, map.cols, map.rows, lat, lon, ccvpe::training_extent_m(cfg.family));
+    aerial = map(crop->roi).clone();
+    geo = crop->crop_reference;
+  } else {
+    aerial = ccvpe::read_image(a.aerial);
+    geo = geo_reference_of(a, aerial.cols, aerial.rows);
+  }
+
+  ccvpe::EstimateOptions o = options_of(a, prior_opt);
+  o.keep_maps = true;
+  o.keep_scores = !a.dump_dir.empty();
+  const ccvpe::Estimate e = model.estimate(ground, aerial, o);
+  const double fov = a.fov ? a.fov : a.crop_fov ? a.crop_fov : 360.0;
+  auto to_heading = [&](double native) { return ccvpe::heading_from_native(cfg, native, fov); };
+
+  // Metres per cell of the 512 grid: from the geo-reference where there is one.
+  const int64_t grid = e.heatmap.dim(1);
+  const double metres_per_cell =
+      geo ? geo->metres_per_pixel_at(e.u, e.v) * aerial.cols / static_cast<double>(grid) : cfg.metres_per_pixel;
+  ccvpe::ModeOptions mode_options;
+  mode_options.refinement = a.refine ? ccvpe::Refinement::Quadratic : ccvpe::Refinement::None;
+  const std::vector<ccvpe::Mode> modes =
+      ccvpe::find_modes(e.heatmap, e.orientation, a.top_k, a.nms_radius_m / metres_per_cell, mode_options);
+  const double conf = ccvpe::confidence(e.heatmap, e.row, e.col, a.confidence_radius_m / metres_per_cell);
+  const ccvpe::Spread spread = ccvpe::spread_around(e.heatmap, e.row, e.col);
+  const double cell_u = aerial.cols / static_cast<double>(grid), cell_v = aerial.rows / static_cast<double>(grid);
+  const bool accepted = conf >= a.min_confidence;
+
   json j{{"model", a.model},
-         {"family", model.config().family_name},
+         {"family", cfg.family_name},
          {"ground", a.ground},
-         {"aerial", a.aerial},
+         {"aerial", a.map.empty() ? a.aerial : a.map},
          {"aerial_size", {{"width", aerial.cols}, {"height", aerial.rows}}},
          {"map_cell", {{"row", e.row}, {"col", e.col}}},
          {"pixel", {{"u", e.u}, {"v", e.v}}},
          {"heading_deg", e.heading_deg},
          {"native_angle_deg", e.native_angle_deg},
          {"probability", e.probability},
-         {"metres_per_cell", mpp}};
+         {"metres_per_cell", metres_per_cell},
+         {"confidence", conf},
+         {"confidence_radius_m", a.confidence_radius_m},
+         {"accepted", accepted}};
+  if (spread.valid) {
+    const double m2 = metres_per_cell * metres_per_cell;
+    // image axes: x right (columns), y down (rows)
+    j["uncertainty"] = {{"cov_xy_m2", {{spread.cov_cc * m2, spread.cov_rc * m2}, {spread.cov_rc * m2, spread.cov_rr * m2}}},
+                        {"radius95_m", spread.radius95_cells * metres_per_cell}};
+  } else {
+    j["uncertainty"] = nullptr;
+  }
+  if (a.refine && !modes.empty())
+    j["pixel_refined"] = {{"u", modes[0].sub_col * cell_u}, {"v", modes[0].sub_row * cell_v}};
+  if (geo) {
+    j["geo"] = geo_json(geo->pose_at(e.u, e.v, e.heading_deg));
+    j["geo"]["reference"] = geo->describe();
+  }
+  if (crop) {
+    const ccvpe::MapPose mp = ccvpe::map_pose_from_crop(*crop, *map_geo, e.u, e.v, e.heading_deg);
+    j["map_pixel"] = {{"u", mp.u}, {"v", mp.v}};
+    j["crop"] = {{"x", crop->roi.x}, {"y", crop->roi.y}, {"width", crop->roi.width}, {"height", crop->roi.height},
+                 {"shifted", crop->shifted}};
+  }
+  std::vector<double> mode_headings;
+  json jm = json::array();
+  for (std::size_t k = 0; k < modes.size(); ++k) {
+    const ccvpe::Mode& m = modes[k];
+    const double u = (m.col + 0.5) * cell_u, v = (m.row + 0.5) * cell_v;
+    mode_headings.push_back(to_heading(m.native_angle_deg));
+    json jk{{"rank", k + 1},
+            {"map_cell", {{"row", m.row}, {"col", m.col}}},
+            {"pixel", {{"u", u}, {"v", v}}},
+            {"probability", m.probability},
+            {"mass", m.mass},
+            {"heading_deg", mode_headings.back()}};
+    if (a.refine) jk["pixel_refined"] = {{"u", m.sub_col * cell_u}, {"v", m.sub_row * cell_v}};
+    if (geo) jk["geo"] = geo_json(geo->pose_at(u, v, mode_headings.back()));
+    jm.push_back(jk);
+  }
+  j["modes"] = jm;
   if (o.heading_prior_deg) j["heading_prior"] = {{"heading_deg", a.prior}, {"halfwidth_deg", a.halfwidth}};
   if (a.fov) j["fov_deg"] = a.fov;
   if (a.crop_fov) j["crop_fov_deg"] = a.crop_fov;
 
   if (!a.dump_dir.empty()) write_dumps(a.dump_dir, e);
+  if (!a.viz_out.empty())
+    ccvpe::write_png_atomically(a.viz_out, ccvpe::render_overview(aerial, ground, e.heatmap, e.orientation, modes,
+                                                                  mode_headings, to_heading));
+  if (!a.heatmap_out.empty()) ccvpe::write_png_atomically(a.heatmap_out, ccvpe::render_heatmap(e.heatmap));
   if (!a.json_out.empty()) write_text_atomically(a.json_out, j.dump(2) + "\n");
   if (a.json_out != "-") {
-    std::printf("%s model, aerial %dx%d px\n", model.config().family_name.c_str(), aerial.cols, aerial.rows);
+    std::printf("%s model, aerial %dx%d px\n", cfg.family_name.c_str(), aerial.cols, aerial.rows);
     std::printf("  position: cell (row %d, col %d) of 512x512 -> aerial pixel (u %.1f, v %.1f)\n", e.row, e.col,
                 e.u, e.v);
     std::printf("  heading:  %.1f deg clockwise from aerial up (native angle %.1f deg)\n", e.heading_deg,
                 e.native_angle_deg);
-    std::printf("  probability at the cell: %.3g\n", e.probability);
+    std::printf("  probability at the cell: %.3g, confidence (mass within %.1f m): %.3g\n", e.probability,
+                a.confidence_radius_m, conf);
+    if (geo) {
+      const ccvpe::GeoPose g = geo->pose_at(e.u, e.v, e.heading_deg);
+      std::printf("  geo: %.7f, %.7f (UTM %d%s %.2f E %.2f N), heading %.1f deg from true north\n", g.lat, g.lon,
+                  g.utm_zone, g.northern ? "N" : "S", g.easting, g.northing, g.heading_true_deg);
+    }
+  }
+  if (!accepted) {
+    std::fprintf(stderr, "ccvpe: rejected: confidence %.3g is below --min-confidence %.3g\n", conf, a.min_confidence);
+    return 3;
   }
   return 0;
 }
@@ -257,7 +372,7 @@ int main(int argc, char** argv) {
   auto add_common = [&](CLI::App* s) {
     s->add_option("--model", a.model, "converted weight file (tools/ccvpe-convert)")->required();
     s->add_option("--ground", a.ground, "ground image (any size; resized as in training)")->required();
-    s->add_option("--aerial", a.aerial, "aerial image (any size; resized to 512x512)")->required();
+    s->add_option("--aerial", a.aerial, "aerial image (any size; resized to 512x512)");
     auto fov = s->add_option("--fov", a.fov, "VIGOR: the ground image shows only F degrees")->check(
         CLI::Range(1.0, 360.0));
     s->add_option("--crop-fov", a.crop_fov, "VIGOR: crop a panorama to its first F degrees (reference evaluation)")
@@ -274,6 +389,27 @@ int main(int argc, char** argv) {
   CLI::Option* est_prior = add_common(est);
   est->add_option("--json", a.json_out, "write the result as JSON to this file ('-' = stdout)");
   est->add_option("--dump", a.dump_dir, "write logits, heatmap, orientation and scores1..6 as .npy here");
+  auto tile = est->add_option("--geo-tile", a.geo_tile,
+                              "the aerial image is a Web-Mercator tile: LAT,LON,ZOOM[,SCALE] of its centre");
+  auto world = est->add_option("--world-file", a.world_file, "the aerial image (or --map) is a north-up UTM "
+                                                              "orthophoto with this world file (.pgw/.jgw/.tfw)");
+  auto zone = est->add_option("--utm-zone", a.utm_zone, "UTM zone of --world-file, e.g. 32N");
+  world->needs(zone)->excludes(tile);
+  zone->needs(world);
+  auto map = est->add_option("--map", a.map, "cut the aerial patch from this geo-referenced map around --gnss");
+  auto gnss = est->add_option("--gnss", a.gnss, "coarse GNSS fix LAT,LON for --map");
+  map->needs(gnss);
+  gnss->needs(map);
+  est->add_option("--top-k", a.top_k, "report this many hypotheses (modes of the heatmap)")->check(CLI::Range(1, 100));
+  est->add_option("--nms-radius-m", a.nms_radius_m, "hypotheses are at least this far apart, metres")
+      ->check(CLI::PositiveNumber);
+  est->add_option("--confidence-radius-m", a.confidence_radius_m, "confidence = probability mass within this radius")
+      ->check(CLI::PositiveNumber);
+  est->add_option("--min-confidence", a.min_confidence, "exit with status 3 when the confidence is below this")
+      ->check(CLI::Range(0.0, 1.0));
+  est->add_flag("--refine", a.refine, "sub-cell refinement of the positions (quadratic fit of the log-probability)");
+  est->add_option("--viz", a.viz_out, "write a picture: aerial image, probability, orientation, hypotheses, ground");
+  est->add_option("--heatmap", a.heatmap_out, "write the bare probability map as a picture");
 
   CLI::App* info = app.add_subcommand("info", "print a weight file's family, sizes and conventions");
   info->add_option("--model", info_model, "converted weight file")->required();
@@ -287,6 +423,11 @@ int main(int argc, char** argv) {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;  // --help is 0; every usage error is 2
+  }
+  if ((*est || *bench) && a.aerial.empty() == a.map.empty()) {
+    std::fprintf(stderr, "ccvpe: error: give the aerial image with --aerial%s\n",
+                 *est ? ", or a map to cut it from with --map (one of them)" : "");
+    return 2;
   }
   try {
     if (*est) return run_estimate(a, est_prior);
