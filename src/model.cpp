@@ -162,8 +162,11 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   DecodeTimings& time = timings ? *timings : local;
   if (a.taps.size() != 5) throw Error("decode: the aerial encoding lacks its five encoder taps");
   const Tensor* skips[5] = {&a.taps[4], &a.taps[3], &a.taps[2], &a.taps[1], &a.taps[0]};  // 15, 10, 4, 2, 0
-  auto run_level = [&](const Level& level, const Tensor& in, int l, int t) {
+  // Takes its input by value and drops each tensor as soon as the next one
+  // exists: the 512 x 512 levels are 16 MB a tensor (peak RSS).
+  auto run_level = [&](const Level& level, Tensor in, int l, int t) {
     Tensor x = level.up.forward(in, t);
+    in = Tensor();
     if (l < 5) x = concat_channels({&x, skips[l]});
     x = level.conv.first.forward(x, t);
     return level.conv.second.forward(x, t);
@@ -187,7 +190,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
     Tensor* ori_trace[3] = {nullptr, nullptr, nullptr};
     if (trace) ori_trace[0] = &trace->conv6_ori, ori_trace[1] = &trace->conv5_ori, ori_trace[2] = &trace->conv4_ori;
     for (int l = 0; l < 6; ++l) {
-      y = run_level(ori_[l], y, l, t);
+      y = run_level(ori_[l], std::move(y), l, t);
       if (l < 3 && ori_trace[l]) *ori_trace[l] = y;
     }
     Tensor field = l2_normalize_channels(y);
@@ -204,15 +207,20 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   Tensor x = a.descriptor_map;
   for (int l = 0; l < 6; ++l) {
     t0 = Clock::now();
-    Tensor m = l == 0 ? scores1 : match(x, l, loc_threads);
-    const Tensor best = max_over_channels(m, prior);
-    const Tensor norm = l2_normalize_channels(x);
+    Tensor input;  // cat(max_r M_k, l2norm(A_k)); the matching volume and A_k are dropped before the convs
+    {
+      Tensor m = l == 0 ? scores1 : match(x, l, loc_threads);
+      const Tensor best = max_over_channels(m, prior);
+      const Tensor norm = l2_normalize_channels(x);
+      input = concat_channels({&best, &norm});
+      if (trace) trace->scores[l] = std::move(m);
+    }
+    x = Tensor();
     time.matching += seconds_since(t0);
     t0 = Clock::now();
-    x = run_level(loc_[l], concat_channels({&best, &norm}), l, loc_threads);
+    x = run_level(loc_[l], std::move(input), l, loc_threads);
     time.localization += seconds_since(t0);
     if (l < 3 && loc_trace[l]) *loc_trace[l] = x;
-    if (trace) trace->scores[l] = std::move(m);
   }
   DecoderOutput out;
   out.logits = std::move(x);
