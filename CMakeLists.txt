@@ -54,9 +54,10 @@ if(CCVPE_NATIVE)
   target_compile_options(ccvpe PUBLIC -march=native)
 endif()
 if(CCVPE_SANITIZE)
-  add_compile_options(-fsanitize=${CCVPE_SANITIZE} -fno-omit-frame-pointer)
+  # Every finding fails: UBSan would otherwise report and carry on.
+  add_compile_options(-fsanitize=${CCVPE_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
   add_link_options(-fsanitize=${CCVPE_SANITIZE})
-  target_compile_options(ccvpe PUBLIC -fsanitize=${CCVPE_SANITIZE} -fno-omit-frame-pointer)
+  target_compile_options(ccvpe PUBLIC -fsanitize=${CCVPE_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(ccvpe PUBLIC -fsanitize=${CCVPE_SANITIZE})
 endif()
 
