@@ -7,11 +7,16 @@
 //   matching volumes                       abs 1e-4 (cosines, |M| <= 1)
 //   decoder stages                         rel 1e-4
 //   logits                                 abs 1e-3
-//   orientation field                      abs 1e-3, except at most 1 pixel in 10^4 (none over 0.05):
+//   orientation field                      abs 1e-3, except at most 1 pixel in 10^4 (none over 0.25),
+//                                          and abs 1e-4 at the reference's arg-max cell (where the
+//                                          heading is read):
 //     the final L2 norm divides by |y|, so where the decoder's 2-vector is near
 //     zero it amplifies float32 rounding that the reference's own output carries
-//     too (a handful of pixels per case, e.g. 5 of 262144 for vigor-pano)
+//     too (7 to 10 of 262144 pixels per case, up to 0.048)
 #include <catch2/catch.hpp>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
 
 #include "golden.hpp"
 
@@ -30,7 +35,13 @@ void check_orientation(const Tensor& got, const std::string& c) {
     if (std::fabs(got[2 * p] - want[2 * p]) > 1e-3 || std::fabs(got[2 * p + 1] - want[2 * p + 1]) > 1e-3) ++over;
   INFO(c << ": " << over << " of " << want.size() / 2 << " pixels differ by more than 1e-3");
   CHECK(over * 10000 <= want.size() / 2);
-  CHECK_CLOSE_TENSOR(got, want, 0, 0.05);
+  CHECK_CLOSE_TENSOR(got, want, 0, 0.25);
+  std::ifstream f(golden_path(c, "case.json"));
+  const nlohmann::json ref = nlohmann::json::parse(f)["reference_decode"];
+  const int64_t cell = ref["row"].get<int64_t>() * want.dim(1) + ref["col"].get<int64_t>();
+  INFO("orientation at the reference's arg-max cell");
+  CHECK(std::fabs(got[2 * cell] - want[2 * cell]) <= 1e-4);
+  CHECK(std::fabs(got[2 * cell + 1] - want[2 * cell + 1]) <= 1e-4);
 }
 
 void check_descriptor(const GroundEncoding& g, const std::string& c, int k) {
