@@ -22,34 +22,35 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
                 std::to_string(roll_step));
   const int64_t start =
       window == MatchingWindow::Front ? 0 : static_cast<int64_t>(c / 2.0 - static_cast<double>(g_len) / 2.0);
-  // An aligned copy of g: Eigen's dot peels by alignment, so the caller's
-  // alignment would otherwise change the rounding from call to call.
-  Tensor g_copy = Tensor::uninitialized({g_len});
-  std::copy_n(g, g_len, g_copy.data());
-  g = g_copy.data();
+  // All R windows of a pixel as two small GEMMs over tiles of pixels:
+  //   dots  = X [P, C] x Gr [C, R],   Gr[(start + k + r * step) mod C, r] = g[k]
+  //   norms = X.^2     x Mask [C, R], Mask = 1 where Gr has an entry
+  // (within one r the window's channels are distinct, as g_len <= C).
+  Tensor gr({c, orientations}), mask({c, orientations});
   double g_norm2 = 0.0;
   for (int64_t k = 0; k < g_len; ++k) g_norm2 += static_cast<double>(g[k]) * g[k];
-  const double g_norm = std::sqrt(g_norm2);
+  for (int r = 0; r < orientations; ++r)
+    for (int64_t k = 0; k < g_len; ++k) {
+      const int64_t ch = (start + k + static_cast<int64_t>(r) * roll_step) % c;
+      gr[ch * orientations + r] = g[k];
+      mask[ch * orientations + r] = 1.0f;
+    }
+  const float inv_g = g_norm2 > 0 ? static_cast<float>(1.0 / std::sqrt(g_norm2)) : 0.0f;
 
+  using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  using ConstMap = Eigen::Map<const RowMatrix>;
+  const int64_t pixels = rows * cols;
+  constexpr int64_t kTile = 1024;  // pixels per GEMM; fixed, so results do not depend on threads
   Tensor out = Tensor::uninitialized({rows, cols, orientations});
-  using Vec = Eigen::Map<const Eigen::VectorXf>;
-  parallel_for(rows, threads, [&](int64_t i) {
-    for (int64_t j = 0; j < cols; ++j) {
-      const float* x = map.data() + (i * cols + j) * c;
-      float* o = out.data() + (i * cols + j) * orientations;
-      for (int r = 0; r < orientations; ++r) {
-        // The window wraps around the channel axis at most once: two segments.
-        const int64_t s0 = (start + static_cast<int64_t>(r) * roll_step) % c;
-        const int64_t n0 = std::min(g_len, c - s0), n1 = g_len - n0;
-        double dot = Vec(g, n0).dot(Vec(x + s0, n0));
-        double w_norm2 = Vec(x + s0, n0).squaredNorm();
-        if (n1 > 0) {
-          dot += Vec(g + n0, n1).dot(Vec(x, n1));
-          w_norm2 += Vec(x, n1).squaredNorm();
-        }
-        const double denom = std::sqrt(w_norm2) * g_norm;
-        o[r] = denom > 0.0 ? static_cast<float>(dot / denom) : 0.0f;
-      }
+  parallel_for((pixels + kTile - 1) / kTile, threads, [&](int64_t t) {
+    const int64_t p0 = t * kTile, n = std::min(kTile, pixels - p0);
+    const ConstMap x(map.data() + p0 * c, n, c);
+    const RowMatrix dots = x * ConstMap(gr.data(), c, orientations);
+    const RowMatrix norms = x.array().square().matrix() * ConstMap(mask.data(), c, orientations);
+    float* o = out.data() + p0 * orientations;
+    for (int64_t i = 0; i < n * orientations; ++i) {
+      const float w2 = norms.data()[i];
+      o[i] = w2 > 0.0f ? dots.data()[i] / std::sqrt(w2) * inv_g : 0.0f;
     }
   });
   return out;
