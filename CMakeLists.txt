@@ -25,6 +25,7 @@ find_package(GeographicLib REQUIRED)
 
 add_library(ccvpe
   src/tensor.cpp
+  src/atomic_file.cpp
   src/parallel.cpp
   src/flops.cpp
   src/layers.cpp

@@ -1,14 +1,11 @@
 // .npy / .npz reading and writing; see include/ccvpe/npy.hpp.
 #include "ccvpe/npy.hpp"
 
-#include <fcntl.h>
 #include <sys/stat.h>
-#include <unistd.h>
 #include <zlib.h>
 
 #include <algorithm>
 #include <cmath>
-#include <atomic>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -17,6 +14,7 @@
 #include <set>
 #include <utility>
 
+#include "ccvpe/atomic_file.hpp"
 #include "ccvpe/error.hpp"
 
 #if !defined(__BYTE_ORDER__) || __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
@@ -67,68 +65,6 @@ void read_at(std::FILE* f, uint64_t offset, void* dst, std::size_t n, const std:
   if (n != 0 && std::fread(dst, 1, n, f) != n)
     throw Error(what + ": unexpected end of file or read error at offset " + std::to_string(offset));
 }
-
-// A temporary file next to the target, renamed onto it by commit(); removed
-// by the destructor when commit() was not reached.
-class AtomicFile {
- public:
-  explicit AtomicFile(std::string path) : path_(std::move(path)) {
-    static std::atomic<unsigned> counter{0};
-    for (int attempt = 0; attempt < 100; ++attempt) {
-      std::string tmp = path_ + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter++);
-      const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
-      if (fd < 0) {
-        if (errno == EEXIST) continue;
-        throw Error(path_ + ": cannot create temporary file " + tmp + ": " + errno_text());
-      }
-      file_ = ::fdopen(fd, "wb");
-      if (!file_) {
-        const std::string why = errno_text();
-        ::close(fd);
-        ::unlink(tmp.c_str());
-        throw Error(path_ + ": cannot open temporary file: " + why);
-      }
-      tmp_ = std::move(tmp);
-      return;
-    }
-    throw Error(path_ + ": cannot create a unique temporary file");
-  }
-  AtomicFile(const AtomicFile&) = delete;
-  AtomicFile& operator=(const AtomicFile&) = delete;
-  ~AtomicFile() {
-    if (file_) std::fclose(file_);
-    if (!committed_ && !tmp_.empty()) ::unlink(tmp_.c_str());
-  }
-
-  void write(const void* data, std::size_t n) {
-    if (n == 0) return;
-    if (std::fwrite(data, 1, n, file_) != n) throw Error(path_ + ": write failed: " + errno_text());
-    position_ += n;
-  }
-  void write(const std::string& s) { write(s.data(), s.size()); }
-  uint64_t position() const { return position_; }
-
-  void commit() {
-    std::FILE* f = file_;
-    file_ = nullptr;
-    if (std::fflush(f) != 0) {
-      const std::string why = errno_text();
-      std::fclose(f);
-      throw Error(path_ + ": write failed: " + why);
-    }
-    if (std::fclose(f) != 0) throw Error(path_ + ": write failed: " + errno_text());
-    if (std::rename(tmp_.c_str(), path_.c_str()) != 0)
-      throw Error(path_ + ": cannot rename temporary file into place: " + errno_text());
-    committed_ = true;
-  }
-
- private:
-  std::string path_;
-  std::string tmp_;
-  std::FILE* file_ = nullptr;
-  uint64_t position_ = 0;
-  bool committed_ = false;
-};
 
 // -------------------------------------------------------- byte sources ---
 

@@ -1,12 +1,7 @@
 // Overview pictures, the bare heatmap and the atomic PNG writer; see include/ccvpe/viz.hpp.
 #include "ccvpe/viz.hpp"
 
-#include <fcntl.h>
-#include <unistd.h>
-
 #include <algorithm>
-#include <atomic>
-#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -14,6 +9,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "ccvpe/atomic_file.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/pose.hpp"
 
@@ -267,33 +263,9 @@ void write_png_atomically(const std::string& path, const cv::Mat& image) {
   } catch (const cv::Exception& e) {
     throw Error(path + ": cannot write PNG: " + e.what());
   }
-  static std::atomic<unsigned> counter{0};
-  std::string tmp;
-  int fd = -1;
-  for (int attempt = 0; attempt < 100 && fd < 0; ++attempt) {
-    tmp = path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter++);
-    fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
-    if (fd < 0 && errno != EEXIST) break;
-  }
-  if (fd < 0) throw Error(path + ": cannot write PNG: " + std::strerror(errno));
-  auto fail = [&](const std::string& why) {
-    if (fd >= 0) ::close(fd);
-    ::unlink(tmp.c_str());
-    throw Error(path + ": cannot write PNG: " + why);
-  };
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t k = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (k < 0) {
-      if (errno == EINTR) continue;
-      fail(std::strerror(errno));
-    }
-    done += static_cast<std::size_t>(k);
-  }
-  const int closed = ::close(fd);
-  fd = -1;
-  if (closed != 0) fail(std::strerror(errno));
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) fail(std::strerror(errno));
+  AtomicFile out(path);
+  out.write(bytes.data(), bytes.size());
+  out.commit();
 }
 
 }  // namespace ccvpe

@@ -8,11 +8,11 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <optional>
 #include <nlohmann/json.hpp>
 
+#include "ccvpe/atomic_file.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/flops.hpp"
 #include "ccvpe/geo.hpp"
@@ -43,22 +43,9 @@ void write_text_atomically(const std::string& path, const std::string& text) {
     std::cout << text;
     return;
   }
-  const std::string tmp = path + ".tmp." + std::to_string(getpid());
-  {
-    std::ofstream f(tmp, std::ios::binary);
-    f << text;
-    f.close();
-    if (!f) {
-      std::remove(tmp.c_str());
-      throw ccvpe::Error(path + ": cannot write");
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    throw ccvpe::Error(path + ": cannot write: " + ec.message());
-  }
+  ccvpe::AtomicFile out(path);
+  out.write(text);
+  out.commit();
 }
 
 // [H, W, C] -> .npy [1, C, H, W], the goldens' layout.

@@ -1,0 +1,33 @@
+// Writing a file so that readers see all of it or none: the bytes go to a
+// temporary file next to the target, renamed onto it by commit(); the
+// destructor removes the temporary when commit() was not reached, so a
+// failure leaves nothing behind and an existing target untouched.
+#pragma once
+
+#include <cstdint>
+#include <cstdio>
+#include <string>
+
+namespace ccvpe {
+
+class AtomicFile {
+ public:
+  explicit AtomicFile(std::string path);  // throws ccvpe::Error naming the path
+  AtomicFile(const AtomicFile&) = delete;
+  AtomicFile& operator=(const AtomicFile&) = delete;
+  ~AtomicFile();
+
+  void write(const void* data, std::size_t n);
+  void write(const std::string& s) { write(s.data(), s.size()); }
+  uint64_t position() const { return position_; }
+  void commit();
+
+ private:
+  std::string path_;
+  std::string tmp_;
+  std::FILE* file_ = nullptr;
+  uint64_t position_ = 0;
+  bool committed_ = false;
+};
+
+}  // namespace ccvpe
