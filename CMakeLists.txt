@@ -81,7 +81,7 @@ add_custom_target(sample-model
   COMMENT "Making the seeded sample model")
 
 if(CCVPE_BUILD_CLI)
-  add_executable(ccvpe-cli src/cli/main.cpp)
+  add_executable(ccvpe-cli src/cli/main.cpp src/cli/track.cpp src/cli/eval.cpp)
   set_target_properties(ccvpe-cli PROPERTIES OUTPUT_NAME ccvpe)
   find_package(CLI11 REQUIRED)
   target_link_libraries(ccvpe-cli PRIVATE ccvpe nlohmann_json::nlohmann_json CLI11::CLI11)

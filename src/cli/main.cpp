@@ -22,31 +22,13 @@
 #include "ccvpe/pose.hpp"
 #include "ccvpe/viz.hpp"
 #include "ccvpe/preprocess.hpp"
+#include "common.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::ordered_json;
-using Clock = std::chrono::steady_clock;
+using namespace ccvpe::cli;
 
 namespace {
-
-double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-
-double peak_rss_mb() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return u.ru_maxrss / 1024.0;  // Linux reports KiB
-}
-
-// Writes text to `path` ("-" = stdout) through a temporary file and a rename.
-void write_text_atomically(const std::string& path, const std::string& text) {
-  if (path == "-") {
-    std::cout << text;
-    return;
-  }
-  ccvpe::AtomicFile out(path);
-  out.write(text);
-  out.commit();
-}
 
 // [H, W, C] -> .npy [1, C, H, W], the goldens' layout.
 void dump_map(const fs::path& dir, const std::string& name, const ccvpe::Tensor& hwc) {
@@ -275,11 +257,6 @@ int run_info(const std::string& path) {
   return 0;
 }
 
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
 
 // Stages are timed one after another, each with all threads; "estimate" is
 // one Model::estimate call from decoded images, where the two encoders, and
@@ -406,6 +383,10 @@ int main(int argc, char** argv) {
   bench->add_option("--runs", a.runs, "timed runs after one warm-up")->check(CLI::Range(1, 1000));
   bench->add_option("--json", a.json_out, "write the figures as JSON to this file");
 
+  Commands commands;
+  add_track_command(app, commands);
+  add_eval_commands(app, commands);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -420,6 +401,8 @@ int main(int argc, char** argv) {
     if (*est) return run_estimate(a, est_prior);
     if (*info) return run_info(info_model);
     if (*bench) return run_bench(a, bench_prior);
+    for (const Command& c : commands)
+      if (*c.app) return c.run();
   } catch (const std::exception& e) {
     std::fprintf(stderr, "ccvpe: error: %s\n", e.what());
     return 1;
