@@ -39,6 +39,9 @@ add_library(ccvpe
   src/weights.cpp
   src/preprocess.cpp
   src/npy.cpp
+  src/csv.cpp
+  src/tracking.cpp
+  src/evaluation.cpp
 )
 add_library(ccvpe::ccvpe ALIAS ccvpe)
 target_include_directories(ccvpe PUBLIC
