@@ -309,23 +309,35 @@ void Conv2d::use_winograd() {
   if (kh_ != 3 || kw_ != 3 || stride_ != 1 || groups_ != 1 || mode_ != PadMode::Zero || pad_.top != 1 ||
       pad_.bottom != 1 || pad_.left != 1 || pad_.right != 1)
     throw Error("use_winograd: needs a 3x3, stride 1, pad 1, zero-padded, ungrouped conv");
-  // packed_ rows are (ky, kx, ci), columns co.
-  std::vector<float> u(static_cast<std::size_t>(36) * cin_ * cout_);
-  for (int ci = 0; ci < cin_; ++ci)
-    for (int co = 0; co < cout_; ++co) {
-      double g[3][3], t[6][3];
-      for (int ky = 0; ky < 3; ++ky)
-        for (int kx = 0; kx < 3; ++kx)
-          g[ky][kx] = packed_[(static_cast<std::size_t>(ky * 3 + kx) * cin_ + ci) * cout_ + co];
+  winograd_ = true;
+}
+
+// U = G g G^T for every (ci, co), in double, into u [36, Cin, Cout]. Made per
+// call rather than kept: U is 4x the 3x3 weights (57 MB more resident for
+// the decoders) and takes about 1 % of the convolution's time to make.
+void Conv2d::winograd_weights(float* u, int threads) const {
+  const int64_t ci = cin_, co = cout_;
+  parallel_for(ci, threads, [&](int64_t c) {
+    // packed_ rows are (ky, kx, ci), columns co.
+    const float* g[9];
+    for (int t = 0; t < 9; ++t) g[t] = packed_.data() + (t * ci + c) * co;
+    float* out[36];
+    for (int e = 0; e < 36; ++e) out[e] = u + (e * ci + c) * co;
+    constexpr int64_t kLanes = 16;  // output channels at a time, so the loops below vectorise
+    for (int64_t o0 = 0; o0 < co; o0 += kLanes) {
+      const int64_t n = std::min(kLanes, co - o0);
+      double t[6][3][kLanes];
       for (int i = 0; i < 6; ++i)
-        for (int j = 0; j < 3; ++j) t[i][j] = kG[i][0] * g[0][j] + kG[i][1] * g[1][j] + kG[i][2] * g[2][j];
+        for (int j = 0; j < 3; ++j)
+          for (int64_t l = 0; l < n; ++l)
+            t[i][j][l] = kG[i][0] * g[j][o0 + l] + kG[i][1] * g[3 + j][o0 + l] + kG[i][2] * g[6 + j][o0 + l];
       for (int i = 0; i < 6; ++i)
         for (int j = 0; j < 6; ++j)
-          u[(static_cast<std::size_t>(i * 6 + j) * cin_ + ci) * cout_ + co] =
-              static_cast<float>(t[i][0] * kG[j][0] + t[i][1] * kG[j][1] + t[i][2] * kG[j][2]);
+          for (int64_t l = 0; l < n; ++l)
+            out[i * 6 + j][o0 + l] =
+                static_cast<float>(t[i][0][l] * kG[j][0] + t[i][1][l] * kG[j][1] + t[i][2][l] * kG[j][2]);
     }
-  packed_ = std::move(u);
-  winograd_ = true;
+  });
 }
 
 Tensor Conv2d::forward_winograd(const Tensor& x, int threads) const {
@@ -333,6 +345,8 @@ Tensor Conv2d::forward_winograd(const Tensor& x, int threads) const {
   const int64_t tiles_y = (h + 3) / 4, tiles_x = (w + 3) / 4;
   Tensor out = Tensor::uninitialized({h, w, co});
   count_flops(2 * h * w * co * 9 * ci);  // counted as the direct conv it replaces
+  Tensor weights = Tensor::uninitialized({36, ci, co});
+  winograd_weights(weights.data(), threads);
   // Blocks of whole tile rows, >= 64 tiles where the map allows, >= 4 blocks;
   // independent of the thread count.
   const int64_t band = std::clamp<int64_t>((64 + tiles_x - 1) / tiles_x, 1, std::max<int64_t>(1, (tiles_y + 3) / 4));
@@ -366,7 +380,7 @@ Tensor Conv2d::forward_winograd(const Tensor& x, int threads) const {
       }
     for (int e = 0; e < 36; ++e) {
       ConstMap a(v + e * nt * ci, nt, ci, Eigen::OuterStride<>(ci));
-      ConstMap u(packed_.data() + e * ci * co, ci, co, Eigen::OuterStride<>(co));
+      ConstMap u(weights.data() + e * ci * co, ci, co, Eigen::OuterStride<>(co));
       MutMap o(m + e * nt * co, nt, co, Eigen::OuterStride<>(co));
       o.noalias() = a * u;
     }

@@ -1,6 +1,7 @@
 #include "ccvpe/tensor.hpp"
 
 #include <algorithm>
+#include <cstdint>
 #include <cstdlib>
 #include <limits>
 #include <map>
@@ -8,6 +9,10 @@
 #include <new>
 #include <sstream>
 #include <stdexcept>
+#include <utility>
+#include <vector>
+
+#include <sys/mman.h>
 
 namespace ccvpe {
 
@@ -21,13 +26,27 @@ std::string shape_string(const Shape& shape) {
 
 namespace {
 
-// Freed blocks of at least kMinCached bytes wait here, up to kMaxCached bytes
-// in all, for an allocation of a size they fit (best fit, at most twice the
-// request). Beyond the cap blocks go back to the OS.
+// Storage for tensors, recycled: a forward pass allocates and frees about a
+// gigabyte of activations, and fresh pages from the OS cost a page fault each.
+//
+// Small blocks (64 KiB .. 1 MiB) wait in a cache of freed blocks (best fit,
+// at most twice the request, 16 MiB in all). Large blocks are whole pages of
+// their own mappings, and freed ones go to a page pool (192 MiB at most): a
+// request takes the best-fitting pooled piece (its unused tail stays pooled)
+// or, when no piece is large enough, a new address range into which pooled
+// pieces are moved with mremap (their pages move, nothing is copied or
+// faulted) and fresh pages fill the rest. Resident memory then stays near the
+// largest set of live tensors, whatever the mix of sizes. Large sizes round
+// up to 2 MiB: memory put together from smaller moved pieces was measured to
+// write 5x slower on the VMs this was built on (a page-table effect).
 class BlockCache {
  public:
   static constexpr std::size_t kMinCached = std::size_t{1} << 16;
-  static constexpr std::size_t kMaxCached = std::size_t{192} << 20;
+  static constexpr std::size_t kMaxCached = std::size_t{16} << 20;
+  static constexpr std::size_t kMinPooled = std::size_t{1} << 20;
+  static constexpr std::size_t kGranule = std::size_t{2} << 20;  // large sizes round up to this
+  static constexpr std::size_t kMaxPooled = std::size_t{192} << 20;
+  static constexpr std::size_t kPage = 4096;
 
   static BlockCache& instance() {
     static BlockCache* cache = new BlockCache;  // never destroyed: tensors may outlive statics
@@ -36,15 +55,25 @@ class BlockCache {
 
   // Returns a block of `bytes` or more; `block` receives its real size.
   void* take(std::size_t bytes, std::size_t& block) {
+    if (bytes >= kMinPooled) {
+      block = (bytes + kPage + kGranule - 1) / kGranule * kGranule;
+      std::lock_guard<std::mutex> lock(mutex_);
+      // Start each block at a different offset into its first page: tensors
+      // that all began on a page boundary would alias in the caches and in
+      // the CPU's 4 KiB store-to-load check, and streaming kernels slow down
+      // severalfold.
+      colour_ = (colour_ + 7 * Tensor::kAlignment) % kPage;
+      return static_cast<char*>(take_pages(block)) + colour_;
+    }
     block = bytes;
     if (bytes >= kMinCached) {
       std::lock_guard<std::mutex> lock(mutex_);
-      auto it = free_.lower_bound(bytes);
-      if (it != free_.end() && it->first <= 2 * bytes) {
+      auto it = small_.lower_bound(bytes);
+      if (it != small_.end() && it->first <= 2 * bytes) {
         void* p = it->second;
         block = it->first;
-        cached_ -= it->first;
-        free_.erase(it);
+        small_bytes_ -= it->first;
+        small_.erase(it);
         return p;
       }
     }
@@ -55,11 +84,16 @@ class BlockCache {
 
   // `bytes` is the block's real size, as take() reported it.
   void give(void* p, std::size_t bytes) {
+    if (bytes >= kMinPooled) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      give_pages(reinterpret_cast<void*>(reinterpret_cast<std::uintptr_t>(p) / kPage * kPage), bytes);
+      return;
+    }
     if (bytes >= kMinCached) {
       std::lock_guard<std::mutex> lock(mutex_);
-      if (cached_ + bytes <= kMaxCached) {
-        free_.emplace(bytes, p);
-        cached_ += bytes;
+      if (small_bytes_ + bytes <= kMaxCached) {
+        small_.emplace(bytes, p);
+        small_bytes_ += bytes;
         return;
       }
     }
@@ -67,9 +101,80 @@ class BlockCache {
   }
 
  private:
+  using Piece = std::pair<char*, std::size_t>;  // lies within one mapping, so mremap can move it
+
+  void* take_pages(std::size_t n) {
+    auto it = pool_.lower_bound(n);
+    if (it != pool_.end()) {  // best fit; the tail stays pooled
+      char* p = it->second;
+      const std::size_t size = it->first;
+      pool_.erase(it);
+      pooled_ -= size;
+      if (size > n) put(p + n, size - n);
+      return p;
+    }
+    // Assemble: reserve n bytes of addresses, move pooled pieces in (largest first), fill the rest fresh.
+    void* r = mmap(nullptr, n, PROT_NONE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+    if (r == MAP_FAILED) throw std::bad_alloc();
+    char* base = static_cast<char*>(r);
+    std::vector<Piece> pieces;
+    std::size_t off = 0;
+    while (off < n && !pool_.empty()) {
+      auto last = std::prev(pool_.end());
+      char* p = last->second;
+      const std::size_t size = last->first, k = std::min(size, n - off);
+      pool_.erase(last);
+      pooled_ -= size;
+      if (mremap(p, k, k, MREMAP_MAYMOVE | MREMAP_FIXED, base + off) == MAP_FAILED) {
+        put(p, size);
+        break;  // the rest comes fresh
+      }
+      if (size > k) put(p + k, size - k);
+      pieces.emplace_back(base + off, k);
+      off += k;
+    }
+    if (off < n) {
+      if (mmap(base + off, n - off, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_FIXED, -1, 0) ==
+          MAP_FAILED) {
+        for (const Piece& q : pieces) put(q.first, q.second);
+        munmap(base + off, n - off);
+        throw std::bad_alloc();
+      }
+      pieces.emplace_back(base + off, n - off);
+    }
+    if (pieces.size() > 1) assembled_.emplace(base, std::move(pieces));
+    return base;
+  }
+
+  void give_pages(void* block, std::size_t n) {
+    char* p = static_cast<char*>(block);
+    auto it = assembled_.find(p);
+    if (it == assembled_.end()) {
+      put(p, n);
+    } else {
+      for (const Piece& q : it->second) put(q.first, q.second);
+      assembled_.erase(it);
+    }
+    while (pooled_ > kMaxPooled) {  // over the cap: unmap the largest pieces
+      auto last = std::prev(pool_.end());
+      munmap(last->second, last->first);
+      pooled_ -= last->first;
+      pool_.erase(last);
+    }
+  }
+
+  void put(char* p, std::size_t n) {
+    pool_.emplace(n, p);
+    pooled_ += n;
+  }
+
   std::mutex mutex_;
-  std::multimap<std::size_t, void*> free_;
-  std::size_t cached_ = 0;
+  std::multimap<std::size_t, void*> small_;
+  std::size_t small_bytes_ = 0;
+  std::multimap<std::size_t, char*> pool_;          // free pieces by size
+  std::size_t pooled_ = 0;
+  std::map<char*, std::vector<Piece>> assembled_;
+  std::size_t colour_ = 0;  // live blocks made of several pieces
 };
 
 }  // namespace

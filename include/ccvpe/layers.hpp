@@ -54,8 +54,8 @@ class Conv2d {
 
   // Switches a 3x3, stride 1, pad 1, zero-padded, ungrouped conv to Winograd
   // F(4x4, 3x3): 36 GEMMs on transformed 6x6 tiles instead of 144 multiplies
-  // per 4x4 outputs. The weights are transformed once here (4x their size,
-  // so this suits the decoder's larger maps, not its 1344-channel one).
+  // per 4x4 outputs. The transformed weights (4x the 3x3 ones) are made on
+  // each call, so they take memory only while the layer runs.
   // Call after fold_batchnorm; throws for any other kind of conv.
   void use_winograd();
   bool winograd() const { return winograd_; }
@@ -74,6 +74,7 @@ class Conv2d {
   Tensor forward_depthwise(const Tensor& x, int threads) const;
   Tensor forward_gemm(const Tensor& x, int threads) const;
   Tensor forward_winograd(const Tensor& x, int threads) const;
+  void winograd_weights(float* u, int threads) const;
   Tensor forward_implicit(const Tensor& x, int threads) const;
   static constexpr int64_t kImplicitMinWidth = 64;  // output columns
 

@@ -6,10 +6,12 @@
 // reference and its golden tensors use NCHW; from_chw()/to_chw() are the only
 // conversions between the two.
 //
-// Storage of large tensors is recycled through a small process-wide cache of
-// freed blocks (192 MiB at most, see tensor.cpp): a forward pass allocates and frees
-// about a gigabyte of activations, and fresh pages from the OS cost a page
-// fault each.
+// Storage of large tensors is recycled process-wide (tensor.cpp): freed
+// blocks of 1 MiB and more go to a pool of pages (192 MiB at most) from which
+// a block of any size can be put together without copying or faulting, so
+// resident memory stays near the largest set of live tensors; smaller ones
+// to a cache of freed blocks (16 MiB). A forward pass allocates and frees
+// about a gigabyte of activations, and fresh pages cost a page fault each.
 #pragma once
 
 #include <cstddef>
