@@ -14,6 +14,17 @@
 
 #include <sys/mman.h>
 
+#if defined(__SANITIZE_ADDRESS__)
+#define CCVPE_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define CCVPE_ASAN 1
+#endif
+#endif
+#ifdef CCVPE_ASAN
+#include <sanitizer/asan_interface.h>
+#endif
+
 namespace ccvpe {
 
 std::string shape_string(const Shape& shape) {
@@ -25,6 +36,15 @@ std::string shape_string(const Shape& shape) {
 }
 
 namespace {
+
+// AddressSanitizer cannot see inside the page pool's mappings; it is told.
+#ifdef CCVPE_ASAN
+void poison(const void* p, std::size_t n) { __asan_poison_memory_region(p, n); }
+void unpoison(const void* p, std::size_t n) { __asan_unpoison_memory_region(p, n); }
+#else
+void poison(const void*, std::size_t) {}
+void unpoison(const void*, std::size_t) {}
+#endif
 
 // Storage for tensors, recycled: a forward pass allocates and frees about a
 // gigabyte of activations, and fresh pages from the OS cost a page fault each.
@@ -63,7 +83,11 @@ class BlockCache {
       // the CPU's 4 KiB store-to-load check, and streaming kernels slow down
       // severalfold.
       colour_ = (colour_ + 7 * Tensor::kAlignment) % kPage;
-      return static_cast<char*>(take_pages(block)) + colour_;
+      char* base = static_cast<char*>(take_pages(block));
+      // Under AddressSanitizer all but the tensor's own bytes stay poisoned.
+      poison(base, block);
+      unpoison(base + colour_, bytes);
+      return base + colour_;
     }
     block = bytes;
     if (bytes >= kMinCached) {
@@ -129,6 +153,7 @@ class BlockCache {
         put(p, size);
         break;  // the rest comes fresh
       }
+      unpoison(p, k);  // the range is unmapped now; whatever is mapped there next starts clean
       if (size > k) put(p + k, size - k);
       pieces.emplace_back(base + off, k);
       off += k;
@@ -137,6 +162,7 @@ class BlockCache {
       if (mmap(base + off, n - off, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_FIXED, -1, 0) ==
           MAP_FAILED) {
         for (const Piece& q : pieces) put(q.first, q.second);
+        unpoison(base + off, n - off);
         munmap(base + off, n - off);
         throw std::bad_alloc();
       }
@@ -157,6 +183,7 @@ class BlockCache {
     }
     while (pooled_ > kMaxPooled) {  // over the cap: unmap the largest pieces
       auto last = std::prev(pool_.end());
+      unpoison(last->second, last->first);
       munmap(last->second, last->first);
       pooled_ -= last->first;
       pool_.erase(last);
@@ -164,6 +191,7 @@ class BlockCache {
   }
 
   void put(char* p, std::size_t n) {
+    poison(p, n);  // a use after free or an overflow into pooled pages is reported
     pool_.emplace(n, p);
     pooled_ += n;
   }
