@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <numeric>
+#include <vector>
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/parallel.hpp"
@@ -11,7 +13,7 @@
 namespace ccvpe {
 
 Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int orientations, int roll_step,
-                        MatchingWindow window, int threads) {
+                        MatchingWindow window, int threads, int64_t* zero_windows) {
   if (map.rank() != 3) throw Error("match_descriptor: expected a map [N, M, C], got " + shape_string(map.shape()));
   const int64_t rows = map.dim(0), cols = map.dim(1), c = map.dim(2);
   if (g_len <= 0 || g_len > c)
@@ -42,17 +44,24 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
   const int64_t pixels = rows * cols;
   constexpr int64_t kTile = 1024;  // pixels per GEMM; fixed, so results do not depend on threads
   Tensor out = Tensor::uninitialized({rows, cols, orientations});
-  parallel_for((pixels + kTile - 1) / kTile, threads, [&](int64_t t) {
+  const int64_t tiles = (pixels + kTile - 1) / kTile;
+  std::vector<int64_t> zeros(static_cast<std::size_t>(tiles), 0);  // per tile: no shared counter
+  parallel_for(tiles, threads, [&](int64_t t) {
     const int64_t p0 = t * kTile, n = std::min(kTile, pixels - p0);
     const ConstMap x(map.data() + p0 * c, n, c);
     const RowMatrix dots = x * ConstMap(gr.data(), c, orientations);
     const RowMatrix norms = x.array().square().matrix() * ConstMap(mask.data(), c, orientations);
     float* o = out.data() + p0 * orientations;
+    int64_t z = 0;
     for (int64_t i = 0; i < n * orientations; ++i) {
       const float w2 = norms.data()[i];
-      o[i] = w2 > 0.0f ? dots.data()[i] / std::sqrt(w2) * inv_g : 0.0f;
+      const bool defined = w2 > 0.0f && w2 <= std::numeric_limits<float>::max() && inv_g > 0.0f;
+      o[i] = defined ? dots.data()[i] / std::sqrt(w2) * inv_g : 0.0f;
+      z += !defined;
     }
+    zeros[static_cast<std::size_t>(t)] = z;
   });
+  if (zero_windows) *zero_windows = std::accumulate(zeros.begin(), zeros.end(), int64_t{0});
   return out;
 }
 

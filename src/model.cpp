@@ -4,6 +4,8 @@
 #include <chrono>
 #include <future>
 #include <cmath>
+#include <limits>
+#include <sstream>
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/matching.hpp"
@@ -34,6 +36,23 @@ void require_input(const Tensor& x, int64_t h, int64_t w, const char* what) {
     throw Error(std::string(what) + ": expected a network input [" + std::to_string(h) + ", " + std::to_string(w) +
                 ", 3], got " + shape_string(x.shape()));
 }
+
+// Throws when x holds a NaN or Inf, naming the first one as (h, w, c) for
+// rank 3. One vectorisable pass; the search for the index only on failure.
+void require_finite(const float* p, int64_t n, const Shape& shape, const std::string& what) {
+  int bad = 0;
+  for (int64_t i = 0; i < n; ++i) bad |= !(std::fabs(p[i]) <= std::numeric_limits<float>::max());
+  if (!bad) return;
+  const int64_t i = std::find_if(p, p + n, [](float v) { return !std::isfinite(v); }) - p;
+  std::ostringstream s;
+  s << what << " " << shape_string(shape) << " holds " << p[i] << " at ";
+  if (shape.size() == 3)
+    s << "(h=" << i / shape[2] / shape[1] << ", w=" << i / shape[2] % shape[1] << ", c=" << i % shape[2] << ")";
+  else
+    s << "index " << i;
+  throw Error(s.str());
+}
+void require_finite(const Tensor& x, const std::string& what) { require_finite(x.data(), x.size(), x.shape(), what); }
 
 }  // namespace
 
@@ -119,8 +138,11 @@ GroundEncoding Model::encode_ground(const Tensor& x, int threads) const {
     throw Error("encode_ground: expected a network input [" + std::to_string(config_.ground_height) + ", " +
                 std::to_string(full) + ", 3]" + (narrower_ok ? " (or narrower)" : "") + ", got " +
                 shape_string(x.shape()));
+  require_finite(x, "encode_ground: input");
   GroundEncoding g;
   g.features = ground_encoder_.forward(x, threads);
+  // Finite input, non-finite output: the input's magnitude overflowed float.
+  require_finite(g.features, "encode_ground: the encoder overflowed (input values too large?): features");
   const int64_t hf = g.features.dim(0), wf = g.features.dim(1);
   if (hf != config_.ground_feature_height)
     throw Error("encode_ground: feature volume " + shape_string(g.features.shape()) + " has " + std::to_string(hf) +
@@ -132,14 +154,20 @@ GroundEncoding Model::encode_ground(const Tensor& x, int threads) const {
     d.assign(static_cast<std::size_t>(wf * ck), ground_row_bias_[k]);
     for (int64_t r = 0; r < hf; ++r)
       for (int64_t i = 0; i < wf * ck; ++i) d[i] += ground_row_mix_[k][r] * y[r * wf * ck + i];
+    require_finite(d.data(), static_cast<int64_t>(d.size()), {static_cast<int64_t>(d.size())},
+                   "encode_ground: overflow in descriptor G_" + std::to_string(k + 1));
   }
   return g;
 }
 
 AerialEncoding Model::encode_aerial(const Tensor& x, int threads) const {
   require_input(x, config_.aerial_size, config_.aerial_size, "encode_aerial");
+  require_finite(x, "encode_aerial: input");
   AerialEncoding a;
   a.features = aerial_encoder_.forward(x, threads, &a.taps);  // [16, 16, 1280]
+  // The taps are the decoder's skips: checked too.
+  require_finite(a.features, "encode_aerial: the encoder overflowed (input values too large?): features");
+  for (const Tensor& t : a.taps) require_finite(t, "encode_aerial: the encoder overflowed: tap");
   const int64_t n = a.features.dim(0) / 2, c = a.features.dim(2);
   // 2x2 cells flattened as (channel, dy, dx) -> Linear -> A_1 [8, 8, D]
   Tensor cells = Tensor::uninitialized({n * n, 4 * c});
@@ -151,6 +179,7 @@ AerialEncoding Model::encode_aerial(const Tensor& x, int threads) const {
             cells[(i * n + j) * 4 * c + k * 4 + dy * 2 + dx] = a.features.at(2 * i + dy, 2 * j + dx, k);
   a.descriptor_map = Tensor::uninitialized({n, n, aerial_projector_.out()});
   aerial_projector_.apply_rows(cells.data(), n * n, a.descriptor_map.data(), threads);
+  require_finite(a.descriptor_map, "encode_aerial: overflow in descriptor map A_1");
   return a;
 }
 
@@ -161,6 +190,13 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   DecodeTimings local;
   DecodeTimings& time = timings ? *timings : local;
   if (a.taps.size() != 5) throw Error("decode: the aerial encoding lacks its five encoder taps");
+  // Encodings may be made by hand: NaN would spread (or vanish in a max) silently.
+  for (int k = 0; k < 6; ++k)
+    require_finite(g.descriptors[k].data(), static_cast<int64_t>(g.descriptors[k].size()),
+                   {static_cast<int64_t>(g.descriptors[k].size())}, "decode: ground descriptor G_" + std::to_string(k + 1));
+  require_finite(a.descriptor_map, "decode: aerial descriptor map A_1");
+  for (const Tensor& t : a.taps) require_finite(t, "decode: aerial encoder tap");
+  DecoderOutput out;
   const Tensor* skips[5] = {&a.taps[4], &a.taps[3], &a.taps[2], &a.taps[1], &a.taps[0]};  // 15, 10, 4, 2, 0
   // Takes its input by value and drops each tensor as soon as the next one
   // exists: the 512 x 512 levels are 16 MB a tensor (peak RSS).
@@ -174,7 +210,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   auto match = [&](const Tensor& map, int l, int t) {
     const std::vector<float>& gk = g.descriptors[l];
     return match_descriptor(map, gk.data(), static_cast<int64_t>(gk.size()), config_.orientations,
-                            config_.roll_steps[l], config_.window, t);
+                            config_.roll_steps[l], config_.window, t, &out.zero_windows[l]);
   };
   auto t0 = Clock::now();
   Tensor scores1 = match(a.descriptor_map, 0, threads);
@@ -222,9 +258,11 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
     time.localization += seconds_since(t0);
     if (l < 3 && loc_trace[l]) *loc_trace[l] = x;
   }
-  DecoderOutput out;
   out.logits = std::move(x);
   out.orientation = concurrent.valid() ? concurrent.get() : orientation(threads);
+  // Finite inputs, non-finite outputs: overflow (encodings of huge magnitude).
+  require_finite(out.logits, "decode: overflow in the logits");
+  require_finite(out.orientation, "decode: overflow in the orientation field");
   return out;
 }
 
@@ -258,10 +296,33 @@ Estimate Model::finish(const GroundEncoding& g, const AerialEncoding& a, int aer
   DecoderOutput d = decode(g, a, prior, o.threads, o.keep_scores ? &trace : nullptr);
 
   Estimate e;
+  auto flag = [&e](EstimateFlag f, const std::string& text) {
+    e.flags |= f;
+    e.warnings.push_back(text);
+  };
+  for (int k = 0; k < 6; ++k) {
+    if (d.zero_windows[k] == 0) continue;
+    const bool g_zero = std::all_of(g.descriptors[k].begin(), g.descriptors[k].end(), [](float v) { return v == 0; });
+    flag(kZeroNormMatching, std::string(g_zero ? "ground descriptor" : "aerial descriptor") + " norm is zero (or its square overflows) in " +
+                                std::to_string(d.zero_windows[k]) + " level-" + std::to_string(k + 1) +
+                                " matching windows (cell, orientation); cosine similarity taken as 0 there "
+                                "(the reference gives NaN)");
+  }
+  // decode() returns finite logits, so the softmax's sum is >= exp(0) = 1:
+  // the heatmap always has mass; what can degenerate is its shape.
+  const float top = *std::max_element(d.logits.data(), d.logits.data() + d.logits.size());
+  const int64_t tied = std::count(d.logits.data(), d.logits.data() + d.logits.size(), top);
+  if (tied > 1)
+    flag(kTiedMaximum, std::to_string(tied) + " cells share the top logit " + std::to_string(top) +
+                           (tied == d.logits.size() ? " (the heatmap is flat)" : "") +
+                           "; the first in row-major order is reported");
   Tensor heatmap = d.logits;
   softmax_all_inplace(heatmap);
   const int64_t best = std::max_element(heatmap.data(), heatmap.data() + heatmap.size()) - heatmap.data();
   const int64_t grid = heatmap.dim(1);
+  if (heatmap[best] == 1.0f)
+    flag(kSaturatedHeatmap, "heatmap saturated: one cell holds all the probability (the other logits are far "
+                            "below the top one); confidence and spread say nothing");
   e.row = static_cast<int>(best / grid);
   e.col = static_cast<int>(best % grid);
   e.probability = heatmap[best];

@@ -13,9 +13,11 @@ namespace ccvpe {
 // map [N, M, C], g [g_len] -> scores [N, M, R] with
 //   scores[i, j, r] = <g, w> / (|w| |g|),  w[c] = map[i, j, (start + c + r * step) mod C],
 // start = 0 (front) or int(C/2 - g_len/2) (centre), c = 0 .. g_len-1.
-// Deviation from the reference: a zero window (|w| = 0) scores 0 instead of NaN.
+// Deviation from the reference: where the cosine is undefined in float, |w| = 0,
+// |g| = 0 or |w|^2 overflowing, the score is 0 instead of NaN (or 0 / NaN).
+// zero_windows, when given, receives the number of (i, j, r) so scored.
 Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int orientations, int roll_step,
-                        MatchingWindow window, int threads = 1);
+                        MatchingWindow window, int threads = 1, int64_t* zero_windows = nullptr);
 
 // [N, M, R] -> [N, M, 1]: max over the listed channels (all when empty).
 Tensor max_over_channels(const Tensor& scores, const std::vector<int>& channels = {});

@@ -32,6 +32,15 @@ struct EstimateOptions {
   bool keep_scores = false;  // fill Estimate::scores
 };
 
+// Numerical hazards an estimate met; its numbers stay finite. Bits of Estimate::flags.
+// (NaN or Inf in a stage's input, or produced by overflow, is a ccvpe::Error instead.)
+enum EstimateFlag : unsigned {
+  kZeroNormMatching = 1u << 0,  // aerial windows or a ground descriptor of zero norm (or one whose square
+                                // overflows): cosine similarity taken as 0 there (the reference: NaN)
+  kTiedMaximum = 1u << 1,       // several cells share the top logit; the first (row-major) is reported
+  kSaturatedHeatmap = 1u << 2,  // the arg-max cell holds all the mass (1.0f): confidence, spread degenerate
+};
+
 struct Estimate {
   int row = 0, col = 0;       // arg-max cell of the heatmap on the 512 x 512 grid
   double u = 0, v = 0;        // that cell's centre in the original aerial image, pixels
@@ -43,6 +52,9 @@ struct Estimate {
   Tensor heatmap;             // [512, 512, 1] softmax of logits    (keep_maps)
   Tensor orientation;         // [512, 512, 2] cos, sin             (keep_maps)
   std::vector<Tensor> scores; // six [N_k, N_k, R] matching volumes (keep_scores)
+  unsigned flags = 0;                 // EstimateFlag bits; 0 on the normal path
+  std::vector<std::string> warnings;  // one line per flag set, for people
+  bool has(EstimateFlag f) const { return (flags & f) != 0; }
 };
 
 // Stage outputs, for reuse (one aerial image, many ground images) and tests.
@@ -68,6 +80,8 @@ struct DecodeTimings {
 struct DecoderOutput {
   Tensor logits;       // [512, 512, 1]
   Tensor orientation;  // [512, 512, 2]
+  // Per level k: matching windows (i, j, r) scored 0 for want of a norm (matching.hpp).
+  std::array<int64_t, 6> zero_windows{};
 };
 
 class Model {
@@ -89,6 +103,7 @@ class Model {
   Tensor ground_input(const ImageView& ground, const EstimateOptions& options) const;
   Tensor aerial_input(const ImageView& aerial) const;
 
+  // The stages throw ccvpe::Error on NaN or Inf in their inputs or outputs.
   GroundEncoding encode_ground(const Tensor& ground_input, int threads = 1) const;
   AerialEncoding encode_aerial(const Tensor& aerial_input, int threads = 1) const;
   // prior: orientation channels the localisation max runs over (empty = all R).

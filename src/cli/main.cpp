@@ -221,6 +221,9 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   if (o.heading_prior_deg) j["heading_prior"] = {{"heading_deg", a.prior}, {"halfwidth_deg", a.halfwidth}};
   if (a.fov) j["fov_deg"] = a.fov;
   if (a.crop_fov) j["crop_fov_deg"] = a.crop_fov;
+  // Numerical hazards (ccvpe::EstimateFlag); empty on the normal path.
+  j["warnings"] = e.warnings;
+  for (const std::string& w : e.warnings) std::fprintf(stderr, "ccvpe: warning: %s\n", w.c_str());
 
   if (!a.dump_dir.empty()) write_dumps(a.dump_dir, e);
   if (!a.viz_out.empty())
