@@ -9,7 +9,8 @@
 //   4 channels  RGBA or BGRA, alpha dropped without compositing (also what
 //               PIL's convert('RGB') does).
 // Sizes are (height, width) everywhere in this API, as torchvision's Resize.
-// Each side of an input or output image must lie in [1, kMaxImageSide].
+// Each side of an input or output image must lie in [1, kMaxImageSide] and
+// its pixel count must not exceed kMaxImagePixels.
 #pragma once
 
 #include <array>
@@ -25,6 +26,13 @@
 namespace ccvpe {
 
 constexpr int kMaxImageSide = 1 << 16;
+// 2^28 = 268 megapixels (768 MiB as 8-bit BGR): a 16384 x 16384 orthophoto
+// for --map fits; a header claiming more is refused before decoding.
+constexpr std::int64_t kMaxImagePixels = std::int64_t{1} << 28;
+// Image files larger than this (4 bytes per pixel at the pixel limit, an
+// uncompressed 8-bit BGRA file of the largest size) are refused before they
+// are read; read_image holds the whole file in memory while decoding.
+constexpr std::uint64_t kMaxImageFileBytes = std::uint64_t{1} << 30;
 
 // ImageNet statistics the reference normalises with (as float32).
 constexpr std::array<float, 3> kImageNetMean = {0.485f, 0.456f, 0.406f};
@@ -53,7 +61,8 @@ struct RgbImage {
 };
 
 // Throws ccvpe::Error when the view is unusable (null data, a side outside
-// [1, kMaxImageSide], channels not 1/3/4, a stride below width * channels).
+// [1, kMaxImageSide], more than kMaxImagePixels pixels, channels not 1/3/4,
+// a stride below width * channels).
 void validate(const ImageView& image);
 
 // The view converted to packed RGB (grey replicated, alpha dropped).
@@ -84,13 +93,40 @@ Tensor preprocess(const cv::Mat& image, int out_h, int out_w,
                   const std::array<float, 3>& mean = kImageNetMean,
                   const std::array<float, 3>& std = kImageNetStd);
 
-// Loads an image as 8-bit BGR with cv::imread(IMREAD_COLOR |
-// IMREAD_IGNORE_ORIENTATION): grey and palette images become three equal /
-// expanded channels, alpha is dropped, and EXIF orientation is NOT applied,
-// matching PIL's Image.open(path).convert('RGB') that the reference uses.
-// (16-bit files are reduced to 8 bits by OpenCV, which PIL does differently;
-// JPEG decoders may differ from Pillow's libjpeg by a grey level.)
-// Throws ccvpe::Error naming the file when it is missing or not decodable.
+// The format and size an image file's header declares, read without
+// decoding: PNG (IHDR), JPEG (the first SOFn frame header), BMP (info or
+// core header; a negative, top-down height counts as its magnitude), TIFF and
+// BigTIFF (first IFD, both byte orders), WebP (VP8, VP8L or VP8X) and
+// PBM/PGM/PPM (P1..P6). These are the formats read_image decodes; anything
+// else, a truncated header, a zero side or a side above kMaxImageSide is a
+// ccvpe::Error naming `what` (the file) and the problem.
+struct ImageHeader {
+  std::string format;  // "PNG", "JPEG", "BMP", "TIFF", "WebP", "PNM"
+  int width = 0;
+  int height = 0;
+};
+ImageHeader read_image_header(const void* bytes, std::size_t size, const std::string& what);
+
+// Decodes an in-memory image file as read_image does: the header is checked
+// first (read_image_header, then width x height <= max_pixels), and only then
+// does cv::imdecode run. A decoder failure (corrupt or truncated data) or a
+// decoded size other than the header's is a ccvpe::Error naming `what`.
+cv::Mat decode_image(const void* bytes, std::size_t size, const std::string& what,
+                     std::int64_t max_pixels = kMaxImagePixels);
+
+// Loads an image file as 8-bit BGR: the whole file is read (a regular file of
+// 1 .. kMaxImageFileBytes bytes), then decode_image with cv::imdecode(
+// IMREAD_COLOR | IMREAD_IGNORE_ORIENTATION). Documented conversions: grey
+// and palette images become three equal / expanded channels, alpha is
+// dropped, and EXIF orientation is NOT applied, matching PIL's
+// Image.open(path).convert('RGB') that the reference uses; 16-bit samples are
+// reduced to 8 bits by OpenCV, PNG keeping the high byte (v >> 8), TIFF
+// rounding v / 257 (PIL does it differently); JPEG decoders may differ from
+// Pillow's libjpeg by a grey level. A JPEG without its end-of-image marker
+// (truncated: libjpeg would fill it with grey) is refused.
+// Throws ccvpe::Error "PATH: cannot read image: ..." when the file is missing,
+// a directory or other non-regular file, empty, too large, of another format,
+// declares more than kMaxImagePixels pixels, or does not decode.
 cv::Mat read_image(const std::string& path);
 
 }  // namespace ccvpe
