@@ -1,1 +1,311 @@
-// (being written)
+#include "ccvpe/tracking.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <unordered_map>
+
+#include "ccvpe/error.hpp"
+#include "ccvpe/pose.hpp"
+
+namespace ccvpe {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+double wrap360(double deg) {
+  double r = std::fmod(deg, 360.0);
+  if (r < 0) r += 360.0;
+  return r >= 360.0 ? 0.0 : r;
+}
+
+// A probability cell as the filter reads it: NaN, inf and negatives are 0.
+double clean(float p) { return std::isfinite(p) && p > 0 ? static_cast<double>(p) : 0.0; }
+
+void check_option(bool ok, const std::string& what) {
+  if (!ok) throw Error("tracker options: " + what);
+}
+
+}  // namespace
+
+HeadingConvention heading_convention_of(const ModelConfig& config, double fov_deg) {
+  HeadingConvention c;
+  c.offset_deg = heading_from_native(config, 0.0, fov_deg);
+  // heading_from_native is h = +-theta + offset: its value at 90 deg tells the sign.
+  c.sign = std::fabs(wrap360(heading_from_native(config, 90.0, fov_deg) - c.offset_deg) - 90.0) < 1e-6 ? 1.0 : -1.0;
+  return c;
+}
+
+PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
+  auto nonneg = [](double v) { return std::isfinite(v) && v >= 0; };
+  check_option(o.particles >= 1 && o.particles <= 10'000'000,
+               "particles " + std::to_string(o.particles) + " is not in [1, 10000000]");
+  check_option(o.floor >= 0 && o.floor < 1, "floor " + std::to_string(o.floor) + " is not in [0, 1)");
+  check_option(o.heading_floor >= 0 && o.heading_floor <= 1,
+               "heading_floor " + std::to_string(o.heading_floor) + " is not in [0, 1]");
+  check_option(std::isfinite(o.heading_sigma_deg) && o.heading_sigma_deg > 0,
+               "heading_sigma_deg " + std::to_string(o.heading_sigma_deg) + " is not positive");
+  check_option(o.resample_fraction >= 0 && o.resample_fraction <= 1,
+               "resample_fraction " + std::to_string(o.resample_fraction) + " is not in [0, 1]");
+  check_option(nonneg(o.accel_std) && nonneg(o.position_noise_m) && nonneg(o.init_speed_std) &&
+                   nonneg(o.heading_rate_std_deg) && nonneg(o.yaw_accel_std_deg) &&
+                   nonneg(o.init_yaw_rate_std_deg) && nonneg(o.odom_noise_m) && nonneg(o.odom_noise_fraction) &&
+                   nonneg(o.odom_yaw_noise_deg) && nonneg(o.odom_yaw_noise_fraction),
+               "noise levels must be finite and >= 0");
+  check_option(nonneg(o.reset_evidence), "reset_evidence " + std::to_string(o.reset_evidence) + " is not >= 0");
+  check_option(std::isfinite(o.estimate_radius_m) && o.estimate_radius_m > 0,
+               "estimate_radius_m " + std::to_string(o.estimate_radius_m) + " is not positive");
+  check_option(o.reset_after >= 0, "reset_after " + std::to_string(o.reset_after) + " is negative");
+  particles_.resize(static_cast<std::size_t>(o.particles));
+  scratch_.reserve(particles_.size());
+}
+
+void PoseTracker::predict(double dt) {
+  if (!std::isfinite(dt) || dt < 0) throw Error("tracker predict: time step " + std::to_string(dt) + " s is not >= 0");
+  if (!initialized_) return;
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const double walk = options_.position_noise_m * std::sqrt(dt);
+  const double turn = options_.heading_rate_std_deg * dt;
+  const double yaw_noise = options_.yaw_accel_std_deg * dt;
+  for (Particle& p : particles_) {
+    const double h0 = p.heading_deg;
+    if (options_.motion == TrackerOptions::Motion::Heading) {
+      p.yaw_rate_dps += yaw_noise * n01(rng_);
+      p.heading_deg = wrap360(h0 + p.yaw_rate_dps * dt);
+    } else {
+      p.heading_deg = wrap360(h0 + turn * n01(rng_));
+    }
+    switch (options_.motion) {
+      case TrackerOptions::Motion::Heading: {
+        // speed = the velocity's component along the old heading (forward = (sin h, -cos h))
+        const double a0 = h0 * kDeg, a1 = p.heading_deg * kDeg;
+        const double speed = p.vx * std::sin(a0) - p.vy * std::cos(a0) + options_.accel_std * dt * n01(rng_);
+        const double mid = std::atan2(std::sin(a0) + std::sin(a1), std::cos(a0) + std::cos(a1));
+        p.x += speed * dt * std::sin(mid);
+        p.y -= speed * dt * std::cos(mid);
+        p.vx = speed * std::sin(a1);
+        p.vy = -speed * std::cos(a1);
+        break;
+      }
+      case TrackerOptions::Motion::Planar: {
+        const double ax = options_.accel_std * n01(rng_), ay = options_.accel_std * n01(rng_);
+        p.x += p.vx * dt + 0.5 * ax * dt * dt;
+        p.y += p.vy * dt + 0.5 * ay * dt * dt;
+        p.vx += ax * dt;
+        p.vy += ay * dt;
+        break;
+      }
+      case TrackerOptions::Motion::RandomWalk:
+        p.vx = p.vy = 0;
+        break;
+    }
+    p.x += walk * n01(rng_);
+    p.y += walk * n01(rng_);
+  }
+}
+
+void PoseTracker::predict(double dt, const Odometry& odo) {
+  if (!std::isfinite(dt) || dt < 0) throw Error("tracker predict: time step " + std::to_string(dt) + " s is not >= 0");
+  if (!std::isfinite(odo.forward_m) || !std::isfinite(odo.right_m) || !std::isfinite(odo.yaw_deg))
+    throw Error("tracker predict: odometry (" + std::to_string(odo.forward_m) + ", " + std::to_string(odo.right_m) +
+                ", " + std::to_string(odo.yaw_deg) + ") is not finite");
+  if (!initialized_) return;
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const double sigma_xy = options_.odom_noise_m + options_.odom_noise_fraction * std::hypot(odo.forward_m, odo.right_m);
+  const double sigma_yaw = options_.odom_yaw_noise_deg + options_.odom_yaw_noise_fraction * std::fabs(odo.yaw_deg);
+  for (Particle& p : particles_) {
+    const double f = odo.forward_m + sigma_xy * n01(rng_), r = odo.right_m + sigma_xy * n01(rng_);
+    // Heading h clockwise from up, y down: forward = (sin h, -cos h), right = (cos h, sin h).
+    const double h = p.heading_deg * kDeg;
+    const double dx = f * std::sin(h) + r * std::cos(h), dy = -f * std::cos(h) + r * std::sin(h);
+    p.x += dx;
+    p.y += dy;
+    const double yaw = odo.yaw_deg + sigma_yaw * n01(rng_);
+    if (dt > 0) p.vx = dx / dt, p.vy = dy / dt, p.yaw_rate_dps = yaw / dt;
+    p.heading_deg = wrap360(p.heading_deg + yaw);
+  }
+}
+
+void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
+                         const HeadingConvention& conv) {
+  if (heatmap.rank() != 3 || heatmap.dim(2) != 1 || heatmap.dim(0) < 1 || heatmap.dim(1) < 1)
+    throw Error("tracker update: heatmap is " + shape_string(heatmap.shape()) + ", expected [N, M, 1]");
+  if (orientation.rank() != 3 || orientation.dim(0) != heatmap.dim(0) || orientation.dim(1) != heatmap.dim(1) ||
+      orientation.dim(2) != 2)
+    throw Error("tracker update: orientation is " + shape_string(orientation.shape()) + ", expected [" +
+                std::to_string(heatmap.dim(0)) + ", " + std::to_string(heatmap.dim(1)) + ", 2]");
+  if (!std::isfinite(where.x0) || !std::isfinite(where.y0) || !std::isfinite(where.cell_m) || !(where.cell_m > 0))
+    throw Error("tracker update: grid placement (" + std::to_string(where.x0) + ", " + std::to_string(where.y0) +
+                ", cell " + std::to_string(where.cell_m) + " m) is not finite with a positive cell");
+  if (!std::isfinite(conv.sign) || !std::isfinite(conv.offset_deg))
+    throw Error("tracker update: heading convention is not finite");
+  double total_p = 0;
+  for (int64_t i = 0; i < heatmap.size(); ++i) total_p += clean(heatmap[i]);
+  last_reinit_ = false;
+  if (!(total_p > 0) || !std::isfinite(total_p)) return;  // no information in this map
+  if (!initialized_) {
+    initialize_from(heatmap, orientation, where, conv);
+    return;
+  }
+
+  const int64_t rows = heatmap.dim(0), cols = heatmap.dim(1);
+  const double floor = options_.floor, hfloor = options_.heading_floor;
+  const double sigma = options_.heading_sigma_deg * kDeg;
+  const double kappa = 1.0 / (sigma * sigma);
+  scratch_.assign(particles_.size(), floor);
+  double evidence = 0;
+  for (std::size_t k = 0; k < particles_.size(); ++k) {
+    const Particle& p = particles_[k];
+    const double c = std::floor((p.x - where.x0) / where.cell_m), r = std::floor((p.y - where.y0) / where.cell_m);
+    if (!(c >= 0 && c < cols && r >= 0 && r < rows)) continue;
+    const int64_t cell = static_cast<int64_t>(r) * cols + static_cast<int64_t>(c);
+    const double q = clean(heatmap[cell]) * static_cast<double>(rows * cols) / total_p;  // 1 = uniform
+    if (q == 0) continue;
+    evidence += p.weight * q;
+    const double field =
+        conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) + conv.offset_deg * kDeg;
+    const double h = (1 - hfloor) * std::exp(kappa * (std::cos(p.heading_deg * kDeg - field) - 1)) + hfloor;
+    scratch_[k] = (1 - floor) * q * h + floor;
+  }
+  last_evidence_ = evidence;
+  if (options_.reset_after > 0 && evidence < options_.reset_evidence) {
+    if (++low_evidence_run_ >= options_.reset_after) {
+      initialize_from(heatmap, orientation, where, conv);
+      return;
+    }
+  } else {
+    low_evidence_run_ = 0;
+  }
+
+  double total = 0;
+  for (std::size_t k = 0; k < particles_.size(); ++k) total += particles_[k].weight * scratch_[k];
+  if (!(total > 0) || !std::isfinite(total)) return;  // floor 0 and no particle on the map: keep the prior
+  double sum_sq = 0;
+  for (std::size_t k = 0; k < particles_.size(); ++k) {
+    Particle& p = particles_[k];
+    p.weight = p.weight * scratch_[k] / total;
+    sum_sq += p.weight * p.weight;
+  }
+  last_ess_ = 1.0 / sum_sq;
+  if (last_ess_ < options_.resample_fraction * static_cast<double>(particles_.size())) resample();
+}
+
+void PoseTracker::initialize_from(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
+                                  const HeadingConvention& conv) {
+  const int64_t cols = heatmap.dim(1), n = heatmap.size();
+  // Cumulative probabilities of the cells (N * M doubles, for this call only).
+  scratch_.resize(static_cast<std::size_t>(n));
+  double acc = 0;
+  for (int64_t i = 0; i < n; ++i) scratch_[static_cast<std::size_t>(i)] = acc += clean(heatmap[i]);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const double w = 1.0 / static_cast<double>(particles_.size());
+  for (Particle& p : particles_) {
+    const double target = unit(rng_) * acc;
+    const int64_t cell = std::min<int64_t>(
+        n - 1, std::upper_bound(scratch_.begin(), scratch_.end(), target) - scratch_.begin());
+    const int64_t r = cell / cols, c = cell % cols;
+    p.x = where.x0 + (static_cast<double>(c) + unit(rng_)) * where.cell_m;
+    p.y = where.y0 + (static_cast<double>(r) + unit(rng_)) * where.cell_m;
+    const double field =
+        conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) / kDeg + conv.offset_deg;
+    p.heading_deg = wrap360(field + options_.heading_sigma_deg * n01(rng_));
+    p.vx = options_.init_speed_std * n01(rng_);
+    p.vy = options_.init_speed_std * n01(rng_);
+    p.yaw_rate_dps = options_.init_yaw_rate_std_deg * n01(rng_);
+    p.weight = w;
+  }
+  scratch_.clear();
+  scratch_.shrink_to_fit();
+  scratch_.reserve(particles_.size());
+  initialized_ = true;
+  last_reinit_ = true;
+  last_ess_ = static_cast<double>(particles_.size());
+  last_evidence_ = 1;
+  low_evidence_run_ = 0;
+}
+
+void PoseTracker::resample() {
+  // Systematic resampling: one uniform offset, N evenly spaced pointers.
+  const std::size_t n = particles_.size();
+  std::vector<Particle>& next = spare_;
+  next.clear();
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const double step = 1.0 / static_cast<double>(n);
+  double pointer = unit(rng_) * step, acc = particles_[0].weight;
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    while (pointer > acc && k + 1 < n) acc += particles_[++k].weight;
+    next.push_back(particles_[k]);
+    next.back().weight = step;
+    pointer += step;
+  }
+  particles_.swap(next);
+}
+
+TrackState PoseTracker::state() const {
+  TrackState s;
+  s.initialized = initialized_;
+  if (!initialized_) return s;
+  double sc = 0, ss = 0;
+  for (const Particle& p : particles_) {
+    s.mean_x += p.weight * p.x;
+    s.mean_y += p.weight * p.y;
+    s.vx += p.weight * p.vx;
+    s.vy += p.weight * p.vy;
+    sc += p.weight * std::cos(p.heading_deg * kDeg);
+    ss += p.weight * std::sin(p.heading_deg * kDeg);
+  }
+  const double resultant = std::min(1.0, std::hypot(sc, ss));
+  s.heading_std_deg = resultant > 0 ? std::sqrt(-2.0 * std::log(resultant)) / kDeg : 180.0;
+
+  // The main mode: weight per cell of side R, the heaviest 3 x 3 block, mean shift.
+  const double R = options_.estimate_radius_m;
+  auto cell_of = [R](double v) { return static_cast<int64_t>(std::floor(v / R)); };
+  auto key = [](int64_t i, int64_t j) { return (static_cast<uint64_t>(i) << 32) ^ static_cast<uint32_t>(j); };
+  std::unordered_map<uint64_t, double> cells;
+  cells.reserve(particles_.size());
+  for (const Particle& p : particles_) cells[key(cell_of(p.x), cell_of(p.y))] += p.weight;
+  double best = -1;
+  int64_t bi = 0, bj = 0;
+  for (const Particle& p : particles_) {
+    const int64_t i = cell_of(p.x), j = cell_of(p.y);
+    double block = 0;
+    for (int64_t di = -1; di <= 1; ++di)
+      for (int64_t dj = -1; dj <= 1; ++dj) {
+        const auto it = cells.find(key(i + di, j + dj));
+        if (it != cells.end()) block += it->second;
+      }
+    if (block > best) best = block, bi = i, bj = j;
+  }
+  double cx = 0, cy = 0, w = 0;
+  for (const Particle& p : particles_)
+    if (std::llabs(cell_of(p.x) - bi) <= 1 && std::llabs(cell_of(p.y) - bj) <= 1)
+      cx += p.weight * p.x, cy += p.weight * p.y, w += p.weight;
+  cx /= w, cy /= w;
+  auto within = [&](const Particle& p) { return (p.x - cx) * (p.x - cx) + (p.y - cy) * (p.y - cy) <= R * R; };
+  for (int step = 0; step < 2; ++step) {
+    double nx = 0, ny = 0, nw = 0;
+    for (const Particle& p : particles_)
+      if (within(p)) nx += p.weight * p.x, ny += p.weight * p.y, nw += p.weight;
+    if (!(nw > 0)) break;  // the window lost every particle: keep the block's mean
+    cx = nx / nw, cy = ny / nw;
+  }
+  double hc = 0, hs = 0;
+  for (const Particle& p : particles_)
+    if (within(p)) {
+      s.mass += p.weight;
+      hc += p.weight * std::cos(p.heading_deg * kDeg), hs += p.weight * std::sin(p.heading_deg * kDeg);
+    }
+  s.x = cx, s.y = cy;
+  s.heading_deg = wrap360((s.mass > 0 ? std::atan2(hs, hc) : std::atan2(ss, sc)) / kDeg);
+  double var = 0;
+  for (const Particle& p : particles_) var += p.weight * ((p.x - s.x) * (p.x - s.x) + (p.y - s.y) * (p.y - s.y));
+  s.std_m = std::sqrt(var);
+  s.effective_particles = last_ess_;
+  s.evidence = last_evidence_;
+  s.reinitialized = last_reinit_;
+  return s;
+}
+
+}  // namespace ccvpe

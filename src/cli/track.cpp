@@ -1,6 +1,338 @@
-// (being written) ccvpe track
+// ccvpe track: the pose of every frame of a traversal, single-frame and
+// filtered (ccvpe::PoseTracker), cut from one geo-referenced map around each
+// frame's coarse GNSS fix.
+//
+// FRAMES.csv (ccvpe::read_csv; one row per frame, in time order):
+//   ground              ground image, relative to the CSV's folder (or absolute)
+//   timestamp           seconds, non-decreasing
+//   lat, lon            coarse GNSS fix, degrees WGS 84: the aerial crop is cut around it
+//   heading_prior_deg   optional: known heading, clockwise from TRUE north
+//   prior_halfwidth_deg optional (needs heading_prior_deg; default 0): +- degrees
+//   odom_forward_m, odom_right_m, odom_yaw_deg
+//                       optional, read with --odometry only (then required from the
+//                       second row on): motion since the previous frame in that
+//                       frame's vehicle frame, yaw clockwise positive
+//   gt_lat, gt_lon      optional ground truth (both or neither), degrees
+//   gt_heading_deg      optional ground-truth heading, clockwise from true north
+// Empty optional cells are "not given". Other columns are ignored.
+//
+// POSES.jsonl: one JSON object per frame, written to a temporary file as the
+// frames go and renamed at the end (a failure leaves no output):
+//   frame (0-based), line (of FRAMES.csv), timestamp, ground (as in the CSV),
+//   crop {x, y, width, height, shifted}: the aerial crop in map pixels,
+//   aerial_reused: the previous frame's aerial encoding was used (same crop),
+//   single {lat, lon, map_u, map_v, heading_true_deg, heading_image_deg,
+//           probability, confidence}: Model::estimate's arg-max pose,
+//   filtered {lat, lon, map_u, map_v, heading_true_deg, heading_image_deg,
+//             std_m, heading_std_deg, mass, reinitialized}: PoseTracker's state,
+//   error {single_m, filtered_m[, single_heading_deg, filtered_heading_deg]}
+//           with ground truth: distances in metres, heading differences in
+//           degrees [0, 180].
+// map_u / map_v are big-map pixels (corner convention), headings clockwise
+// from true north (_true_) or from map up (_image_).
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "ccvpe/csv.hpp"
+#include "ccvpe/error.hpp"
+#include "ccvpe/geo.hpp"
+#include "ccvpe/hypotheses.hpp"
+#include "ccvpe/model.hpp"
+#include "ccvpe/preprocess.hpp"
+#include "ccvpe/tracking.hpp"
 #include "common.hpp"
 
+namespace fs = std::filesystem;
+using json = nlohmann::ordered_json;
+
 namespace ccvpe::cli {
-void add_track_command(CLI::App&, Commands&) {}
+namespace {
+
+struct TrackArgs {
+  std::string model, map, geo_tile, world_file, utm_zone, frames, out, motion = "heading";
+  bool odometry = false;
+  int threads = 1, particles = 4096;
+  uint64_t seed = 1;
+  double floor = TrackerOptions{}.floor, recrop_m = 0, confidence_radius_m = 3;
+};
+
+struct FrameRow {
+  int line = 0;
+  std::string where;  // "FRAMES.csv:LINE"
+  std::string ground_text, ground_path;
+  double timestamp = 0, lat = 0, lon = 0;
+  std::optional<double> prior_deg;
+  double halfwidth_deg = 0;
+  std::optional<Odometry> odometry;
+  std::optional<double> gt_lat, gt_lon, gt_heading_deg;
+};
+
+// Every row is checked before the first (slow) estimate runs.
+std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry) {
+  const CsvTable t = read_csv(path);
+  t.require_columns({"ground", "timestamp", "lat", "lon"});
+  if (want_odometry) t.require_columns({"odom_forward_m", "odom_right_m", "odom_yaw_deg"});
+  if (t.rows() == 0) throw Error(path + ": no frames");
+  const fs::path folder = fs::path(path).parent_path();
+  std::vector<FrameRow> rows;
+  for (std::size_t r = 0; r < t.rows(); ++r) {
+    FrameRow f;
+    f.line = t.line(r);
+    f.where = t.location(r);
+    f.ground_text = t.text(r, "ground");
+    if (f.ground_text.empty()) throw Error(f.where + ": column 'ground' is empty");
+    const fs::path g(f.ground_text);
+    f.ground_path = (g.is_absolute() ? g : folder / g).string();
+    if (!fs::is_regular_file(f.ground_path))
+      throw Error(f.where + ": column 'ground': " + f.ground_path + " is not a file");
+    f.timestamp = t.number(r, "timestamp");
+    if (!rows.empty() && f.timestamp < rows.back().timestamp)
+      throw Error(f.where + ": column 'timestamp': " + t.text(r, "timestamp") +
+                  " is before the previous frame's (frames must be in time order)");
+    f.lat = t.number(r, "lat");
+    f.lon = t.number(r, "lon");
+    if (std::fabs(f.lat) > 90) throw Error(f.where + ": column 'lat': " + t.text(r, "lat") + " is not in [-90, 90]");
+    if (std::fabs(f.lon) > 180)
+      throw Error(f.where + ": column 'lon': " + t.text(r, "lon") + " is not in [-180, 180]");
+    f.prior_deg = t.optional_number(r, "heading_prior_deg");
+    const std::optional<double> hw = t.optional_number(r, "prior_halfwidth_deg");
+    if (hw && !f.prior_deg) throw Error(f.where + ": column 'prior_halfwidth_deg' is given without heading_prior_deg");
+    if (hw && !(*hw >= 0 && *hw <= 180))
+      throw Error(f.where + ": column 'prior_halfwidth_deg': " + t.text(r, "prior_halfwidth_deg") +
+                  " is not in [0, 180]");
+    f.halfwidth_deg = hw.value_or(0);
+    if (want_odometry && r > 0)
+      f.odometry = Odometry{t.number(r, "odom_forward_m"), t.number(r, "odom_right_m"), t.number(r, "odom_yaw_deg")};
+    f.gt_lat = t.optional_number(r, "gt_lat");
+    f.gt_lon = t.optional_number(r, "gt_lon");
+    if (f.gt_lat.has_value() != f.gt_lon.has_value())
+      throw Error(f.where + ": give both gt_lat and gt_lon, or neither");
+    if (f.gt_lat && (std::fabs(*f.gt_lat) > 90 || std::fabs(*f.gt_lon) > 180))
+      throw Error(f.where + ": ground truth (" + t.text(r, "gt_lat") + ", " + t.text(r, "gt_lon") +
+                  ") is not a latitude / longitude");
+    f.gt_heading_deg = t.optional_number(r, "gt_heading_deg");
+    rows.push_back(f);
+  }
+  return rows;
+}
+
+double angle_diff(double a, double b) {
+  double d = std::fmod(std::fabs(a - b), 360.0);
+  return d > 180 ? 360 - d : d;
+}
+
+// "  12/40 [=========>          ] 1.9 frames/s, ETA 0:15" on one line of stderr.
+void show_progress(std::size_t done, std::size_t total, double seconds) {
+  const int width = 30;
+  const int filled = static_cast<int>(width * done / total);
+  std::string bar(static_cast<std::size_t>(width), ' ');
+  for (int i = 0; i < filled; ++i) bar[static_cast<std::size_t>(i)] = '=';
+  if (filled < width) bar[static_cast<std::size_t>(filled)] = '>';
+  const double rate = seconds > 0 ? done / seconds : 0;
+  const long eta = rate > 0 ? std::lround((total - done) / rate) : 0;
+  std::fprintf(stderr, "\r%6zu/%zu [%s] %.2f frames/s, ETA %ld:%02ld ", done, total, bar.c_str(), rate, eta / 60,
+               eta % 60);
+  std::fflush(stderr);
+}
+
+int run_track(const TrackArgs& a) {
+  TrackerOptions topt;
+  topt.particles = a.particles;
+  topt.seed = a.seed;
+  topt.floor = a.floor;
+  topt.motion = a.motion == "planar"        ? TrackerOptions::Motion::Planar
+                : a.motion == "random-walk" ? TrackerOptions::Motion::RandomWalk
+                                            : TrackerOptions::Motion::Heading;
+  PoseTracker tracker(topt);
+  const std::vector<FrameRow> frames = read_frames(a.frames, a.odometry);
+
+  const Model model = Model::load(a.model);
+  const ModelConfig& cfg = model.config();
+  const cv::Mat map = read_image(a.map);
+  GeoReference geo;
+  if (!a.geo_tile.empty()) {
+    geo = parse_geo_tile_arg(a.geo_tile, map.cols, map.rows);
+  } else {
+    const UtmZone z = parse_utm_zone_arg(a.utm_zone);
+    geo = GeoReference::world_file(a.world_file, z.zone, z.northern, map.cols, map.rows);
+  }
+  // The filter's frame: map pixels times the metres per pixel at the first fix.
+  std::pair<double, double> first;
+  try {
+    first = geo.pixel_of(frames[0].lat, frames[0].lon);
+  } catch (const Error& e) {
+    throw Error(frames[0].where + ": " + e.what());
+  }
+  const double mpp = geo.metres_per_pixel_at(first.first, first.second);
+  const HeadingConvention convention = heading_convention_of(cfg);
+  const double extent = training_extent_m(cfg.family);
+
+  AtomicFile out(a.out);
+  const bool progress = isatty(fileno(stderr));
+  const Clock::time_point t0 = Clock::now();
+  std::optional<MapCrop> crop;
+  std::pair<double, double> crop_fix{0, 0};  // map pixel of the fix the crop was cut around
+  AerialEncoding encoding;
+  int encodings = 0, reused = 0, with_gt = 0, with_gt_heading = 0;
+  double sum_single_m = 0, sum_filtered_m = 0, sum_single_deg = 0, sum_filtered_deg = 0;
+  for (std::size_t k = 0; k < frames.size(); ++k) {
+    const FrameRow& f = frames[k];
+    json j;
+    try {
+      // The aerial crop: kept while the fix stays within --recrop-m of the fix it was cut around.
+      const std::pair<double, double> fix = geo.pixel_of(f.lat, f.lon);
+      bool reuse = false;
+      if (crop && a.recrop_m > 0 &&
+          std::hypot(fix.first - crop_fix.first, fix.second - crop_fix.second) * mpp <= a.recrop_m) {
+        reuse = true;
+      } else {
+        const MapCrop next = crop_around(geo, map.cols, map.rows, f.lat, f.lon, extent);
+        reuse = crop && next.roi == crop->roi;
+        if (!reuse) crop = next, crop_fix = fix;
+      }
+      if (!reuse) {
+        const cv::Mat aerial = map(crop->roi).clone();
+        encoding = model.encode_aerial(model.aerial_input(view_of(aerial)), a.threads);
+        ++encodings;
+      } else {
+        ++reused;
+      }
+
+      EstimateOptions o;
+      o.threads = a.threads;
+      o.keep_maps = true;
+      if (f.prior_deg) {
+        o.heading_prior_deg = geo.image_heading_of(fix.first, fix.second, *f.prior_deg);
+        o.prior_halfwidth_deg = f.halfwidth_deg;
+      }
+      const cv::Mat ground = read_image(f.ground_path);
+      const Estimate e = model.estimate(view_of(ground), encoding, crop->roi.width, crop->roi.height, o);
+
+      const double cell_px = crop->roi.width / static_cast<double>(e.heatmap.dim(1));
+      if (k > 0) {
+        const double dt = f.timestamp - frames[k - 1].timestamp;
+        if (f.odometry)
+          tracker.predict(dt, *f.odometry);
+        else
+          tracker.predict(dt);
+      }
+      tracker.update(e.heatmap, e.orientation, GridPlacement{crop->roi.x * mpp, crop->roi.y * mpp, cell_px * mpp},
+                     convention);
+      const TrackState s = tracker.state();
+
+      const MapPose single = map_pose_from_crop(*crop, geo, e.u, e.v, e.heading_deg);
+      const double metres_per_cell = single.geo.metres_per_pixel * cell_px;
+      const double fu = s.x / mpp, fv = s.y / mpp;
+      const GeoPose filtered = geo.pose_at(fu, fv, s.heading_deg);
+      j = json{{"frame", k},
+               {"line", f.line},
+               {"timestamp", f.timestamp},
+               {"ground", f.ground_text},
+               {"crop",
+                {{"x", crop->roi.x}, {"y", crop->roi.y}, {"width", crop->roi.width}, {"height", crop->roi.height},
+                 {"shifted", crop->shifted}}},
+               {"aerial_reused", reuse},
+               {"single",
+                {{"lat", single.geo.lat},
+                 {"lon", single.geo.lon},
+                 {"map_u", single.u},
+                 {"map_v", single.v},
+                 {"heading_true_deg", single.geo.heading_true_deg},
+                 {"heading_image_deg", e.heading_deg},
+                 {"probability", e.probability},
+                 {"confidence", confidence(e.heatmap, e.row, e.col, a.confidence_radius_m / metres_per_cell)}}},
+               {"filtered",
+                {{"lat", filtered.lat},
+                 {"lon", filtered.lon},
+                 {"map_u", fu},
+                 {"map_v", fv},
+                 {"heading_true_deg", filtered.heading_true_deg},
+                 {"heading_image_deg", s.heading_deg},
+                 {"std_m", s.std_m},
+                 {"heading_std_deg", s.heading_std_deg},
+                 {"mass", s.mass},
+                 {"reinitialized", s.reinitialized}}}};
+      if (f.gt_lat) {
+        const auto [gu, gv] = geo.pixel_of(*f.gt_lat, *f.gt_lon);
+        const double gm = geo.metres_per_pixel_at(gu, gv);
+        const double es = std::hypot(single.u - gu, single.v - gv) * gm, ef = std::hypot(fu - gu, fv - gv) * gm;
+        j["error"] = {{"single_m", es}, {"filtered_m", ef}};
+        sum_single_m += es, sum_filtered_m += ef, ++with_gt;
+        if (f.gt_heading_deg) {
+          const double hs = angle_diff(single.geo.heading_true_deg, *f.gt_heading_deg);
+          const double hf = angle_diff(filtered.heading_true_deg, *f.gt_heading_deg);
+          j["error"]["single_heading_deg"] = hs;
+          j["error"]["filtered_heading_deg"] = hf;
+          sum_single_deg += hs, sum_filtered_deg += hf, ++with_gt_heading;
+        }
+      }
+    } catch (const std::exception& e) {
+      if (progress) std::fprintf(stderr, "\n");
+      throw Error(f.where + ": " + e.what());
+    }
+    out.write(j.dump() + "\n");
+    if (progress) show_progress(k + 1, frames.size(), seconds_since(t0));
+  }
+  out.commit();
+  if (progress) std::fprintf(stderr, "\n");
+  const double seconds = seconds_since(t0);
+  std::printf("tracked %zu frames in %.1f s (%.2f frames/s), %d aerial encodings, %d reused", frames.size(), seconds,
+              frames.size() / seconds, encodings, reused);
+  if (with_gt)
+    std::printf("; mean error single %.2f m, filtered %.2f m (%d frames)", sum_single_m / with_gt,
+                sum_filtered_m / with_gt, with_gt);
+  if (with_gt_heading)
+    std::printf("; heading single %.1f deg, filtered %.1f deg", sum_single_deg / with_gt_heading,
+                sum_filtered_deg / with_gt_heading);
+  std::printf("\n");
+  return 0;
+}
+
+}  // namespace
+
+void add_track_command(CLI::App& app, Commands& commands) {
+  auto a = std::make_shared<TrackArgs>();
+  CLI::App* s = app.add_subcommand("track", "track the pose along a sequence of frames: single-frame and filtered");
+  s->add_option("--model", a->model, "converted weight file")->required();
+  s->add_option("--map", a->map, "geo-referenced map (orthophoto) the aerial crops are cut from")->required();
+  auto tile = s->add_option("--geo-tile", a->geo_tile, "the map is a Web-Mercator tile: LAT,LON,ZOOM[,SCALE] of its centre");
+  auto world = s->add_option("--world-file", a->world_file, "the map is a north-up UTM orthophoto with this world file");
+  auto zone = s->add_option("--utm-zone", a->utm_zone, "UTM zone of --world-file, e.g. 30N");
+  world->needs(zone)->excludes(tile);
+  zone->needs(world);
+  s->add_option("--frames", a->frames, "FRAMES.csv: ground,timestamp,lat,lon[,heading_prior_deg,...] (see README)")
+      ->required();
+  s->add_flag("--odometry", a->odometry, "use the odom_forward_m, odom_right_m, odom_yaw_deg columns");
+  s->add_option("--out", a->out, "POSES.jsonl: one JSON object per frame")->required();
+  s->add_option("--threads", a->threads, "threads for one estimate")->check(CLI::Range(1, 256));
+  s->add_option("--particles", a->particles, "particles of the filter")->check(CLI::Range(1, 10'000'000));
+  s->add_option("--seed", a->seed, "seed of the filter's random draws");
+  s->add_option("--floor", a->floor, "outlier floor of the filter's likelihood")->check(CLI::Range(0.0, 0.999));
+  s->add_option("--motion", a->motion, "motion model without odometry: heading, planar or random-walk")
+      ->check(CLI::IsMember({"heading", "planar", "random-walk"}));
+  s->add_option("--recrop-m", a->recrop_m,
+                "keep the aerial crop (and its encoding) while the fix stays within this many metres of the fix it "
+                "was cut around (0: cut around every fix)")
+      ->check(CLI::NonNegativeNumber);
+  s->add_option("--confidence-radius-m", a->confidence_radius_m, "single-frame confidence radius, metres")
+      ->check(CLI::PositiveNumber);
+  commands.push_back(Command{s, [a, world, tile]() {
+                               if (!world->count() && !tile->count()) {
+                                 std::fprintf(stderr,
+                                              "ccvpe: error: track needs --world-file and --utm-zone, or --geo-tile, "
+                                              "to place --map\n");
+                                 return 2;
+                               }
+                               return run_track(*a);
+                             }});
+}
+
 }  // namespace ccvpe::cli

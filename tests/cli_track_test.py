@@ -1,0 +1,250 @@
+#!/usr/bin/env python3
+"""End-to-end tests of `ccvpe track` (standard library only).
+
+    cli_track_test.py CCVPE_BINARY MODELS_DIR DATA_DIR
+
+The map is the VIGOR golden aerial image (640 x 640 px) made a UTM 18N
+orthophoto of 0.2 m pixels by a world file written here; every frame uses the
+golden ground panorama, so the seeded model's poses are meaningless but the
+crops, the reuse of the aerial encoding, the JSON and the errors are checked.
+"""
+import json
+import math
+import os
+import pty
+import subprocess
+import sys
+import tempfile
+import unittest
+
+CCVPE, MODELS, DATA = sys.argv[1:4]
+GOLDEN = os.path.join(DATA, 'golden', 'vigor-pano')
+GROUND = os.path.join(GOLDEN, 'ground.png')
+MAP = os.path.join(GOLDEN, 'aerial.png')
+VIGOR = os.path.join(MODELS, 'vigor-s1.ccvpe')
+
+# World file: centre of the top-left pixel at (583000.1, 4507999.9), 0.2 m pixels.
+E0, N0, PX = 583000.0, 4508000.0, 0.2
+
+# UTM 18N -> lat / lon (central meridian -75), Krueger series to n^3 (Karney 2011),
+# written here independently of GeographicLib.
+A_WGS, F_WGS, K0 = 6378137.0, 1 / 298.257223563, 0.9996
+
+
+def utm_to_latlon(e, n, lon0=-75.0):
+    nn = F_WGS / (2 - F_WGS)
+    a_ = A_WGS / (1 + nn) * (1 + nn ** 2 / 4 + nn ** 4 / 64)
+    beta = [nn / 2 - 2 * nn ** 2 / 3 + 37 * nn ** 3 / 96, nn ** 2 / 48 + nn ** 3 / 15, 17 * nn ** 3 / 480]
+    delta = [2 * nn - 2 * nn ** 2 / 3 - 2 * nn ** 3, 7 * nn ** 2 / 3 - 8 * nn ** 3 / 5, 56 * nn ** 3 / 15]
+    xi, eta = n / (K0 * a_), (e - 500000) / (K0 * a_)
+    xi_, eta_ = xi, eta
+    for j, b in enumerate(beta, 1):
+        xi_ -= b * math.sin(2 * j * xi) * math.cosh(2 * j * eta)
+        eta_ -= b * math.cos(2 * j * xi) * math.sinh(2 * j * eta)
+    chi = math.asin(math.sin(xi_) / math.cosh(eta_))
+    lat = chi + sum(d * math.sin(2 * j * chi) for j, d in enumerate(delta, 1))
+    lon = lon0 + math.degrees(math.atan2(math.sinh(eta_), math.cos(xi_)))
+    return math.degrees(lat), lon
+
+
+def latlon_of_pixel(u, v):  # map pixel (corner convention) -> lat, lon
+    return utm_to_latlon(E0 + PX * u, N0 - PX * v)
+
+
+def run(*args, **kw):
+    p = subprocess.run([CCVPE, *args], capture_output=True, text=True, **kw)
+    return p.returncode, p.stdout, p.stderr
+
+
+class Track(unittest.TestCase):
+    def setUp(self):
+        self.tmp = tempfile.TemporaryDirectory()
+        self.d = self.tmp.name
+        self.world = os.path.join(self.d, 'map.pgw')
+        with open(self.world, 'w') as f:
+            f.write('%r\n0\n0\n%r\n%r\n%r\n' % (PX, -PX, E0 + PX / 2, N0 - PX / 2))
+        self.out = os.path.join(self.d, 'out', 'poses.jsonl')
+        os.makedirs(os.path.dirname(self.out))
+        self.ground_rel = os.path.relpath(GROUND, self.d)  # paths are relative to the CSV's folder
+
+    def tearDown(self):
+        self.tmp.cleanup()
+
+    def write_frames(self, rows, header='ground,timestamp,lat,lon,heading_prior_deg,prior_halfwidth_deg,'
+                                        'odom_forward_m,odom_right_m,odom_yaw_deg,gt_lat,gt_lon,gt_heading_deg'):
+        path = os.path.join(self.d, 'frames.csv')
+        with open(path, 'w') as f:
+            f.write(header + '\n' + '\n'.join(rows) + '\n')
+        return path
+
+    def track(self, frames, *extra, **kw):
+        return run('track', '--model', VIGOR, '--map', MAP, '--world-file', self.world, '--utm-zone', '18N',
+                   '--frames', frames, '--out', self.out, '--threads', '2', *extra, **kw)
+
+    def fix(self, u, v):
+        lat, lon = latlon_of_pixel(u, v)
+        return '%.9f,%.9f' % (lat, lon)
+
+    def four_frames(self):
+        # Frames 0 and 1 share a fix (same crop: the encoding is reused), frame 2 is 6 m east
+        # (a new crop), frame 3 is 0.04 m from frame 2 (the same rounded crop).
+        g = self.ground_rel
+        f0, f2, f3 = self.fix(300.2, 320.3), self.fix(330.2, 320.3), self.fix(330.4, 320.3)
+        return self.write_frames([
+            '%s,100.0,%s,,,,,,%s,90' % (g, f0, self.fix(310, 320)),
+            '%s,100.5,%s,90,30,0.5,0,0,%s,90' % (g, f0, self.fix(312, 320)),
+            '"%s",101.5,%s,,,6,0,0,,,' % (g, f2),
+            '%s,102.0,%s,,,0.1,0,0,%s,' % (g, f3, self.fix(330, 320)),
+        ])
+
+    def test_jsonl_reuse_and_summary(self):
+        frames = self.four_frames()
+        rc, stdout, stderr = self.track(frames, '--odometry')
+        self.assertEqual(rc, 0, stderr)
+        self.assertEqual(stderr, '')  # no progress bar when stderr is a pipe
+        self.assertEqual(os.listdir(os.path.dirname(self.out)), ['poses.jsonl'])  # no temporary left
+        with open(self.out) as f:
+            lines = [json.loads(line) for line in f]
+        self.assertEqual([j['frame'] for j in lines], [0, 1, 2, 3])
+        self.assertEqual([j['line'] for j in lines], [2, 3, 4, 5])
+        self.assertEqual([j['timestamp'] for j in lines], [100.0, 100.5, 101.5, 102.0])
+        self.assertEqual([j['aerial_reused'] for j in lines], [False, True, False, True])
+        self.assertEqual(lines[0]['ground'], self.ground_rel)
+        self.assertIn('tracked 4 frames', stdout)
+        self.assertIn('2 aerial encodings, 2 reused', stdout)
+        self.assertIn('mean error single', stdout)
+        # VIGOR's 72.479 m at 0.2 m / k (k ~ 0.99968 at 83 km from the central meridian) = 362 px,
+        # centred on the rounded fix: x = floor(300.2 - 181 + 0.5) = 119, y = floor(320.3 - 181 + 0.5) = 139.
+        c0 = lines[0]['crop']
+        self.assertEqual((c0['x'], c0['y'], c0['width'], c0['height'], c0['shifted']), (119, 139, 362, 362, False))
+        self.assertEqual((lines[2]['crop']['x'], lines[2]['crop']['y']), (149, 139))
+        self.assertEqual(lines[3]['crop'], lines[2]['crop'])
+        for j in lines:
+            s, f = j['single'], j['filtered']
+            for k in ('lat', 'lon', 'map_u', 'map_v', 'heading_true_deg', 'heading_image_deg', 'probability',
+                      'confidence'):
+                self.assertTrue(math.isfinite(s[k]), k)
+            for k in ('lat', 'lon', 'map_u', 'map_v', 'heading_true_deg', 'std_m', 'heading_std_deg', 'mass'):
+                self.assertTrue(math.isfinite(f[k]), k)
+            c = j['crop']
+            self.assertTrue(c['x'] <= s['map_u'] <= c['x'] + c['width'])
+            self.assertTrue(c['y'] <= s['map_v'] <= c['y'] + c['height'])
+            # the single-frame map position is that crop pixel's: lat/lon from our own UTM inverse
+            lat, lon = latlon_of_pixel(s['map_u'], s['map_v'])
+            self.assertAlmostEqual(s['lat'], lat, delta=1e-8)
+            self.assertAlmostEqual(s['lon'], lon, delta=1e-8)
+            self.assertGreaterEqual(f['std_m'], 0)
+        self.assertTrue(lines[0]['filtered']['reinitialized'])
+        # ground truth: frame 0's error is the distance in metres of the single pose to pixel (310, 320)
+        e0 = lines[0]['error']
+        s0 = lines[0]['single']
+        want = math.hypot(s0['map_u'] - 310, s0['map_v'] - 320) * PX / 0.99968
+        self.assertAlmostEqual(e0['single_m'], want, delta=want * 1e-3 + 1e-3)
+        self.assertIn('single_heading_deg', e0)
+        self.assertNotIn('error', lines[2])
+        self.assertNotIn('single_heading_deg', lines[3]['error'])
+        self.assertLessEqual(e0['filtered_heading_deg'], 180)
+
+    def test_single_matches_estimate_and_recrop(self):
+        # The track's single-frame estimate of frame 0 is what `ccvpe estimate --map` gives;
+        # with --recrop-m 10 frames 1-3 (at most 6.1 m from frame 0's fix) keep frame 0's crop.
+        frames = self.four_frames()
+        rc, stdout, stderr = self.track(frames, '--recrop-m', '10')
+        self.assertEqual(rc, 0, stderr)
+        self.assertIn('1 aerial encodings, 3 reused', stdout)
+        with open(self.out) as f:
+            lines = [json.loads(line) for line in f]
+        self.assertEqual([j['aerial_reused'] for j in lines], [False, True, True, True])
+        self.assertEqual({(j['crop']['x'], j['crop']['y']) for j in lines}, {(119, 139)})
+        first = lines[0]
+        lat, lon = latlon_of_pixel(300.2, 320.3)
+        rc, stdout, stderr = run('estimate', '--model', VIGOR, '--ground', GROUND, '--map', MAP, '--gnss',
+                                 '%.9f,%.9f' % (lat, lon), '--world-file', self.world, '--utm-zone', '18N',
+                                 '--threads', '2', '--json', '-')
+        self.assertEqual(rc, 0, stderr)
+        e = json.loads(stdout)
+        self.assertAlmostEqual(first['single']['map_u'], e['map_pixel']['u'], places=6)
+        self.assertAlmostEqual(first['single']['map_v'], e['map_pixel']['v'], places=6)
+        self.assertAlmostEqual(first['single']['heading_true_deg'], e['geo']['heading_true_deg'], places=6)
+        self.assertAlmostEqual(first['single']['confidence'], e['confidence'], places=9)
+
+    def test_progress_bar_on_a_terminal(self):
+        frames = self.write_frames(['%s,0,%s' % (self.ground_rel, self.fix(300, 320))] * 2,
+                                   header='ground,timestamp,lat,lon')
+        master, slave = pty.openpty()
+        p = subprocess.Popen([CCVPE, 'track', '--model', VIGOR, '--map', MAP, '--world-file', self.world,
+                              '--utm-zone', '18N', '--frames', frames, '--out', self.out, '--threads', '2'],
+                             stdout=subprocess.DEVNULL, stderr=slave)
+        os.close(slave)
+        chunks = []
+        while True:
+            try:
+                b = os.read(master, 4096)
+            except OSError:  # EIO once the child has closed the terminal
+                break
+            if not b:
+                break
+            chunks.append(b)
+        p.wait()
+        os.close(master)
+        tty = b''.join(chunks).decode()
+        self.assertEqual(p.returncode, 0, tty)
+        self.assertIn('2/2', tty)
+        self.assertIn('frames/s', tty)
+        self.assertIn('ETA', tty)
+
+    def test_bad_csv_names_the_line(self):
+        g = self.ground_rel
+        frames = self.write_frames(['%s,0,%s' % (g, self.fix(300, 320)), '%s,1,abc,-74' % g],
+                                   header='ground,timestamp,lat,lon')
+        rc, _, stderr = self.track(frames)
+        self.assertEqual(rc, 1)
+        self.assertIn('frames.csv:3', stderr)
+        self.assertIn("column 'lat'", stderr)
+        self.assertFalse(os.path.exists(self.out))
+
+        frames = self.write_frames(['%s,5,%s' % (g, self.fix(300, 320)), '%s,4,%s' % (g, self.fix(300, 320))],
+                                   header='ground,timestamp,lat,lon')
+        rc, _, stderr = self.track(frames)
+        self.assertEqual(rc, 1)
+        self.assertIn('frames.csv:3', stderr)
+        self.assertIn('time order', stderr)
+
+        frames = self.write_frames(['%s,0,%s' % (g, self.fix(300, 320))], header='ground,timestamp,lat,lon')
+        rc, _, stderr = self.track(frames, '--odometry')
+        self.assertEqual(rc, 1)
+        self.assertIn("no column 'odom_forward_m'", stderr)
+
+        frames = self.write_frames(['missing.png,0,%s' % self.fix(300, 320)], header='ground,timestamp,lat,lon')
+        rc, _, stderr = self.track(frames)
+        self.assertEqual(rc, 1)
+        self.assertIn('frames.csv:2', stderr)
+        self.assertIn('missing.png', stderr)
+
+    def test_failure_mid_sequence_leaves_no_output(self):
+        # Frame 2 is off the map: frames 0 and 1 are estimated first, then the run fails.
+        g = self.ground_rel
+        lat, lon = utm_to_latlon(E0 - 50, N0)
+        frames = self.write_frames(['%s,0,%s' % (g, self.fix(300, 320)), '%s,1,%s' % (g, self.fix(301, 320)),
+                                    '%s,2,%.9f,%.9f' % (g, lat, lon)], header='ground,timestamp,lat,lon')
+        with open(self.out, 'w') as f:
+            f.write('old\n')
+        rc, _, stderr = self.track(frames)
+        self.assertEqual(rc, 1, stderr)
+        self.assertIn('frames.csv:4', stderr)
+        self.assertIn('off the map', stderr)
+        with open(self.out) as f:
+            self.assertEqual(f.read(), 'old\n')  # the existing file is untouched
+        self.assertEqual(os.listdir(os.path.dirname(self.out)), ['poses.jsonl'])
+
+    def test_usage_errors(self):
+        frames = self.four_frames()
+        rc, _, stderr = run('track', '--model', VIGOR, '--map', MAP, '--frames', frames, '--out', self.out)
+        self.assertEqual(rc, 2)
+        self.assertIn('--world-file', stderr)
+        rc, _, _ = self.track(frames, '--motion', 'teleport')
+        self.assertEqual(rc, 2)
+
+
+if __name__ == '__main__':
+    unittest.main(argv=sys.argv[:1], verbosity=2)
