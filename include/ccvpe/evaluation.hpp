@@ -1,0 +1,101 @@
+// Evaluation metrics of the paper (Xia et al., T-PAMI 2023, section 5.2
+// "Evaluation metrics", Tables 2-4 and Fig. 8), for a list of estimates
+// with known ground truth.
+//
+// Conventions: positions are aerial-image pixels, u right, v down (as
+// Estimate::u, v); headings are degrees clockwise from aerial-image up of
+// the ground image's centre (as Estimate::heading_deg).
+//   * localization error: Euclidean distance between the predicted and the
+//     true position, metres;
+//   * longitudinal / lateral error: the absolute components of that offset
+//     along / across the true heading (the "driving direction");
+//   * orientation error: the smallest angle between the two headings, [0, 180];
+//   * shares "under t": strictly below t (the reference evaluation's `err < t`);
+//   * median: of an even count, the mean of the two middle values (numpy's median).
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace ccvpe {
+
+// Smallest difference of two angles, degrees, in [0, 180].
+double angle_difference_deg(double a_deg, double b_deg);
+
+struct PoseErrors {
+  double localization_m = 0;  // |pred - gt|
+  double lateral_m = 0;       // |component across the true heading|
+  double longitudinal_m = 0;  // |component along the true heading|
+  double orientation_deg = 0; // angle_difference_deg(pred heading, true heading)
+};
+// Errors of a predicted pose against the truth; metres_per_pixel of the
+// aerial image's pixels (> 0, else ccvpe::Error).
+PoseErrors pose_errors(double pred_u, double pred_v, double pred_heading_deg, double gt_u, double gt_v,
+                       double gt_heading_deg, double metres_per_pixel);
+
+// The cell of a rows x cols grid laid over a width x height image (as the
+// 512 grid over the aerial image) that contains pixel position (u, v):
+// col = floor(u * cols / width), row = floor(v * rows / height). A position
+// outside [0, width) x [0, height) throws ccvpe::Error.
+struct GridCell {
+  int row = 0, col = 0;
+};
+GridCell grid_cell_at(double u, double v, int width, int height, int rows, int cols);
+
+// One evaluated pair, what the summary needs.
+struct PairResult {
+  int64_t index = 0;             // row of the pair list (0-based); ties in the ranking go by it
+  PoseErrors errors;
+  double probability_at_gt = 0;  // heatmap value at the grid cell of the true position
+  double confidence = 0;         // what the ranking sorts by: the heatmap's maximum (Estimate::probability)
+};
+
+// Thresholds of the shares: 1, 3, 5 m and 1, 3, 5 degrees (Table 3).
+constexpr std::array<double, 3> kMetreThresholds = {1, 3, 5};
+constexpr std::array<double, 3> kDegreeThresholds = {1, 3, 5};
+
+struct ErrorStats {
+  double mean = 0, median = 0;
+  std::array<double, 3> share_below{};  // fractions in [0, 1] strictly below the thresholds
+};
+
+// Fig. 8: the pairs sorted by confidence, highest first; the errors of the
+// most confident `percent` % of them.
+struct RankingRow {
+  int percent = 0;        // 10, 20, ..., 100
+  std::size_t count = 0;  // ceil(percent * n / 100), at least 1
+  double localization_mean_m = 0, localization_median_m = 0;
+  double orientation_mean_deg = 0, orientation_median_deg = 0;
+};
+
+struct Metrics {
+  std::size_t pairs = 0;
+  ErrorStats localization, lateral, longitudinal;  // metres, shares below kMetreThresholds
+  ErrorStats orientation;                          // degrees, shares below kDegreeThresholds
+  double probability_at_gt_mean = 0, probability_at_gt_median = 0;
+  std::vector<RankingRow> ranking;                 // confidence_ranking(results, 10)
+};
+
+double mean_of(const std::vector<double>& values);    // 0 for none
+double median_of(std::vector<double> values);         // 0 for none
+// Fraction of values strictly below t (0 for none).
+double share_below(const std::vector<double>& values, double t);
+
+// Ranking of Fig. 8 in `steps` equal steps of the share (10: 10 %, 20 %, ...,
+// 100 %). Sorted by confidence descending, equal confidences by index.
+// Throws ccvpe::Error for no results or steps < 1.
+std::vector<RankingRow> confidence_ranking(const std::vector<PairResult>& results, int steps = 10);
+
+// All metrics. Throws ccvpe::Error for no results.
+Metrics summarize(const std::vector<PairResult>& results);
+
+// Fig. 8 as a picture (8-bit BGR, width x height): the mean and the median
+// localization error (left panel) and orientation error (right panel)
+// against the share of most confident pairs kept. Throws for an empty ranking.
+cv::Mat render_ranking_plot(const std::vector<RankingRow>& ranking, int width = 960, int height = 400);
+
+}  // namespace ccvpe
