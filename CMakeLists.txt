@@ -9,6 +9,15 @@ option(CCVPE_BUILD_TESTS "Build the test suite" ON)
 option(CCVPE_BUILD_CLI "Build the ccvpe command-line tool" ON)
 option(CCVPE_NATIVE "Compile for this machine's CPU (-march=native)" ON)
 set(CCVPE_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined or thread")
+option(CCVPE_FUZZ "Build the libFuzzer targets in fuzz/ (clang++ only; implies CCVPE_SANITIZE=address,undefined)" OFF)
+if(CCVPE_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "CCVPE_FUZZ needs clang++ (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  if(NOT CCVPE_SANITIZE)
+    set(CCVPE_SANITIZE address,undefined)
+  endif()
+endif()
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -64,9 +73,17 @@ if(CCVPE_SANITIZE)
   target_compile_options(ccvpe PUBLIC -fsanitize=${CCVPE_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(ccvpe PUBLIC -fsanitize=${CCVPE_SANITIZE})
 endif()
+if(CCVPE_FUZZ)
+  # Coverage feedback from the library's own code for the fuzz targets.
+  target_compile_options(ccvpe PRIVATE -fsanitize=fuzzer-no-link)
+  add_subdirectory(fuzz)
+endif()
 
 add_executable(ccvpe-seeded-weights tools/seeded_weights.cpp)
 target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe nlohmann_json::nlohmann_json ZLIB::ZLIB)
+# Many estimates from several threads, watching RSS and reproducibility (tests: soak_short).
+add_executable(ccvpe-soak tools/soak.cpp)
+target_link_libraries(ccvpe-soak PRIVATE ccvpe)
 
 # build/models/vigor-s1.ccvpe: the seeded VIGOR checkpoint of the golden
 # tests, made and converted here (README's first command).
@@ -105,6 +122,7 @@ if(CCVPE_BUILD_CLI)
   install(TARGETS ccvpe-cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()
 install(PROGRAMS tools/ccvpe-convert DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(PROGRAMS tools/ccvpe-lists DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(EXPORT ccvpeTargets NAMESPACE ccvpe:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)
 configure_package_config_file(src/ccvpeConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/ccvpeConfig.cmake

@@ -27,8 +27,21 @@ set_tests_properties(make_models PROPERTIES FIXTURES_SETUP models TIMEOUT 900)
 
 catch_discover_tests(ccvpe_tests PROPERTIES FIXTURES_REQUIRED models TIMEOUT 900)
 
+# 24 estimates from 4 threads: results reproducible, RSS flat after two warm-up blocks (tools/soak.cpp).
+add_test(NAME soak_short COMMAND ccvpe-soak --model ${CCVPE_MODELS_DIR}/vigor-s1.ccvpe
+  --data ${CMAKE_CURRENT_SOURCE_DIR}/data --estimates 24 --workers 4 --block 8 --warmup-blocks 2)
+set_tests_properties(soak_short PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+
 add_test(NAME converter COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_convert.py)
 
 add_test(NAME cli COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+add_test(NAME cli_eval COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_eval_test.py
+  $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(cli_eval PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+add_test(NAME lists COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_lists.py)
+
+add_test(NAME cli_track COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_track_test.py
+  $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(cli_track PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
