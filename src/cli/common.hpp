@@ -3,10 +3,13 @@
 #pragma once
 
 #include <sys/resource.h>
+#include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <cstdio>
 #include <functional>
 #include <iostream>
 #include <string>
@@ -45,6 +48,42 @@ inline void write_text_atomically(const std::string& path, const std::string& te
   out.write(text);
   out.commit();
 }
+
+// "\r<label> [#####     ] 12/40  1.90 <unit>/s  ETA 0:00:15" on stderr, only
+// when stderr is a terminal (quiet when piped or redirected).
+class ProgressBar {
+ public:
+  ProgressBar(std::string label, std::string unit, std::size_t total)
+      : label_(std::move(label)), unit_(std::move(unit)), total_(total), on_(isatty(STDERR_FILENO) == 1),
+        t0_(Clock::now()) {}
+  void step(std::size_t done) {
+    if (!on_) return;
+    const double s = seconds_since(t0_), rate = done / std::max(s, 1e-9);
+    char eta[32] = "--:--:--";
+    if (done > 0) {
+      const long left = std::lround((total_ - done) / rate);
+      std::snprintf(eta, sizeof eta, "%ld:%02ld:%02ld", left / 3600, left / 60 % 60, left % 60);
+    }
+    const int width = 30, filled = static_cast<int>(width * done / std::max<std::size_t>(total_, 1));
+    std::fprintf(stderr, "\r%s [%s%s] %zu/%zu  %.2f %s/s  ETA %s ", label_.c_str(), std::string(filled, '#').c_str(),
+                 std::string(width - filled, ' ').c_str(), done, total_, rate, unit_.c_str(), eta);
+    drawn_ = true;
+    if (done == total_) end_line();
+    std::fflush(stderr);
+  }
+  // Ends the bar's line (before an error message, say).
+  void end_line() {
+    if (on_ && drawn_) std::fprintf(stderr, "\n");
+    drawn_ = false;
+  }
+
+ private:
+  std::string label_, unit_;
+  std::size_t total_;
+  bool on_;
+  bool drawn_ = false;
+  Clock::time_point t0_;
+};
 
 // A subcommand: main() runs `run` when `app` was given on the command line.
 // run returns the exit status; it may throw (status 1, one-line message).

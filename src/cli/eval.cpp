@@ -152,31 +152,6 @@ struct EvalArgs {
   int threads = 1;
 };
 
-// "\r" progress line on a terminal: done/total, pairs per second, time left.
-class Progress {
- public:
-  explicit Progress(std::size_t total) : total_(total), on_(isatty(STDERR_FILENO) == 1), t0_(Clock::now()) {}
-  void step(std::size_t done) {
-    if (!on_) return;
-    const double s = seconds_since(t0_), rate = done / std::max(s, 1e-9);
-    char eta[32] = "--:--:--";
-    if (done > 0) {
-      const long left = std::lround((total_ - done) / rate);
-      std::snprintf(eta, sizeof eta, "%ld:%02ld:%02ld", left / 3600, left / 60 % 60, left % 60);
-    }
-    const int width = 30, filled = static_cast<int>(width * done / std::max<std::size_t>(total_, 1));
-    std::fprintf(stderr, "\reval [%s%s] %zu/%zu  %.2f pairs/s  ETA %s ", std::string(filled, '#').c_str(),
-                 std::string(width - filled, ' ').c_str(), done, total_, rate, eta);
-    if (done == total_) std::fprintf(stderr, "\n");
-    std::fflush(stderr);
-  }
-
- private:
-  std::size_t total_;
-  bool on_;
-  Clock::time_point t0_;
-};
-
 json options_json(const EvalArgs& a, bool cli_prior) {
   json o{{"fov_deg", a.fov}, {"crop_fov_deg", a.crop_fov}, {"heading_prior", nullptr}};
   if (cli_prior) o["heading_prior"] = {{"heading_deg", a.prior}, {"halfwidth_deg", a.halfwidth}};
@@ -215,7 +190,7 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
   int encoded_w = 0, encoded_h = 0;
   int64_t encodings = 0;
 
-  Progress progress(mine.size());
+  ProgressBar progress("eval", "pairs", mine.size());
   progress.step(0);
   for (std::size_t k = 0; k < mine.size(); ++k) {
     const PairSpec& p = *mine[k];

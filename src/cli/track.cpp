@@ -129,20 +129,6 @@ double angle_diff(double a, double b) {
   return d > 180 ? 360 - d : d;
 }
 
-// "  12/40 [=========>          ] 1.9 frames/s, ETA 0:15" on one line of stderr.
-void show_progress(std::size_t done, std::size_t total, double seconds) {
-  const int width = 30;
-  const int filled = static_cast<int>(width * done / total);
-  std::string bar(static_cast<std::size_t>(width), ' ');
-  for (int i = 0; i < filled; ++i) bar[static_cast<std::size_t>(i)] = '=';
-  if (filled < width) bar[static_cast<std::size_t>(filled)] = '>';
-  const double rate = seconds > 0 ? done / seconds : 0;
-  const long eta = rate > 0 ? std::lround((total - done) / rate) : 0;
-  std::fprintf(stderr, "\r%6zu/%zu [%s] %.2f frames/s, ETA %ld:%02ld ", done, total, bar.c_str(), rate, eta / 60,
-               eta % 60);
-  std::fflush(stderr);
-}
-
 int run_track(const TrackArgs& a) {
   TrackerOptions topt;
   topt.particles = a.particles;
@@ -176,7 +162,7 @@ int run_track(const TrackArgs& a) {
   const double extent = training_extent_m(cfg.family);
 
   AtomicFile out(a.out);
-  const bool progress = isatty(fileno(stderr));
+  ProgressBar progress("track", "frames", frames.size());
   const Clock::time_point t0 = Clock::now();
   std::optional<MapCrop> crop;
   std::pair<double, double> crop_fix{0, 0};  // map pixel of the fix the crop was cut around
@@ -275,14 +261,13 @@ int run_track(const TrackArgs& a) {
         }
       }
     } catch (const std::exception& e) {
-      if (progress) std::fprintf(stderr, "\n");
+      progress.end_line();
       throw Error(f.where + ": " + e.what());
     }
     out.write(j.dump() + "\n");
-    if (progress) show_progress(k + 1, frames.size(), seconds_since(t0));
+    progress.step(k + 1);
   }
   out.commit();
-  if (progress) std::fprintf(stderr, "\n");
   const double seconds = seconds_since(t0);
   std::printf("tracked %zu frames in %.1f s (%.2f frames/s), %d aerial encodings, %d reused", frames.size(), seconds,
               frames.size() / seconds, encodings, reused);
