@@ -254,6 +254,7 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
                             {"longitudinal_m", err.longitudinal_m}, {"orientation_deg", err.orientation_deg}}},
                 {"probability_at_gt", e.heatmap.at(gt.row, gt.col, 0)},
                 {"confidence", e.probability},
+                {"warnings", e.warnings},
                 {"seconds", seconds_since(tp)}};
       if (p.window) line["window"] = {{"x", p.window->x}, {"y", p.window->y}, {"size", p.window->size}};
       if (o.heading_prior_deg)
