@@ -165,9 +165,9 @@ AerialEncoding Model::encode_aerial(const Tensor& x, int threads) const {
   require_finite(x, "encode_aerial: input");
   AerialEncoding a;
   a.features = aerial_encoder_.forward(x, threads, &a.taps);  // [16, 16, 1280]
-  // The taps are the decoder's skips: checked too.
+  // A non-finite tap would flow into the features, so they are the one check
+  // (decode() checks the taps of encodings given to it).
   require_finite(a.features, "encode_aerial: the encoder overflowed (input values too large?): features");
-  for (const Tensor& t : a.taps) require_finite(t, "encode_aerial: the encoder overflowed: tap");
   const int64_t n = a.features.dim(0) / 2, c = a.features.dim(2);
   // 2x2 cells flattened as (channel, dy, dx) -> Linear -> A_1 [8, 8, D]
   Tensor cells = Tensor::uninitialized({n * n, 4 * c});

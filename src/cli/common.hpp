@@ -31,13 +31,6 @@ inline double peak_rss_mb() {
   return u.ru_maxrss / 1024.0;  // Linux reports KiB
 }
 
-inline double median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 // Writes text to `path` ("-" = stdout) through a temporary file and a rename.
 inline void write_text_atomically(const std::string& path, const std::string& text) {
   if (path == "-") {

@@ -14,6 +14,7 @@
 
 #include "ccvpe/atomic_file.hpp"
 #include "ccvpe/error.hpp"
+#include "ccvpe/evaluation.hpp"
 #include "ccvpe/flops.hpp"
 #include "ccvpe/geo.hpp"
 #include "ccvpe/hypotheses.hpp"
@@ -314,11 +315,11 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
   const char* notes[kCount] = {"", "", "", "", "", a.threads > 1 ? "(beside the localisation decoder)" : "",
                                "(whole call, from decoded images)", "(Model::encode_aerial done once)"};
   for (int k = 0; k < kCount; ++k) {
-    const double m = median(times[k]);
+    const double m = ccvpe::median_of(times[k]);
     j["median_s"][names[k]] = m;
     std::printf("  %-24s %8.1f ms %s\n", names[k], m * 1e3, notes[k]);
   }
-  const double total = median(times[kEstimate]);
+  const double total = ccvpe::median_of(times[kEstimate]);
   j["gflop"] = flops / 1e9;
   j["gflops_per_s"] = flops / 1e9 / total;
   j["peak_rss_mb"] = peak_rss_mb();

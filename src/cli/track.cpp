@@ -43,6 +43,7 @@
 
 #include "ccvpe/csv.hpp"
 #include "ccvpe/error.hpp"
+#include "ccvpe/evaluation.hpp"
 #include "ccvpe/geo.hpp"
 #include "ccvpe/hypotheses.hpp"
 #include "ccvpe/model.hpp"
@@ -122,11 +123,6 @@ std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry) {
     rows.push_back(f);
   }
   return rows;
-}
-
-double angle_diff(double a, double b) {
-  double d = std::fmod(std::fabs(a - b), 360.0);
-  return d > 180 ? 360 - d : d;
 }
 
 int run_track(const TrackArgs& a) {
@@ -254,8 +250,8 @@ int run_track(const TrackArgs& a) {
         j["error"] = {{"single_m", es}, {"filtered_m", ef}};
         sum_single_m += es, sum_filtered_m += ef, ++with_gt;
         if (f.gt_heading_deg) {
-          const double hs = angle_diff(single.geo.heading_true_deg, *f.gt_heading_deg);
-          const double hf = angle_diff(filtered.heading_true_deg, *f.gt_heading_deg);
+          const double hs = angle_difference_deg(single.geo.heading_true_deg, *f.gt_heading_deg);
+          const double hf = angle_difference_deg(filtered.heading_true_deg, *f.gt_heading_deg);
           j["error"]["single_heading_deg"] = hs;
           j["error"]["filtered_heading_deg"] = hf;
           sum_single_deg += hs, sum_filtered_deg += hf, ++with_gt_heading;
