@@ -272,12 +272,14 @@ namespace {
 constexpr double kG[6][3] = {{1.0 / 4, 0, 0},           {-1.0 / 6, -1.0 / 6, -1.0 / 6}, {-1.0 / 6, 1.0 / 6, -1.0 / 6},
                              {1.0 / 24, 1.0 / 12, 1.0 / 6}, {1.0 / 24, -1.0 / 12, 1.0 / 6}, {0, 0, 1}};
 
-// r = B^T d over six channel vectors (d_k at d + k * stride), n channels.
-inline void input_transform(const float* d, int64_t stride, float* r, int64_t rstride, int64_t n) {
-  const float *d0 = d, *d1 = d + stride, *d2 = d + 2 * stride, *d3 = d + 3 * stride, *d4 = d + 4 * stride,
-              *d5 = d + 5 * stride;
-  float *r0 = r, *r1 = r + rstride, *r2 = r + 2 * rstride, *r3 = r + 3 * rstride, *r4 = r + 4 * rstride,
-        *r5 = r + 5 * rstride;
+// r_k = (B^T d)_k over n channels, from six input vectors d_0..d_5 and into
+// six output vectors r_0..r_5. Restrict pointers so the loop vectorises.
+inline void input_transform(const float* const d[6], float* const r[6], int64_t n) {
+  const float *__restrict d0 = d[0], *__restrict d1 = d[1], *__restrict d2 = d[2], *__restrict d3 = d[3],
+                           *__restrict d4 = d[4], *__restrict d5 = d[5];
+  float *__restrict r0 = r[0], *__restrict r1 = r[1], *__restrict r2 = r[2], *__restrict r3 = r[3],
+                     *__restrict r4 = r[4], *__restrict r5 = r[5];
+#pragma omp simd
   for (int64_t c = 0; c < n; ++c) {
     r0[c] = 4 * d0[c] - 5 * d2[c] + d4[c];
     r1[c] = -4 * d1[c] - 4 * d2[c] + d3[c] + d4[c];
@@ -288,17 +290,20 @@ inline void input_transform(const float* d, int64_t stride, float* r, int64_t rs
   }
 }
 
-// o = A^T m over six channel vectors -> four.
-inline void output_transform(const float* m, int64_t stride, float* o, int64_t ostride, int64_t n) {
-  const float *m0 = m, *m1 = m + stride, *m2 = m + 2 * stride, *m3 = m + 3 * stride, *m4 = m + 4 * stride,
-              *m5 = m + 5 * stride;
-  float *o0 = o, *o1 = o + ostride, *o2 = o + 2 * ostride, *o3 = o + 3 * ostride;
+// o_k = (A^T m)_k (+ bias, then ReLU when `relu`) over n channels, six
+// vectors in, four out.
+template <bool kBias, bool kReLU>
+inline void output_transform(const float* const m[6], float* const o[4], const float* __restrict bias, int64_t n) {
+  const float *__restrict m0 = m[0], *__restrict m1 = m[1], *__restrict m2 = m[2], *__restrict m3 = m[3],
+                           *__restrict m4 = m[4], *__restrict m5 = m[5];
+  float *__restrict o0 = o[0], *__restrict o1 = o[1], *__restrict o2 = o[2], *__restrict o3 = o[3];
+#pragma omp simd
   for (int64_t c = 0; c < n; ++c) {
     const float a = m1[c] + m2[c], b = m1[c] - m2[c], p = m3[c] + m4[c], q = m3[c] - m4[c];
-    o0[c] = m0[c] + a + p;
-    o1[c] = b + 2 * q;
-    o2[c] = a + 4 * p;
-    o3[c] = b + 8 * q + m5[c];
+    float y0 = m0[c] + a + p, y1 = b + 2 * q, y2 = a + 4 * p, y3 = b + 8 * q + m5[c];
+    if (kBias) y0 += bias[c], y1 += bias[c], y2 += bias[c], y3 += bias[c];
+    if (kReLU) y0 = std::max(y0, 0.0f), y1 = std::max(y1, 0.0f), y2 = std::max(y2, 0.0f), y3 = std::max(y3, 0.0f);
+    o0[c] = y0, o1[c] = y1, o2[c] = y2, o3[c] = y3;
   }
 }
 
@@ -351,32 +356,43 @@ Tensor Conv2d::forward_winograd(const Tensor& x, int threads) const {
   // independent of the thread count.
   const int64_t band = std::clamp<int64_t>((64 + tiles_x - 1) / tiles_x, 1, std::max<int64_t>(1, (tiles_y + 3) / 4));
   const int64_t blocks = (tiles_y + band - 1) / band;
+  const std::vector<float> zeros(static_cast<std::size_t>(std::max(ci, co)), 0.0f);  // rows and columns outside the map
+  const bool relu = act_ == Activation::ReLU, fused = relu || act_ == Activation::None;
 
   parallel_for(blocks, threads, [&](int64_t b) {
     const int64_t ty0 = b * band, ty1 = std::min(tiles_y, ty0 + band), nt = (ty1 - ty0) * tiles_x;
-    // V [36, nt, Cin], M [36, nt, Cout], tile scratch d [36, Cin] and r [36, max(Cin, Cout)].
-    const std::size_t v_size = 36 * nt * ci, m_size = 36 * nt * co, t_size = 36 * std::max(ci, co);
-    float* v = scratch(v_size + m_size + 2 * t_size);
+    // V [36, nt, Cin], M [36, nt, Cout], tile scratch r [6, 6, max(Cin, Cout)] and
+    // the four outputs of a tile row [4, Cout].
+    const int64_t cmax = std::max(ci, co);
+    const std::size_t v_size = 36 * nt * ci, m_size = 36 * nt * co;
+    float* v = scratch(v_size + m_size + 36 * cmax + 4 * co);
     float* m = v + v_size;
-    float* d = m + m_size;
-    float* r = d + t_size;
+    float* r = m + m_size;
+    float* row = r + 36 * cmax;
+    const float* in[6];
+    float* dst[6];
     for (int64_t ty = ty0; ty < ty1; ++ty)
       for (int64_t tx = 0; tx < tiles_x; ++tx) {
         const int64_t t = (ty - ty0) * tiles_x + tx;
-        for (int i = 0; i < 6; ++i) {  // gather the 6x6 tile, zeros outside the map
-          const int64_t iy = ty * 4 - 1 + i;
-          for (int j = 0; j < 6; ++j) {
-            const int64_t ix = tx * 4 - 1 + j;
-            float* dst = d + (i * 6 + j) * ci;
-            if (iy < 0 || iy >= h || ix < 0 || ix >= w)
-              std::fill_n(dst, ci, 0.0f);
-            else
-              std::copy_n(x.data() + (iy * w + ix) * ci, ci, dst);
+        // Columns j of the 6x6 tile, straight from the input (zeros outside):
+        // r[i][j] = (B^T d)[i] over the tile's rows i.
+        for (int j = 0; j < 6; ++j) {
+          const int64_t ix = tx * 4 - 1 + j;
+          for (int i = 0; i < 6; ++i) {
+            const int64_t iy = ty * 4 - 1 + i;
+            in[i] = ix < 0 || ix >= w || iy < 0 || iy >= h ? zeros.data() : x.data() + (iy * w + ix) * ci;
+            dst[i] = r + (i * 6 + j) * cmax;
           }
+          input_transform(in, dst, ci);
         }
-        for (int j = 0; j < 6; ++j) input_transform(d + j * ci, 6 * ci, r + j * ci, 6 * ci, ci);  // columns
-        for (int i = 0; i < 6; ++i)  // rows, scattered into V[e = i*6 + j][t]
-          input_transform(r + i * 6 * ci, ci, v + (i * 6 * nt + t) * ci, nt * ci, ci);
+        // Rows i, scattered into V[e = i*6 + j][t].
+        for (int i = 0; i < 6; ++i) {
+          for (int j = 0; j < 6; ++j) {
+            in[j] = r + (i * 6 + j) * cmax;
+            dst[j] = v + ((i * 6 + j) * nt + t) * ci;
+          }
+          input_transform(in, dst, ci);
+        }
       }
     for (int e = 0; e < 36; ++e) {
       ConstMap a(v + e * nt * ci, nt, ci, Eigen::OuterStride<>(ci));
@@ -384,19 +400,31 @@ Tensor Conv2d::forward_winograd(const Tensor& x, int threads) const {
       MutMap o(m + e * nt * co, nt, co, Eigen::OuterStride<>(co));
       o.noalias() = a * u;
     }
+    const float* mk[6];
+    float* ok[4];
     for (int64_t ty = ty0; ty < ty1; ++ty)
       for (int64_t tx = 0; tx < tiles_x; ++tx) {
         const int64_t t = (ty - ty0) * tiles_x + tx;
-        // M[e][t] rows of one tile -> A^T m over i (columns j stay) -> r [4][6][Cout]
-        for (int j = 0; j < 6; ++j) output_transform(m + (j * nt + t) * co, 6 * nt * co, r + j * co, 6 * co, co);
+        // Columns j: r[i][j] = (A^T m)[i] over the rows of M[e][t].
+        for (int j = 0; j < 6; ++j) {
+          for (int i = 0; i < 6; ++i) mk[i] = m + ((i * 6 + j) * nt + t) * co;
+          for (int i = 0; i < 4; ++i) ok[i] = r + (i * 6 + j) * cmax;
+          output_transform<false, false>(mk, ok, nullptr, co);
+        }
+        // Rows i -> the tile's four outputs in that row, with bias and
+        // activation, straight into the output where they lie inside it.
+        const int64_t valid = std::min<int64_t>(4, w - tx * 4);
         for (int i = 0; i < 4; ++i) {
           const int64_t oy = ty * 4 + i;
           if (oy >= h) break;
-          float* row = d + i * 4 * co;  // 4 outputs of this tile row
-          output_transform(r + i * 6 * co, co, row, co, co);
-          const int64_t valid = std::min<int64_t>(4, w - tx * 4);
-          bias_activate(row, valid, co, co, bias_.data(), act_);
-          std::copy_n(row, valid * co, out.data() + (oy * w + tx * 4) * co);
+          for (int j = 0; j < 6; ++j) mk[j] = r + (i * 6 + j) * cmax;
+          float* o = out.data() + (oy * w + tx * 4) * co;
+          for (int k = 0; k < 4; ++k) ok[k] = k < valid ? o + k * co : row + k * co;
+          if (relu)
+            output_transform<true, true>(mk, ok, bias_.data(), co);
+          else
+            output_transform<true, false>(mk, ok, bias_.data(), co);
+          if (!fused) activate(o, valid * co, act_);
         }
       }
   });
