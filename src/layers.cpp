@@ -518,22 +518,30 @@ Tensor ConvTranspose2x2::forward(const Tensor& x, int threads) const {
   const int64_t h = x.dim(0), w = x.dim(1), n = 4 * static_cast<int64_t>(cout_);
   Tensor out = Tensor::uninitialized({2 * h, 2 * w, cout_});
   count_flops(2 * h * w * cin_ * n);
-  const int64_t rows = std::clamp<int64_t>(1024 / w, 1, std::max<int64_t>(1, (h + 3) / 4));  // as in Conv2d
+  // Row tiles as in Conv2d. A small map (deconv6: 8x8 in, D+1 -> 4 x 1024)
+  // is one row tile split over blocks of output columns instead: each row
+  // tile would read and pack all the weights again. Neither split depends on
+  // the thread count.
+  const bool small = h * w < 256;
+  const int64_t rows = small ? h : std::clamp<int64_t>(1024 / w, 1, std::max<int64_t>(1, (h + 3) / 4));
   const int64_t tiles = (h + rows - 1) / rows;
-  parallel_for(tiles, threads, [&](int64_t t) {
+  const int64_t cols = small ? 512 : n, col_blocks = (n + cols - 1) / cols;
+  parallel_for(tiles * col_blocks, threads, [&](int64_t job) {
+    const int64_t t = job / col_blocks, c0 = job % col_blocks * cols, c1 = std::min(n, c0 + cols);
     const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;
-    float* prod = scratch(static_cast<std::size_t>(pixels * n));
+    float* prod = scratch(static_cast<std::size_t>(pixels * (c1 - c0)));
     ConstMap a(x.data() + y0 * w * cin_, pixels, cin_, Eigen::OuterStride<>(cin_));
-    ConstMap b(packed_.data(), cin_, n, Eigen::OuterStride<>(n));
-    MutMap o(prod, pixels, n, Eigen::OuterStride<>(n));
+    ConstMap b(packed_.data() + c0, cin_, c1 - c0, Eigen::OuterStride<>(n));
+    MutMap o(prod, pixels, c1 - c0, Eigen::OuterStride<>(c1 - c0));
     o.noalias() = a * b;
-    // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o]
+    // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o], columns c0..c1 of the product
     for (int64_t y = y0; y < y1; ++y)
       for (int64_t xi = 0; xi < w; ++xi) {
-        const float* src = prod + ((y - y0) * w + xi) * n;
-        for (int t2 = 0; t2 < 4; ++t2) {
+        const float* src = prod + ((y - y0) * w + xi) * (c1 - c0) - c0;
+        for (int64_t t2 = c0 / cout_; t2 * cout_ < c1; ++t2) {
           float* dst = out.data() + ((2 * y + t2 / 2) * 2 * w + 2 * xi + t2 % 2) * cout_;
-          for (int k = 0; k < cout_; ++k) dst[k] = src[t2 * cout_ + k] + bias_[k];
+          const int64_t k0 = std::max<int64_t>(0, c0 - t2 * cout_), k1 = std::min<int64_t>(cout_, c1 - t2 * cout_);
+          for (int64_t k = k0; k < k1; ++k) dst[k] = src[t2 * cout_ + k] + bias_[k];
         }
       }
   });

@@ -86,12 +86,12 @@ Model::Model(const WeightFile& w) : config_(w.config()) {
     ori_[l] = Level{deconv(w, "deconv" + n + "_ori"), {conv3x3(w, "conv" + n + "_ori.0", Activation::ReLU),
                                                         conv3x3(w, "conv" + n + "_ori.2", Activation::None)}};
     // Winograd from 32x32 up; conv6 (16x16, up to 1344 channels) would hold
-    // 4x its 46 MB of weights for few tiles.
-    // At 16 channels and fewer (conv1, the heads) Winograd's transforms cost
-    // more than they save; those run as implicit GEMM.
+    // 4x its 46 MB of weights for few tiles. The heads (16 -> 1 or 2) stay
+    // implicit GEMM: with one or two outputs Winograd's transforms cost more
+    // than they save.
     if (l >= 1)
       for (Conv2d* c : {&loc_[l].conv.first, &loc_[l].conv.second, &ori_[l].conv.first, &ori_[l].conv.second})
-        if (c->cout() > 16) c->use_winograd();
+        if (c->cout() >= 16) c->use_winograd();
     w.release_pages();
   }
 }

@@ -800,7 +800,9 @@ TEST_CASE("layers: Conv2d accessors report the construction parameters") {
 TEST_CASE("layers: ConvTranspose2x2 matches the reference on odd sizes") {
   Tally tally("conv_transpose2x2");
   const int sizes[][2] = {{1, 1}, {15, 7}, {7, 15}, {17, 33}, {33, 9}};
-  const int channels[][2] = {{1, 1}, {3, 5}, {5, 3}, {16, 17}, {33, 16}, {17, 1}, {1, 33}, {65, 32}};
+  // 200 and 300 outputs: 4 x Cout > 512, so maps under 256 pixels split the
+  // product's columns into blocks whose edges fall inside a (dy, dx) group.
+  const int channels[][2] = {{1, 1}, {3, 5}, {5, 3}, {16, 17}, {33, 16}, {17, 1}, {1, 33}, {65, 32}, {20, 200}, {9, 300}};
   int idx = 0;
   for (const auto& hw : sizes)
     for (const auto& ch : channels) {
