@@ -128,10 +128,13 @@ Tensor Conv2d::forward(const Tensor& x, int threads) const {
   require_hwc(x, cin_, "Conv2d");
   if (winograd_) return forward_winograd(x, threads);
   if (groups_ > 1 && groups_ == cin_ && groups_ == cout_) return forward_depthwise(x, threads);
-  // Wide rows: one GEMM per (row, tap) straight from the input beats im2col.
-  if (groups_ == 1 && kh_ * kw_ > 1 && stride_ == 1 && mode_ == PadMode::Zero &&
-      conv_output_size(x.dim(1), kw_, 1, pad_.left, pad_.right) >= kImplicitMinWidth)
-    return forward_implicit(x, threads);
+  if (groups_ == 1 && kh_ * kw_ > 1 && stride_ == 1 && mode_ == PadMode::Zero) {
+    // Wide rows: one GEMM per (row, tap) straight from the input, which for
+    // the 1- and 2-output heads beats GEMMs over whole bands 2:1.
+    if (conv_output_size(x.dim(1), kw_, 1, pad_.left, pad_.right) >= kImplicitMinWidth)
+      return forward_implicit(x, threads);
+    return forward_shifted(x, threads);
+  }
   return forward_gemm(x, threads);
 }
 
@@ -163,6 +166,66 @@ Tensor Conv2d::forward_implicit(const Tensor& x, int threads) const {
       }
     }
     activate(orow, wo * co, act_);
+  });
+  return out;
+}
+
+// Narrower stride-1, zero-padded convs: one GEMM per tap on a zero-padded
+// copy of a band of input rows, with no im2col buffer. In the copy, rows are
+// Wp = W + left + right pixels wide; output (y, x) at flat index y * Wp + x
+// reads padded pixel (y + ky, x + kx) at flat index y * Wp + x + ky * Wp + kx,
+// so tap (ky, kx) is one [R * Wp, Cin] x [Cin, Cout] product on a contiguous
+// window of the copy. The Wp - Wo columns past each output row are computed
+// and dropped.
+Tensor Conv2d::forward_shifted(const Tensor& x, int threads) const {
+  const int64_t h = x.dim(0), w = x.dim(1), ci = cin_, co = cout_;
+  const int64_t ho = conv_output_size(h, kh_, 1, pad_.top, pad_.bottom);
+  const int64_t wo = conv_output_size(w, kw_, 1, pad_.left, pad_.right);
+  if (ho <= 0 || wo <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
+  const int64_t wp = w + pad_.left + pad_.right;
+  Tensor out = Tensor::uninitialized({ho, wo, co});
+  count_flops(2 * ho * wo * co * kh_ * kw_ * ci);
+  // Bands of >= 2048 padded pixels, so each tap's weights are packed once for
+  // a small map (conv6: 16 x 16, 1344 -> 640); threads share out blocks of
+  // 256 output channels as well. Neither split depends on the thread count.
+  const int64_t rows = std::min(ho, (2048 + wp - 1) / wp), bands = (ho + rows - 1) / rows;
+  constexpr int64_t kColumns = 256;
+  const int64_t col_blocks = (co + kColumns - 1) / kColumns;
+  parallel_for(bands * col_blocks, threads, [&](int64_t job) {
+    const int64_t y0 = job / col_blocks * rows, y1 = std::min(ho, y0 + rows), n = (y1 - y0) * wp;
+    const int64_t c0 = job % col_blocks * kColumns, nc = std::min(kColumns, co - c0);
+    // Padded rows y0 .. y1 + kh - 1, one more for the dropped columns' reads
+    // past the band's last row; then the band's [n, nc] products.
+    const int64_t in_rows = y1 - y0 + kh_;
+    float* padded = scratch(static_cast<std::size_t>(in_rows * wp * ci + n * nc));
+    float* prod = padded + in_rows * wp * ci;
+    for (int64_t r = 0; r < in_rows; ++r) {
+      float* dst = padded + r * wp * ci;
+      const int64_t iy = y0 + r - pad_.top;
+      if (iy < 0 || iy >= h) {
+        std::fill_n(dst, wp * ci, 0.0f);
+        continue;
+      }
+      std::fill_n(dst, pad_.left * ci, 0.0f);
+      std::copy_n(x.data() + iy * w * ci, w * ci, dst + pad_.left * ci);
+      std::fill_n(dst + (pad_.left + w) * ci, pad_.right * ci, 0.0f);
+    }
+    MutMap o(prod, n, nc, Eigen::OuterStride<>(nc));
+    for (int ky = 0; ky < kh_; ++ky)
+      for (int kx = 0; kx < kw_; ++kx) {
+        ConstMap in(padded + (ky * wp + kx) * ci, n, ci, Eigen::OuterStride<>(ci));
+        ConstMap wt(packed_.data() + (static_cast<int64_t>(ky) * kw_ + kx) * ci * co + c0, ci, nc,
+                    Eigen::OuterStride<>(co));
+        if (ky == 0 && kx == 0)
+          o.noalias() = in * wt;
+        else
+          o.noalias() += in * wt;
+      }
+    for (int64_t y = y0; y < y1; ++y) {
+      float* orow = out.data() + y * wo * co + c0;
+      for (int64_t xo = 0; xo < wo; ++xo) std::copy_n(prod + ((y - y0) * wp + xo) * nc, nc, orow + xo * co);
+      bias_activate(orow, wo, co, nc, bias_.data() + c0, act_);
+    }
   });
   return out;
 }

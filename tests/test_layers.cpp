@@ -1207,3 +1207,28 @@ TEST_CASE("layers: implicit-GEMM conv on wide rows matches the NCHW reference") 
       }
   tally.finish();
 }
+
+TEST_CASE("layers: shifted-GEMM conv on narrow maps matches the NCHW reference") {
+  // Output rows under 64 pixels (stride 1, zero padding, ungrouped) take the
+  // shifted-GEMM path, in bands of >= 2048 padded pixels: 100 x 20 and
+  // 70 x 63 span 2 and 3 bands. 300 outputs are two blocks of channels.
+  Tally tally("shifted conv2d");
+  const int sizes[][2] = {{100, 20}, {70, 63}, {9, 5}};
+  const int channels[][2] = {{1, 1}, {3, 2}, {16, 16}, {40, 33}, {7, 300}};
+  const int kernels[][2] = {{3, 3}, {5, 5}, {2, 3}};
+  int idx = 0;
+  for (const auto& hw : sizes)
+    for (const auto& c : channels)
+      for (const auto& k : kernels) {
+        ++idx;
+        ConvCase cc{};
+        cc.h = hw[0], cc.w = hw[1], cc.cin = c[0], cc.cout = c[1], cc.kh = k[0], cc.kw = k[1], cc.stride = 1;
+        cc.groups = 1;
+        cc.pad = idx % 3 == 0 ? make_pad(0, 2, 3, 1) : make_pad(k[0] / 2, k[0] / 2, k[1] / 2, (k[1] - 1) / 2);
+        cc.mode = ccvpe::PadMode::Zero;
+        cc.act = kActs[idx % 4];
+        cc.bias = idx % 2 == 0;
+        if (cc.output_nonempty()) run_conv_case(cc, 17000 + static_cast<uint64_t>(idx), tally);
+      }
+  tally.finish();
+}

@@ -39,7 +39,8 @@ struct BatchNorm {
 // Weight comes in PyTorch's OIHW layout [Cout, Cin/groups, KH, KW].
 // groups == Cin == Cout > 1 runs a depthwise kernel; 1x1 stride-1 unpadded runs a
 // plain GEMM; ungrouped, stride-1, zero-padded convs with output rows of 64
-// or more pixels multiply each tap straight from the input (implicit GEMM);
+// or more pixels multiply each tap straight from the input (implicit GEMM),
+// narrower ones run one GEMM per tap on a zero-padded copy of a band of rows;
 // everything else im2col over row tiles + one GEMM per tile.
 class Conv2d {
  public:
@@ -76,6 +77,7 @@ class Conv2d {
   Tensor forward_winograd(const Tensor& x, int threads) const;
   void winograd_weights(float* u, int threads) const;
   Tensor forward_implicit(const Tensor& x, int threads) const;
+  Tensor forward_shifted(const Tensor& x, int threads) const;
   static constexpr int64_t kImplicitMinWidth = 64;  // output columns
 
   int cin_ = 0, cout_ = 0, kh_ = 0, kw_ = 0, stride_ = 1, groups_ = 1;
