@@ -94,12 +94,18 @@ Conv2d::Conv2d(const float* w, const float* bias, int cin, int cout, int kh, int
   const int cin_g = cin / groups, cout_g = cout / groups;
   const std::size_t k = static_cast<std::size_t>(taps) * cin_g;
   packed_.resize(k * cout_g * groups);
+  // 16 outputs at a time: 16 sequential read streams, one cache line written
+  // per (ci, t), instead of a store per line across the whole buffer.
+  constexpr int kBlock = 16;
   for (int g = 0; g < groups; ++g)
-    for (int o = 0; o < cout_g; ++o)
+    for (int o0 = 0; o0 < cout_g; o0 += kBlock) {
+      const int o1 = std::min(cout_g, o0 + kBlock);
       for (int ci = 0; ci < cin_g; ++ci)
-        for (int t = 0; t < taps; ++t)
-          packed_[g * k * cout_g + (static_cast<std::size_t>(t) * cin_g + ci) * cout_g + o] =
-              w[((static_cast<std::size_t>(g) * cout_g + o) * cin_g + ci) * taps + t];
+        for (int t = 0; t < taps; ++t) {
+          float* dst = packed_.data() + g * k * cout_g + (static_cast<std::size_t>(t) * cin_g + ci) * cout_g;
+          for (int o = o0; o < o1; ++o) dst[o] = w[((static_cast<std::size_t>(g) * cout_g + o) * cin_g + ci) * taps + t];
+        }
+    }
 }
 
 void Conv2d::fold_batchnorm(const BatchNorm& bn) {

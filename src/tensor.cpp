@@ -207,6 +207,38 @@ class BlockCache {
 
 }  // namespace
 
+namespace {
+constexpr std::size_t kHugePage = std::size_t{2} << 20;
+constexpr std::size_t kHugeMin = std::size_t{4} << 20;
+}  // namespace
+
+void* allocate_weight_storage(std::size_t bytes) {
+  if (bytes < kHugeMin) {
+    void* p = std::aligned_alloc(Tensor::kAlignment, (bytes + Tensor::kAlignment - 1) / Tensor::kAlignment * Tensor::kAlignment);
+    if (!p) throw std::bad_alloc();
+    return p;
+  }
+  // Map one huge page more than needed, then unmap the misaligned head and tail.
+  const std::size_t n = (bytes + BlockCache::kPage - 1) / BlockCache::kPage * BlockCache::kPage;
+  void* r = mmap(nullptr, n + kHugePage, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+  if (r == MAP_FAILED) throw std::bad_alloc();
+  char* raw = static_cast<char*>(r);
+  char* p = reinterpret_cast<char*>((reinterpret_cast<std::uintptr_t>(raw) + kHugePage - 1) / kHugePage * kHugePage);
+  if (p > raw) munmap(raw, static_cast<std::size_t>(p - raw));
+  if (raw + n + kHugePage > p + n) munmap(p + n, static_cast<std::size_t>(raw + n + kHugePage - (p + n)));
+  madvise(p, n, MADV_HUGEPAGE);  // advice only: without THP these stay 4 KiB pages
+  return p;
+}
+
+void free_weight_storage(void* p, std::size_t bytes) noexcept {
+  if (!p) return;
+  if (bytes < kHugeMin) {
+    std::free(p);
+    return;
+  }
+  munmap(p, (bytes + BlockCache::kPage - 1) / BlockCache::kPage * BlockCache::kPage);
+}
+
 void Tensor::Free::operator()(float* p) const { BlockCache::instance().give(p, bytes); }
 
 static int64_t element_count(const Shape& shape) {

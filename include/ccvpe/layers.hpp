@@ -86,7 +86,7 @@ class Conv2d {
   Activation act_ = Activation::None;
   // GEMM path: per group [KH*KW*Cin_g, Cout_g] row-major, rows ordered (ky, kx, ci).
   // Depthwise path: [KH*KW, C]. Winograd: [36, Cin, Cout], U = G g G^T.
-  std::vector<float> packed_;
+  WeightVector packed_;
   bool winograd_ = false;
   std::vector<float> bias_;  // [Cout], zeros when the conv has none
 };
@@ -108,7 +108,7 @@ class Linear {
 
  private:
   int in_ = 0, out_ = 0;
-  std::vector<float> weight_;  // [out, in] row-major
+  WeightVector weight_;  // [out, in] row-major
   std::vector<float> bias_;
 };
 
@@ -137,7 +137,7 @@ class ConvTranspose2x2 {
 
  private:
   int cin_ = 0, cout_ = 0;
-  std::vector<float> packed_;  // [Cin, 4 * Cout], columns ordered (dy, dx, o)
+  WeightVector packed_;  // [Cin, 4 * Cout], columns ordered (dy, dx, o)
   std::vector<float> bias_;
 };
 

@@ -19,6 +19,7 @@
 #include <initializer_list>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace ccvpe {
@@ -71,6 +72,38 @@ class Tensor {
   int64_t size_ = 0;
   std::unique_ptr<float[], Free> data_;
 };
+
+// Storage for packed weights, which live as long as the model: buffers of
+// 4 MiB and more are their own 2 MiB-aligned mappings marked for transparent
+// huge pages, so the ~220 MB of a model take a few hundred page faults at
+// load instead of ~56,000 (each costs microseconds on a VM), and the
+// decoders' weight streams miss the TLB less. Elements are left
+// uninitialised on resize: the packing loops write every one.
+void* allocate_weight_storage(std::size_t bytes);
+void free_weight_storage(void* p, std::size_t bytes) noexcept;
+
+template <class T>
+struct WeightAllocator {
+  using value_type = T;
+  WeightAllocator() = default;
+  template <class U>
+  WeightAllocator(const WeightAllocator<U>&) {}
+  T* allocate(std::size_t n) { return static_cast<T*>(allocate_weight_storage(n * sizeof(T))); }
+  void deallocate(T* p, std::size_t n) noexcept { free_weight_storage(p, n * sizeof(T)); }
+  template <class U>
+  void construct(U* p) noexcept {  // default-, not value-initialise: no memset before packing
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <class U, class... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+  template <class U>
+  bool operator==(const WeightAllocator<U>&) const { return true; }
+  template <class U>
+  bool operator!=(const WeightAllocator<U>&) const { return false; }
+};
+using WeightVector = std::vector<float, WeightAllocator<float>>;
 
 // [C, H, W] (planar, the reference's layout) <-> [H, W, C].
 Tensor from_chw(const float* chw, int64_t c, int64_t h, int64_t w);
