@@ -421,9 +421,11 @@ Tensor Conv2d::forward_winograd(const Tensor& x, int threads) const {
   count_flops(2 * h * w * co * 9 * ci);  // counted as the direct conv it replaces
   Tensor weights = Tensor::uninitialized({36, ci, co});
   winograd_weights(weights.data(), threads);
-  // Blocks of whole tile rows, >= 64 tiles where the map allows, >= 4 blocks;
-  // independent of the thread count.
-  const int64_t band = std::clamp<int64_t>((64 + tiles_x - 1) / tiles_x, 1, std::max<int64_t>(1, (tiles_y + 3) / 4));
+  // Blocks of whole tile rows, >= 64 tiles where the map allows, >= 2 blocks
+  // so two threads can share a map; independent of the thread count. (Four
+  // blocks cut conv5's 32x32 map into 16-tile GEMMs, each packing U[e] again:
+  // 16.5 vs 10 ms.)
+  const int64_t band = std::clamp<int64_t>((64 + tiles_x - 1) / tiles_x, 1, std::max<int64_t>(1, (tiles_y + 1) / 2));
   const int64_t blocks = (tiles_y + band - 1) / band;
   const std::vector<float> zeros(static_cast<std::size_t>(std::max(ci, co)), 0.0f);  // rows and columns outside the map
   const bool relu = act_ == Activation::ReLU, fused = relu || act_ == Activation::None;
