@@ -200,12 +200,13 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   const Tensor* skips[5] = {&a.taps[4], &a.taps[3], &a.taps[2], &a.taps[1], &a.taps[0]};  // 15, 10, 4, 2, 0
   // Takes its input by value and drops each tensor as soon as the next one
   // exists: the 512 x 512 levels are 16 MB a tensor (peak RSS).
-  auto run_level = [&](const Level& level, Tensor in, int l, int t) {
-    Tensor x = level.up.forward(in, t);
+  // threads_now() gives the thread count for each layer as it starts.
+  auto run_level = [&](const Level& level, Tensor in, int l, auto threads_now) {
+    Tensor x = level.up.forward(in, threads_now());
     in = Tensor();
     if (l < 5) x = concat_channels({&x, skips[l]});
-    x = level.conv.first.forward(x, t);
-    return level.conv.second.forward(x, t);
+    x = level.conv.first.forward(x, threads_now());
+    return level.conv.second.forward(x, threads_now());
   };
   auto match = [&](const Tensor& map, int l, int t) {
     const std::vector<float>& gk = g.descriptors[l];
@@ -226,16 +227,25 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
     Tensor* ori_trace[3] = {nullptr, nullptr, nullptr};
     if (trace) ori_trace[0] = &trace->conv6_ori, ori_trace[1] = &trace->conv5_ori, ori_trace[2] = &trace->conv4_ori;
     for (int l = 0; l < 6; ++l) {
-      y = run_level(ori_[l], std::move(y), l, t);
+      y = run_level(ori_[l], std::move(y), l, [t] { return t; });
       if (l < 3 && ori_trace[l]) *ori_trace[l] = y;
     }
     Tensor field = l2_normalize_channels(y);
     time.orientation += seconds_since(t_ori);
     return field;
   };
-  const int ori_threads = threads / 2, loc_threads = threads - ori_threads;
+  const int ori_threads = threads / 2;
   std::future<Tensor> concurrent;
   if (threads >= 2) concurrent = std::async(std::launch::async, orientation, ori_threads);
+  // The localisation decoder is the longer one (wider convs, matching at
+  // every level): once the orientation decoder is done it takes all threads.
+  // Every kernel splits its work independently of the thread count, so the
+  // result does not depend on when that happens.
+  auto loc_threads = [&] {
+    if (concurrent.valid() && concurrent.wait_for(std::chrono::seconds(0)) != std::future_status::ready)
+      return threads - ori_threads;
+    return threads;
+  };
 
   // Localisation: at every level, match, then cat(max_r M_k, l2norm(A_k)).
   Tensor* loc_trace[3] = {nullptr, nullptr, nullptr};
@@ -245,7 +255,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
     t0 = Clock::now();
     Tensor input;  // cat(max_r M_k, l2norm(A_k)); the matching volume and A_k are dropped before the convs
     {
-      Tensor m = l == 0 ? scores1 : match(x, l, loc_threads);
+      Tensor m = l == 0 ? scores1 : match(x, l, loc_threads());
       const Tensor best = max_over_channels(m, prior);
       const Tensor norm = l2_normalize_channels(x);
       input = concat_channels({&best, &norm});
