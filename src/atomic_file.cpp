@@ -1,6 +1,7 @@
 #include "ccvpe/atomic_file.hpp"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -15,6 +16,22 @@ std::string errno_text() { return std::strerror(errno); }
 }  // namespace
 
 AtomicFile::AtomicFile(std::string path) : path_(std::move(path)) {
+  // An existing target that is not a regular file (/dev/null, /dev/stdout, a
+  // named pipe) is written in place: renaming over it would replace the
+  // device or pipe with a regular file.
+  struct stat st {};
+  if (::stat(path_.c_str(), &st) == 0 && !S_ISREG(st.st_mode)) {
+    if (S_ISDIR(st.st_mode)) throw Error(path_ + ": is a directory");
+    const int fd = ::open(path_.c_str(), O_WRONLY | O_CLOEXEC);
+    if (fd < 0) throw Error(path_ + ": cannot open for writing: " + errno_text());
+    file_ = ::fdopen(fd, "wb");
+    if (!file_) {
+      const std::string why = errno_text();
+      ::close(fd);
+      throw Error(path_ + ": cannot open for writing: " + why);
+    }
+    return;
+  }
   static std::atomic<unsigned> counter{0};
   for (int attempt = 0; attempt < 100; ++attempt) {
     std::string tmp = path_ + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter++);
@@ -56,6 +73,9 @@ void AtomicFile::commit() {
     throw Error(path_ + ": write failed: " + why);
   }
   if (std::fclose(f) != 0) throw Error(path_ + ": write failed: " + errno_text());
+  committed_ = true;
+  if (tmp_.empty()) return;  // written in place
+  committed_ = false;
   if (std::rename(tmp_.c_str(), path_.c_str()) != 0)
     throw Error(path_ + ": cannot rename temporary file into place: " + errno_text());
   committed_ = true;

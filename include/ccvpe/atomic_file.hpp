@@ -1,7 +1,9 @@
 // Writing a file so that readers see all of it or none: the bytes go to a
 // temporary file next to the target, renamed onto it by commit(); the
 // destructor removes the temporary when commit() was not reached, so a
-// failure leaves nothing behind and an existing target untouched.
+// failure leaves nothing behind and an existing target untouched. A target
+// that exists and is not a regular file (/dev/null, a named pipe) is written
+// in place instead.
 #pragma once
 
 #include <cstdint>
