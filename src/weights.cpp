@@ -10,8 +10,10 @@
 #include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <future>
 #include <map>
 #include <sstream>
+#include <thread>
 #include <unordered_map>
 
 #if defined(__unix__) || defined(__APPLE__)
@@ -147,6 +149,25 @@ uint32_t crc32_of(const unsigned char* p, uint64_t n) {
     crc = crc32(crc, p, chunk);
     p += chunk;
     n -= chunk;
+  }
+  return static_cast<uint32_t>(crc);
+}
+
+// The same CRC over up to 4 parts on their own threads, joined with
+// crc32_combine: checking a 250 MB file is most of opening it.
+uint32_t crc32_parallel(const unsigned char* p, uint64_t n) {
+  const uint64_t parts = std::min<uint64_t>({4, std::max(1u, std::thread::hardware_concurrency()), n / (16u << 20) + 1});
+  if (parts <= 1) return crc32_of(p, n);
+  const uint64_t step = n / parts;
+  std::vector<std::future<uint32_t>> crcs;
+  for (uint64_t i = 1; i < parts; ++i) {
+    const uint64_t len = i + 1 == parts ? n - i * step : step;
+    crcs.push_back(std::async(std::launch::async, crc32_of, p + i * step, len));
+  }
+  uLong crc = crc32_of(p, step);
+  for (uint64_t i = 1; i < parts; ++i) {
+    const uint64_t len = i + 1 == parts ? n - i * step : step;
+    crc = crc32_combine(crc, crcs[i - 1].get(), static_cast<z_off_t>(len));
   }
   return static_cast<uint32_t>(crc);
 }
@@ -699,7 +720,7 @@ void WeightFile::Impl::parse_and_check() {
   check_tensor_set();
 
   const unsigned char* data = base + data_offset;
-  const uint32_t dcrc = crc32_of(data, data_size);
+  const uint32_t dcrc = crc32_parallel(data, data_size);
   if (dcrc != data_crc)
     fail("data_crc32 mismatch: stored " + hex32(data_crc) + ", computed " + hex32(dcrc) + " over the data section");
 
