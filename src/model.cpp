@@ -161,6 +161,10 @@ GroundEncoding Model::encode_ground(const Tensor& x, int threads) const {
 }
 
 AerialEncoding Model::encode_aerial(const Tensor& x, int threads) const {
+  return encode_aerial(x, [threads] { return threads; });
+}
+
+AerialEncoding Model::encode_aerial(const Tensor& x, const ThreadCount& threads) const {
   require_input(x, config_.aerial_size, config_.aerial_size, "encode_aerial");
   require_finite(x, "encode_aerial: input");
   AerialEncoding a;
@@ -178,7 +182,7 @@ AerialEncoding Model::encode_aerial(const Tensor& x, int threads) const {
           for (int64_t k = 0; k < c; ++k)
             cells[(i * n + j) * 4 * c + k * 4 + dy * 2 + dx] = a.features.at(2 * i + dy, 2 * j + dx, k);
   a.descriptor_map = Tensor::uninitialized({n, n, aerial_projector_.out()});
-  aerial_projector_.apply_rows(cells.data(), n * n, a.descriptor_map.data(), threads);
+  aerial_projector_.apply_rows(cells.data(), n * n, a.descriptor_map.data(), threads());
   require_finite(a.descriptor_map, "encode_aerial: overflow in descriptor map A_1");
   return a;
 }
@@ -282,10 +286,22 @@ Estimate Model::estimate(const cv::Mat& ground, const cv::Mat& aerial, const Est
 
 Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& o) const {
   fov_of(o);  // reject bad options before anything runs
-  // The encoders run one after the other with all threads: side by side they
-  // are unbalanced (Oxford's ground input is a tenth of its aerial one).
-  const AerialEncoding a = encode_aerial(aerial_input(aerial), o.threads);
-  return finish(encode_ground(ground_input(ground, o), o.threads), a, aerial.width, aerial.height, o);
+  if (o.threads < 2) {
+    const AerialEncoding a = encode_aerial(aerial_input(aerial), 1);
+    return finish(encode_ground(ground_input(ground, o), 1), a, aerial.width, aerial.height, o);
+  }
+  // The encoders side by side: the ground one (the smaller in every family;
+  // Oxford's input is a tenth of its aerial one) on half the threads, the
+  // aerial one on the rest, and on all of them once the ground one is done.
+  // Each layer split over two threads runs at ~1.45x; whole encoders side by
+  // side waste less.
+  const int ground_threads = o.threads / 2;
+  std::future<GroundEncoding> g =
+      std::async(std::launch::async, [&] { return encode_ground(ground_input(ground, o), ground_threads); });
+  const AerialEncoding a = encode_aerial(aerial_input(aerial), [&] {
+    return g.wait_for(std::chrono::seconds(0)) == std::future_status::ready ? o.threads : o.threads - ground_threads;
+  });
+  return finish(g.get(), a, aerial.width, aerial.height, o);
 }
 
 Estimate Model::estimate(const ImageView& ground, const AerialEncoding& a, int aerial_width, int aerial_height,

@@ -14,6 +14,7 @@
 
 #include "ccvpe/efficientnet.hpp"
 #include "ccvpe/layers.hpp"
+#include "ccvpe/parallel.hpp"
 #include "ccvpe/preprocess.hpp"
 #include "ccvpe/tensor.hpp"
 #include "ccvpe/weights.hpp"
@@ -120,6 +121,7 @@ class Model {
   };
 
   double fov_of(const EstimateOptions& options) const;
+  AerialEncoding encode_aerial(const Tensor& aerial_input, const ThreadCount& threads) const;
   // decode + read-out of the pose
   Estimate finish(const GroundEncoding& ground, const AerialEncoding& aerial, int aerial_width, int aerial_height,
                   const EstimateOptions& options) const;

@@ -12,4 +12,9 @@ namespace ccvpe {
 // exception thrown by a body is rethrown here.
 void parallel_for(int64_t n, int threads, const std::function<void(int64_t)>& body);
 
+// Threads for the next layer, asked as each layer starts: a stage running
+// beside another takes more threads once the other is done. Kernels split
+// work independently of the thread count, so results do not change.
+using ThreadCount = std::function<int()>;
+
 }  // namespace ccvpe
