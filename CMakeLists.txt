@@ -37,6 +37,7 @@ add_library(ccvpe
   src/atomic_file.cpp
   src/parallel.cpp
   src/flops.cpp
+  src/gemm.cpp
   src/layers.cpp
   src/efficientnet.cpp
   src/model.cpp

@@ -6,6 +6,7 @@
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/flops.hpp"
+#include "ccvpe/gemm.hpp"
 #include "ccvpe/parallel.hpp"
 
 namespace ccvpe {
@@ -216,17 +217,10 @@ Tensor Conv2d::forward_shifted(const Tensor& x, int threads) const {
       std::copy_n(x.data() + iy * w * ci, w * ci, dst + pad_.left * ci);
       std::fill_n(dst + (pad_.left + w) * ci, pad_.right * ci, 0.0f);
     }
-    MutMap o(prod, n, nc, Eigen::OuterStride<>(nc));
     for (int ky = 0; ky < kh_; ++ky)
-      for (int kx = 0; kx < kw_; ++kx) {
-        ConstMap in(padded + (ky * wp + kx) * ci, n, ci, Eigen::OuterStride<>(ci));
-        ConstMap wt(packed_.data() + (static_cast<int64_t>(ky) * kw_ + kx) * ci * co + c0, ci, nc,
-                    Eigen::OuterStride<>(co));
-        if (ky == 0 && kx == 0)
-          o.noalias() = in * wt;
-        else
-          o.noalias() += in * wt;
-      }
+      for (int kx = 0; kx < kw_; ++kx)
+        gemm(n, nc, ci, padded + (ky * wp + kx) * ci, ci,
+             packed_.data() + (static_cast<int64_t>(ky) * kw_ + kx) * ci * co + c0, co, prod, nc, ky + kx > 0);
     for (int64_t y = y0; y < y1; ++y) {
       float* orow = out.data() + y * wo * co + c0;
       for (int64_t xo = 0; xo < wo; ++xo) std::copy_n(prod + ((y - y0) * wp + xo) * nc, nc, orow + xo * co);
@@ -296,10 +290,7 @@ Tensor Conv2d::forward_gemm(const Tensor& x, int threads) const {
     const int64_t pixels = (y1 - y0) * wo;
     float* otile = out.data() + y0 * wo * cout_;
     if (pointwise) {
-      ConstMap a(x.data() + y0 * wo * cin_, pixels, cin_, Eigen::OuterStride<>(cin_));
-      ConstMap b(packed_.data(), cin_, cout_, Eigen::OuterStride<>(cout_));
-      MutMap o(otile, pixels, cout_, Eigen::OuterStride<>(cout_));
-      o.noalias() = a * b;
+      gemm(pixels, cout_, cin_, x.data() + y0 * wo * cin_, cin_, packed_.data(), cout_, otile, cout_);
     } else {
       float* col = scratch(static_cast<std::size_t>(pixels * k));
       for (int64_t g = 0; g < groups_; ++g) {
@@ -321,10 +312,7 @@ Tensor Conv2d::forward_gemm(const Tensor& x, int threads) const {
               }
             }
           }
-        ConstMap a(col, pixels, k, Eigen::OuterStride<>(k));
-        ConstMap b(packed_.data() + g * k * cout_g, k, cout_g, Eigen::OuterStride<>(cout_g));
-        MutMap o(otile + g * cout_g, pixels, cout_g, Eigen::OuterStride<>(cout_));
-        o.noalias() = a * b;
+        gemm(pixels, cout_g, k, col, k, packed_.data() + g * k * cout_g, cout_g, otile + g * cout_g, cout_);
       }
     }
     bias_activate(otile, pixels, cout_, cout_, bias_.data(), act_);
@@ -465,12 +453,7 @@ Tensor Conv2d::forward_winograd(const Tensor& x, int threads) const {
           input_transform(in, dst, ci);
         }
       }
-    for (int e = 0; e < 36; ++e) {
-      ConstMap a(v + e * nt * ci, nt, ci, Eigen::OuterStride<>(ci));
-      ConstMap u(weights.data() + e * ci * co, ci, co, Eigen::OuterStride<>(co));
-      MutMap o(m + e * nt * co, nt, co, Eigen::OuterStride<>(co));
-      o.noalias() = a * u;
-    }
+    for (int e = 0; e < 36; ++e) gemm(nt, co, ci, v + e * nt * ci, ci, weights.data() + e * ci * co, co, m + e * nt * co, co);
     const float* mk[6];
     float* ok[4];
     for (int64_t ty = ty0; ty < ty1; ++ty)
@@ -601,10 +584,7 @@ Tensor ConvTranspose2x2::forward(const Tensor& x, int threads) const {
     const int64_t t = job / col_blocks, c0 = job % col_blocks * cols, c1 = std::min(n, c0 + cols);
     const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;
     float* prod = scratch(static_cast<std::size_t>(pixels * (c1 - c0)));
-    ConstMap a(x.data() + y0 * w * cin_, pixels, cin_, Eigen::OuterStride<>(cin_));
-    ConstMap b(packed_.data() + c0, cin_, c1 - c0, Eigen::OuterStride<>(n));
-    MutMap o(prod, pixels, c1 - c0, Eigen::OuterStride<>(c1 - c0));
-    o.noalias() = a * b;
+    gemm(pixels, c1 - c0, cin_, x.data() + y0 * w * cin_, cin_, packed_.data() + c0, n, prod, c1 - c0);
     // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o], columns c0..c1 of the product
     for (int64_t y = y0; y < y1; ++y)
       for (int64_t xi = 0; xi < w; ++xi) {
