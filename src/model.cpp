@@ -19,16 +19,20 @@ Conv2d conv3x3(const WeightFile& w, const std::string& name, Activation act) {
   const Shape s = w.shape_of(name + ".weight");  // [out, in, 3, 3]
   if (s.size() != 4 || s[2] != 3 || s[3] != 3)
     throw Error(w.path() + ": tensor " + name + ".weight has shape " + shape_string(s) + ", expected [O, I, 3, 3]");
-  return Conv2d(w.get(name + ".weight", s), w.get(name + ".bias", {s[0]}), static_cast<int>(s[1]),
-                static_cast<int>(s[0]), 3, 3, 1, Padding{1, 1, 1, 1}, 1, PadMode::Zero, act);
+  Conv2d c(w.get(name + ".weight", s), w.get(name + ".bias", {s[0]}), static_cast<int>(s[1]), static_cast<int>(s[0]),
+           3, 3, 1, Padding{1, 1, 1, 1}, 1, PadMode::Zero, act);
+  w.release_pages();  // the file's copy is not needed once packed (peak RSS)
+  return c;
 }
 
 ConvTranspose2x2 deconv(const WeightFile& w, const std::string& name) {
   const Shape s = w.shape_of(name + ".weight");  // [in, out, 2, 2]
   if (s.size() != 4 || s[2] != 2 || s[3] != 2)
     throw Error(w.path() + ": tensor " + name + ".weight has shape " + shape_string(s) + ", expected [I, O, 2, 2]");
-  return ConvTranspose2x2(w.get(name + ".weight", s), w.get(name + ".bias", {s[1]}), static_cast<int>(s[0]),
-                          static_cast<int>(s[1]));
+  ConvTranspose2x2 up(w.get(name + ".weight", s), w.get(name + ".bias", {s[1]}), static_cast<int>(s[0]),
+                      static_cast<int>(s[1]));
+  w.release_pages();
+  return up;
 }
 
 void require_input(const Tensor& x, int64_t h, int64_t w, const char* what) {
