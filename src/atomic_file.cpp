@@ -73,10 +73,7 @@ void AtomicFile::commit() {
     throw Error(path_ + ": write failed: " + why);
   }
   if (std::fclose(f) != 0) throw Error(path_ + ": write failed: " + errno_text());
-  committed_ = true;
-  if (tmp_.empty()) return;  // written in place
-  committed_ = false;
-  if (std::rename(tmp_.c_str(), path_.c_str()) != 0)
+  if (!tmp_.empty() && std::rename(tmp_.c_str(), path_.c_str()) != 0)
     throw Error(path_ + ": cannot rename temporary file into place: " + errno_text());
   committed_ = true;
 }

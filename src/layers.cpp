@@ -347,8 +347,8 @@ inline void input_transform(const float* const d[6], float* const r[6], int64_t 
   }
 }
 
-// o_k = (A^T m)_k (+ bias, then ReLU when `relu`) over n channels, six
-// vectors in, four out.
+// o_k = (A^T m)_k (+ bias when kBias, then ReLU when kReLU) over n channels,
+// six vectors in, four out.
 template <bool kBias, bool kReLU>
 inline void output_transform(const float* const m[6], float* const o[4], const float* __restrict bias, int64_t n) {
   const float *__restrict m0 = m[0], *__restrict m1 = m[1], *__restrict m2 = m[2], *__restrict m3 = m[3],

@@ -35,6 +35,15 @@ ConvTranspose2x2 deconv(const WeightFile& w, const std::string& name) {
   return up;
 }
 
+// Threads for a stage running beside `partner`: `share` while the partner
+// runs, `all` once it is done (or when there is none).
+template <class T>
+ThreadCount all_once_done(const std::future<T>& partner, int all, int share) {
+  return [&partner, all, share] {
+    return partner.valid() && partner.wait_for(std::chrono::seconds(0)) != std::future_status::ready ? share : all;
+  };
+}
+
 void require_input(const Tensor& x, int64_t h, int64_t w, const char* what) {
   if (x.rank() != 3 || x.dim(0) != h || x.dim(1) != w || x.dim(2) != 3)
     throw Error(std::string(what) + ": expected a network input [" + std::to_string(h) + ", " + std::to_string(w) +
@@ -64,8 +73,9 @@ Model Model::load(const std::string& path) { return Model(WeightFile::load(path)
 
 Model::Model(const WeightFile& w) : config_(w.config()) {
   const PadMode ground_mode = config_.ground_circular ? PadMode::CircularW : PadMode::Zero;
-  // release_pages() after each part: the file's pages and the repacked
-  // weights are then not resident together (peak RSS).
+  // release_pages() after each encoder (and conv3x3/deconv after each decoder
+  // tensor): the file's pages and the repacked weights are then not resident
+  // together (peak RSS).
   ground_encoder_ = EfficientNetB0(w, "grd_efficientnet", ground_mode);
   w.release_pages();
   aerial_encoder_ = EfficientNetB0(w, "sat_efficientnet", PadMode::Zero);
@@ -96,7 +106,6 @@ Model::Model(const WeightFile& w) : config_(w.config()) {
     if (l >= 1)
       for (Conv2d* c : {&loc_[l].conv.first, &loc_[l].conv.second, &ori_[l].conv.first, &ori_[l].conv.second})
         if (c->cout() >= 16) c->use_winograd();
-    w.release_pages();
   }
 }
 
@@ -249,11 +258,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   // every level): once the orientation decoder is done it takes all threads.
   // Every kernel splits its work independently of the thread count, so the
   // result does not depend on when that happens.
-  auto loc_threads = [&] {
-    if (concurrent.valid() && concurrent.wait_for(std::chrono::seconds(0)) != std::future_status::ready)
-      return threads - ori_threads;
-    return threads;
-  };
+  const ThreadCount loc_threads = all_once_done(concurrent, threads, threads - ori_threads);
 
   // Localisation: at every level, match, then cat(max_r M_k, l2norm(A_k)).
   Tensor* loc_trace[3] = {nullptr, nullptr, nullptr};
@@ -302,9 +307,7 @@ Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const
   const int ground_threads = o.threads / 2;
   std::future<GroundEncoding> g =
       std::async(std::launch::async, [&] { return encode_ground(ground_input(ground, o), ground_threads); });
-  const AerialEncoding a = encode_aerial(aerial_input(aerial), [&] {
-    return g.wait_for(std::chrono::seconds(0)) == std::future_status::ready ? o.threads : o.threads - ground_threads;
-  });
+  const AerialEncoding a = encode_aerial(aerial_input(aerial), all_once_done(g, o.threads, o.threads - ground_threads));
   return finish(g.get(), a, aerial.width, aerial.height, o);
 }
 

@@ -208,13 +208,14 @@ class BlockCache {
 }  // namespace
 
 namespace {
-constexpr std::size_t kHugePage = std::size_t{2} << 20;
-constexpr std::size_t kHugeMin = std::size_t{4} << 20;
+constexpr std::size_t kHugePage = BlockCache::kGranule;  // 2 MiB
+constexpr std::size_t kHugeMin = 2 * kHugePage;
 }  // namespace
 
 void* allocate_weight_storage(std::size_t bytes) {
   if (bytes < kHugeMin) {
-    void* p = std::aligned_alloc(Tensor::kAlignment, (bytes + Tensor::kAlignment - 1) / Tensor::kAlignment * Tensor::kAlignment);
+    const std::size_t a = Tensor::kAlignment;
+    void* p = std::aligned_alloc(a, (bytes + a - 1) / a * a);
     if (!p) throw std::bad_alloc();
     return p;
   }

@@ -158,17 +158,13 @@ uint32_t crc32_of(const unsigned char* p, uint64_t n) {
 uint32_t crc32_parallel(const unsigned char* p, uint64_t n) {
   const uint64_t parts = std::min<uint64_t>({4, std::max(1u, std::thread::hardware_concurrency()), n / (16u << 20) + 1});
   if (parts <= 1) return crc32_of(p, n);
-  const uint64_t step = n / parts;
+  const uint64_t step = n / parts, last = n - (parts - 1) * step;  // the last part takes the remainder
   std::vector<std::future<uint32_t>> crcs;
-  for (uint64_t i = 1; i < parts; ++i) {
-    const uint64_t len = i + 1 == parts ? n - i * step : step;
-    crcs.push_back(std::async(std::launch::async, crc32_of, p + i * step, len));
-  }
+  for (uint64_t i = 1; i < parts; ++i)
+    crcs.push_back(std::async(std::launch::async, crc32_of, p + i * step, i + 1 == parts ? last : step));
   uLong crc = crc32_of(p, step);
-  for (uint64_t i = 1; i < parts; ++i) {
-    const uint64_t len = i + 1 == parts ? n - i * step : step;
-    crc = crc32_combine(crc, crcs[i - 1].get(), static_cast<z_off_t>(len));
-  }
+  for (uint64_t i = 1; i < parts; ++i)
+    crc = crc32_combine(crc, crcs[i - 1].get(), static_cast<z_off_t>(i + 1 == parts ? last : step));
   return static_cast<uint32_t>(crc);
 }
 

@@ -14,16 +14,12 @@ import math
 import os
 import shutil
 import struct
-import subprocess
 import sys
 import tempfile
 import unittest
 
-CCVPE, MODELS, DATA = sys.argv[1:4]
-GOLDEN = os.path.join(DATA, 'golden', 'vigor-pano')
-GROUND = os.path.join(GOLDEN, 'ground.png')
-AERIAL = os.path.join(GOLDEN, 'aerial.png')
-VIGOR = os.path.join(MODELS, 'vigor-s1.ccvpe')
+import cli_common
+from cli_common import AERIAL, DATA, GROUND, VIGOR
 EVAL_DATA = os.path.join(DATA, 'eval')
 
 PRED_U, PRED_V = 258.5 * 1.25, 119.5 * 1.25
@@ -31,9 +27,8 @@ PRED_HEADING = 360 - 108.7736
 PRED_P = 9.541e-6
 
 
-def run(*args, cwd='/'):
-    p = subprocess.run([CCVPE, *args], capture_output=True, text=True, cwd=cwd)
-    return p.returncode, p.stdout, p.stderr
+def run(*args, cwd='/'):  # from / so that paths resolve against the CSV's folder, not the caller's
+    return cli_common.run(*args, cwd=cwd)
 
 
 def read_jsonl(path):

@@ -7,22 +7,11 @@ import json
 import math
 import os
 import struct
-import subprocess
 import sys
 import tempfile
 import unittest
 
-CCVPE, MODELS, DATA = sys.argv[1:4]
-GOLDEN = os.path.join(DATA, 'golden', 'vigor-pano')
-GROUND = os.path.join(GOLDEN, 'ground.png')
-AERIAL = os.path.join(GOLDEN, 'aerial.png')
-VIGOR = os.path.join(MODELS, 'vigor-s1.ccvpe')
-KITTI = os.path.join(MODELS, 'kitti-s1.ccvpe')
-
-
-def run(*args):
-    p = subprocess.run([CCVPE, *args], capture_output=True, text=True)
-    return p.returncode, p.stdout, p.stderr
+from cli_common import AERIAL, GROUND, KITTI, VIGOR, run
 
 
 def npy_shape(path):

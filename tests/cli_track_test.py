@@ -17,11 +17,7 @@ import sys
 import tempfile
 import unittest
 
-CCVPE, MODELS, DATA = sys.argv[1:4]
-GOLDEN = os.path.join(DATA, 'golden', 'vigor-pano')
-GROUND = os.path.join(GOLDEN, 'ground.png')
-MAP = os.path.join(GOLDEN, 'aerial.png')
-VIGOR = os.path.join(MODELS, 'vigor-s1.ccvpe')
+from cli_common import AERIAL as MAP, CCVPE, GROUND, VIGOR, run
 
 # World file: centre of the top-left pixel at (583000.1, 4507999.9), 0.2 m pixels.
 E0, N0, PX = 583000.0, 4508000.0, 0.2
@@ -49,11 +45,6 @@ def utm_to_latlon(e, n, lon0=-75.0):
 
 def latlon_of_pixel(u, v):  # map pixel (corner convention) -> lat, lon
     return utm_to_latlon(E0 + PX * u, N0 - PX * v)
-
-
-def run(*args, **kw):
-    p = subprocess.run([CCVPE, *args], capture_output=True, text=True, **kw)
-    return p.returncode, p.stdout, p.stderr
 
 
 class Track(unittest.TestCase):

@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "ccvpe/error.hpp"
+#include "ccvpe/evaluation.hpp"
 #include "ccvpe/geo.hpp"
 #include "ccvpe/pose.hpp"
 #include "ccvpe/tracking.hpp"
@@ -33,10 +34,6 @@ constexpr double kPi = 3.14159265358979323846;
 constexpr double kDeg = kPi / 180.0;
 constexpr int kGrid = 512;
 
-double angle_diff(double a, double b) {  // |a - b| on the circle, degrees
-  double d = std::fmod(std::fabs(a - b), 360.0);
-  return d > 180 ? 360 - d : d;
-}
 
 struct Blob {
   double x, y, sigma, amplitude, heading_deg;
@@ -187,7 +184,7 @@ Errors run_filter(const std::vector<Frame>& seq, const TrackerOptions& options, 
     const double es = std::hypot(sx - f.x, sy - f.y), ef = std::hypot(s.x - f.x, s.y - f.y);
     e.single_mean += es, e.filtered_mean += ef;
     e.single_max = std::max(e.single_max, es), e.filtered_max = std::max(e.filtered_max, ef);
-    const double hs = angle_diff(sh, f.heading_deg), hf = angle_diff(s.heading_deg, f.heading_deg);
+    const double hs = angle_difference_deg(sh, f.heading_deg), hf = angle_difference_deg(s.heading_deg, f.heading_deg);
     e.single_heading_mean += hs, e.filtered_heading_mean += hf;
     e.filtered_heading_max = std::max(e.filtered_heading_max, hf);
     ++n;
