@@ -7,7 +7,10 @@ endif()
 
 option(CCVPE_BUILD_TESTS "Build the test suite" ON)
 option(CCVPE_BUILD_CLI "Build the ccvpe command-line tool" ON)
-option(CCVPE_NATIVE "Compile for this machine's CPU (-march=native)" ON)
+# Off: one binary for every CPU of the architecture, the kernels picked at run
+# time (include/ccvpe/isa.hpp). On: the rest of the code is also compiled for
+# this machine's CPU; the installed interface carries no ISA flag either way.
+option(CCVPE_NATIVE "Also compile the non-kernel code for this machine's CPU (-march=native)" OFF)
 set(CCVPE_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined or thread")
 option(CCVPE_FUZZ "Build the libFuzzer targets in fuzz/ (clang++ only; implies CCVPE_SANITIZE=address,undefined)" OFF)
 if(CCVPE_FUZZ)
@@ -23,6 +26,13 @@ set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 
+if(CCVPE_SANITIZE)
+  # Every finding fails: UBSan would otherwise report and carry on. Set before
+  # any target, so every target (kernels included) is instrumented.
+  add_compile_options(-fsanitize=${CCVPE_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=${CCVPE_SANITIZE})
+endif()
+
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
@@ -32,13 +42,64 @@ find_package(nlohmann_json 3 REQUIRED)
 list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
 find_package(GeographicLib REQUIRED)
 
+# ---- runtime: tensors, execution context, GEMM, layers and their per-ISA
+# kernels; no OpenCV, GeographicLib or CLI code.
+#
+# src/runtime/kernels/kernels.cpp is compiled once per ISA level, each copy
+# in its own namespace and with only that level's flags (kernels.hpp says
+# why); cpu.cpp picks one at run time.
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+  set(CCVPE_KERNEL_LEVELS baseline avx2 avx512)
+  set(CCVPE_KERNEL_FLAGS_baseline "")
+  set(CCVPE_KERNEL_FLAGS_avx2 -march=x86-64-v3 -mtune=generic)
+  set(CCVPE_KERNEL_FLAGS_avx512 -march=x86-64-v4 -mtune=generic -mprefer-vector-width=512)
+elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "^(aarch64|arm64|ARM64)$")
+  set(CCVPE_KERNEL_LEVELS neon)
+  set(CCVPE_KERNEL_FLAGS_neon "")
+else()
+  set(CCVPE_KERNEL_LEVELS baseline)
+  set(CCVPE_KERNEL_FLAGS_baseline "")
+endif()
+set(CCVPE_KERNEL_OBJECTS)
+foreach(level ${CCVPE_KERNEL_LEVELS})
+  add_library(ccvpe_kernels_${level} OBJECT src/runtime/kernels/kernels.cpp)
+  target_compile_definitions(ccvpe_kernels_${level} PRIVATE CCVPE_KERNEL_ISA=${level})
+  # Fused multiply-adds where the level has them; omp simd without the OpenMP runtime.
+  target_compile_options(ccvpe_kernels_${level} PRIVATE ${CCVPE_KERNEL_FLAGS_${level}} -ffp-contract=fast
+    -fopenmp-simd $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
+  if(BUILD_SHARED_LIBS)
+    set_target_properties(ccvpe_kernels_${level} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  endif()
+  list(APPEND CCVPE_KERNEL_OBJECTS $<TARGET_OBJECTS:ccvpe_kernels_${level}>)
+endforeach()
+
+add_library(ccvpe_runtime
+  src/runtime/tensor.cpp
+  src/runtime/context.cpp
+  src/runtime/cpu.cpp
+  src/runtime/gemm.cpp
+  src/runtime/conv2d.cpp
+  src/runtime/conv_depthwise.cpp
+  src/runtime/conv_gemm.cpp
+  src/runtime/conv_implicit.cpp
+  src/runtime/conv_shifted.cpp
+  src/runtime/conv_winograd.cpp
+  src/runtime/deconv.cpp
+  src/runtime/linear.cpp
+  src/runtime/elementwise.cpp
+  ${CCVPE_KERNEL_OBJECTS}
+)
+add_library(ccvpe::runtime ALIAS ccvpe_runtime)
+set_target_properties(ccvpe_runtime PROPERTIES EXPORT_NAME runtime)
+target_include_directories(ccvpe_runtime PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:include>)
+target_link_libraries(ccvpe_runtime PRIVATE OpenMP::OpenMP_CXX)
+target_compile_options(ccvpe_runtime PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
+
+# ---- the model, its I/O, geodesy and applications
 add_library(ccvpe
-  src/tensor.cpp
   src/atomic_file.cpp
-  src/parallel.cpp
-  src/flops.cpp
-  src/gemm.cpp
-  src/layers.cpp
   src/efficientnet.cpp
   src/model.cpp
   src/pose.cpp
@@ -48,6 +109,7 @@ add_library(ccvpe
   src/viz.cpp
   src/weights.cpp
   src/preprocess.cpp
+  src/image_io.cpp
   src/npy.cpp
   src/csv.cpp
   src/tracking.cpp
@@ -58,25 +120,20 @@ target_include_directories(ccvpe PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)
 target_link_libraries(ccvpe
-  PUBLIC Eigen3::Eigen ${OpenCV_LIBS}
-  PRIVATE OpenMP::OpenMP_CXX ZLIB::ZLIB ${GeographicLib_LIBRARIES})
+  PUBLIC ccvpe_runtime ${OpenCV_LIBS}
+  PRIVATE Eigen3::Eigen OpenMP::OpenMP_CXX ZLIB::ZLIB ${GeographicLib_LIBRARIES})
 target_include_directories(ccvpe PRIVATE ${GeographicLib_INCLUDE_DIRS})
-# Threads are ours (split over output rows); Eigen's own GEMM stays single-threaded.
-target_compile_definitions(ccvpe PUBLIC EIGEN_DONT_PARALLELIZE)
+target_compile_definitions(ccvpe PRIVATE EIGEN_DONT_PARALLELIZE)
 target_compile_options(ccvpe PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
 if(CCVPE_NATIVE)
-  target_compile_options(ccvpe PUBLIC -march=native)
-endif()
-if(CCVPE_SANITIZE)
-  # Every finding fails: UBSan would otherwise report and carry on.
-  add_compile_options(-fsanitize=${CCVPE_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
-  add_link_options(-fsanitize=${CCVPE_SANITIZE})
-  target_compile_options(ccvpe PUBLIC -fsanitize=${CCVPE_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
-  target_link_options(ccvpe PUBLIC -fsanitize=${CCVPE_SANITIZE})
+  # PRIVATE: programs that link the library are not forced onto this CPU.
+  target_compile_options(ccvpe_runtime PRIVATE -march=native)
+  target_compile_options(ccvpe PRIVATE -march=native)
 endif()
 if(CCVPE_FUZZ)
   # Coverage feedback from the library's own code for the fuzz targets.
   target_compile_options(ccvpe PRIVATE -fsanitize=fuzzer-no-link)
+  target_compile_options(ccvpe_runtime PRIVATE -fsanitize=fuzzer-no-link)
   add_subdirectory(fuzz)
 endif()
 
@@ -115,7 +172,7 @@ endif()
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-install(TARGETS ccvpe EXPORT ccvpeTargets
+install(TARGETS ccvpe ccvpe_runtime EXPORT ccvpeTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY include/ccvpe DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})

@@ -7,7 +7,7 @@
 #include <cstdlib>
 
 #include "ccvpe/error.hpp"
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   try {

@@ -69,26 +69,21 @@ EfficientNetB0::EfficientNetB0(const WeightFile& w, const std::string& prefix, P
   head_ = conv_bn(w, prefix + "._conv_head", prefix + "._bn1", 320, 1280, 1, 1, 1, mode, Activation::Swish);
 }
 
-Tensor EfficientNetB0::forward(const Tensor& image, int threads, std::vector<Tensor>* taps) const {
-  return forward(image, [threads] { return threads; }, taps);
-}
-
-Tensor EfficientNetB0::forward(const Tensor& image, const ThreadCount& threads, std::vector<Tensor>* taps) const {
+Tensor EfficientNetB0::forward(const Tensor& image, Context& ctx, std::vector<Tensor>* taps) const {
   if (taps) taps->clear();
-  Tensor x = stem_.forward(image, threads());
+  Tensor x = stem_.forward(image, ctx);
   for (std::size_t i = 0; i < blocks_.size(); ++i) {
     const Block& blk = blocks_[i];
-    Tensor y = blk.has_expand ? blk.expand.forward(x, threads()) : Tensor();
-    y = blk.depthwise.forward(blk.has_expand ? y : x, threads());
-    blk.se.apply(y);
-    y = blk.project.forward(y, threads());
-    if (blk.residual)
-      for (int64_t k = 0; k < y.size(); ++k) y[k] += x[k];
+    Tensor y = blk.has_expand ? blk.expand.forward(x, ctx) : Tensor();
+    y = blk.depthwise.forward(blk.has_expand ? y : x, ctx);
+    blk.se.apply(y, ctx);
+    y = blk.project.forward(y, ctx);
+    if (blk.residual) add_inplace(y, x);
     x = std::move(y);
     if (taps && std::find(std::begin(kTapBlocks), std::end(kTapBlocks), static_cast<int>(i)) != std::end(kTapBlocks))
       taps->push_back(x);
   }
-  return head_.forward(x, threads());
+  return head_.forward(x, ctx);
 }
 
 }  // namespace ccvpe

@@ -1,6 +1,5 @@
 #include "ccvpe/matching.hpp"
 
-#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -8,12 +7,13 @@
 #include <vector>
 
 #include "ccvpe/error.hpp"
-#include "ccvpe/parallel.hpp"
+#include "ccvpe/gemm.hpp"
 
 namespace ccvpe {
 
 Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int orientations, int roll_step,
-                        MatchingWindow window, int threads, int64_t* zero_windows) {
+                        MatchingWindow window, Context& ctx, int64_t* zero_windows) {
+  LayerTimer timer(ctx, "matching.cosine");
   if (map.rank() != 3) throw Error("match_descriptor: expected a map [N, M, C], got " + shape_string(map.shape()));
   const int64_t rows = map.dim(0), cols = map.dim(1), c = map.dim(2);
   if (g_len <= 0 || g_len > c)
@@ -39,24 +39,29 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
     }
   const float inv_g = g_norm2 > 0 ? static_cast<float>(1.0 / std::sqrt(g_norm2)) : 0.0f;
 
-  using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  using ConstMap = Eigen::Map<const RowMatrix>;
-  const int64_t pixels = rows * cols;
+  const int64_t pixels = rows * cols, r = orientations;
+  const PackedMatrix gr_packed(gr.data(), c, r, r), mask_packed(mask.data(), c, r, r);
   constexpr int64_t kTile = 1024;  // pixels per GEMM; fixed, so results do not depend on threads
-  Tensor out = Tensor::uninitialized({rows, cols, orientations});
+  Tensor out = Tensor::uninitialized({rows, cols, r});
   const int64_t tiles = (pixels + kTile - 1) / kTile;
+  ctx.count_flops(4 * pixels * c * r);
   std::vector<int64_t> zeros(static_cast<std::size_t>(tiles), 0);  // per tile: no shared counter
-  parallel_for(tiles, threads, [&](int64_t t) {
+  ctx.parallel_for(tiles, [&](int64_t t, Scratch& scratch) {
     const int64_t p0 = t * kTile, n = std::min(kTile, pixels - p0);
-    const ConstMap x(map.data() + p0 * c, n, c);
-    const RowMatrix dots = x * ConstMap(gr.data(), c, orientations);
-    const RowMatrix norms = x.array().square().matrix() * ConstMap(mask.data(), c, orientations);
-    float* o = out.data() + p0 * orientations;
+    const float* x = map.data() + p0 * c;
+    // [n, C] squares, then the [n, R] dots and window norms
+    float* sq = scratch.floats(static_cast<std::size_t>(n * c + 2 * n * r));
+    float* dots = sq + n * c;
+    float* norms = dots + n * r;
+    for (int64_t i = 0; i < n * c; ++i) sq[i] = x[i] * x[i];
+    gr_packed.multiply(n, x, c, dots, r, false);
+    mask_packed.multiply(n, sq, c, norms, r, false);
+    float* o = out.data() + p0 * r;
     int64_t z = 0;
-    for (int64_t i = 0; i < n * orientations; ++i) {
-      const float w2 = norms.data()[i];
+    for (int64_t i = 0; i < n * r; ++i) {
+      const float w2 = norms[i];
       const bool defined = w2 > 0.0f && w2 <= std::numeric_limits<float>::max() && inv_g > 0.0f;
-      o[i] = defined ? dots.data()[i] / std::sqrt(w2) * inv_g : 0.0f;
+      o[i] = defined ? dots[i] / std::sqrt(w2) * inv_g : 0.0f;
       z += !defined;
     }
     zeros[static_cast<std::size_t>(t)] = z;

@@ -9,7 +9,6 @@
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/matching.hpp"
-#include "ccvpe/parallel.hpp"
 #include "ccvpe/pose.hpp"
 
 namespace ccvpe {
@@ -144,6 +143,11 @@ Tensor Model::aerial_input(const ImageView& aerial) const {
 }
 
 GroundEncoding Model::encode_ground(const Tensor& x, int threads) const {
+  Context ctx(threads);
+  return encode_ground(x, ctx);
+}
+
+GroundEncoding Model::encode_ground(const Tensor& x, Context& ctx) const {
   const int64_t full = config_.ground_width;
   const bool narrower_ok = config_.family == Family::Vigor && !config_.ground_circular;
   if (x.rank() != 3 || x.dim(0) != config_.ground_height || x.dim(2) != 3 || x.dim(1) > full ||
@@ -153,7 +157,7 @@ GroundEncoding Model::encode_ground(const Tensor& x, int threads) const {
                 shape_string(x.shape()));
   require_finite(x, "encode_ground: input");
   GroundEncoding g;
-  g.features = ground_encoder_.forward(x, threads);
+  g.features = ground_encoder_.forward(x, ctx);
   // Finite input, non-finite output: the input's magnitude overflowed float.
   require_finite(g.features, "encode_ground: the encoder overflowed (input values too large?): features");
   const int64_t hf = g.features.dim(0), wf = g.features.dim(1);
@@ -161,7 +165,7 @@ GroundEncoding Model::encode_ground(const Tensor& x, int threads) const {
     throw Error("encode_ground: feature volume " + shape_string(g.features.shape()) + " has " + std::to_string(hf) +
                 " rows, the model mixes " + std::to_string(config_.ground_feature_height));
   for (int k = 0; k < 6; ++k) {
-    const Tensor y = ground_channels_[k].forward(g.features, threads);  // [H', W', C_k]
+    const Tensor y = ground_channels_[k].forward(g.features, ctx);  // [H', W', C_k]
     const int64_t ck = y.dim(2);
     std::vector<float>& d = g.descriptors[k];
     d.assign(static_cast<std::size_t>(wf * ck), ground_row_bias_[k]);
@@ -174,14 +178,15 @@ GroundEncoding Model::encode_ground(const Tensor& x, int threads) const {
 }
 
 AerialEncoding Model::encode_aerial(const Tensor& x, int threads) const {
-  return encode_aerial(x, [threads] { return threads; });
+  Context ctx(threads);
+  return encode_aerial(x, ctx);
 }
 
-AerialEncoding Model::encode_aerial(const Tensor& x, const ThreadCount& threads) const {
+AerialEncoding Model::encode_aerial(const Tensor& x, Context& ctx) const {
   require_input(x, config_.aerial_size, config_.aerial_size, "encode_aerial");
   require_finite(x, "encode_aerial: input");
   AerialEncoding a;
-  a.features = aerial_encoder_.forward(x, threads, &a.taps);  // [16, 16, 1280]
+  a.features = aerial_encoder_.forward(x, ctx, &a.taps);  // [16, 16, 1280]
   // A non-finite tap would flow into the features, so they are the one check
   // (decode() checks the taps of encodings given to it).
   require_finite(a.features, "encode_aerial: the encoder overflowed (input values too large?): features");
@@ -195,17 +200,21 @@ AerialEncoding Model::encode_aerial(const Tensor& x, const ThreadCount& threads)
           for (int64_t k = 0; k < c; ++k)
             cells[(i * n + j) * 4 * c + k * 4 + dy * 2 + dx] = a.features.at(2 * i + dy, 2 * j + dx, k);
   a.descriptor_map = Tensor::uninitialized({n, n, aerial_projector_.out()});
-  aerial_projector_.apply_rows(cells.data(), n * n, a.descriptor_map.data(), threads());
+  aerial_projector_.apply_rows(cells.data(), n * n, a.descriptor_map.data(), ctx);
   require_finite(a.descriptor_map, "encode_aerial: overflow in descriptor map A_1");
   return a;
 }
 
 DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, const std::vector<int>& prior,
-                            int threads, DecoderTrace* trace, DecodeTimings* timings) const {
+                            int threads, DecoderTrace* trace) const {
+  Context ctx(threads);
+  return decode(g, a, prior, ctx, trace);
+}
+
+DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, const std::vector<int>& prior,
+                            Context& ctx, DecoderTrace* trace) const {
   using Clock = std::chrono::steady_clock;
   auto seconds_since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
-  DecodeTimings local;
-  DecodeTimings& time = timings ? *timings : local;
   if (a.taps.size() != 5) throw Error("decode: the aerial encoding lacks its five encoder taps");
   // Encodings may be made by hand: NaN would spread (or vanish in a max) silently.
   for (int k = 0; k < 6; ++k)
@@ -217,48 +226,49 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   const Tensor* skips[5] = {&a.taps[4], &a.taps[3], &a.taps[2], &a.taps[1], &a.taps[0]};  // 15, 10, 4, 2, 0
   // Takes its input by value and drops each tensor as soon as the next one
   // exists: the 512 x 512 levels are 16 MB a tensor (peak RSS).
-  // threads_now() gives the thread count for each layer as it starts.
-  auto run_level = [&](const Level& level, Tensor in, int l, auto threads_now) {
-    Tensor x = level.up.forward(in, threads_now());
+  auto run_level = [&](const Level& level, Tensor in, int l, Context& c) {
+    Tensor x = level.up.forward(in, c);
     in = Tensor();
     if (l < 5) x = concat_channels({&x, skips[l]});
-    x = level.conv.first.forward(x, threads_now());
-    return level.conv.second.forward(x, threads_now());
+    x = level.conv.first.forward(x, c);
+    return level.conv.second.forward(x, c);
   };
-  auto match = [&](const Tensor& map, int l, int t) {
+  auto match = [&](const Tensor& map, int l, Context& c) {
     const std::vector<float>& gk = g.descriptors[l];
     return match_descriptor(map, gk.data(), static_cast<int64_t>(gk.size()), config_.orientations,
-                            config_.roll_steps[l], config_.window, t, &out.zero_windows[l]);
+                            config_.roll_steps[l], config_.window, c, &out.zero_windows[l]);
   };
+  const int threads = ctx.threads();
   auto t0 = Clock::now();
-  Tensor scores1 = match(a.descriptor_map, 0, threads);
-  time.matching += seconds_since(t0);
+  Tensor scores1 = match(a.descriptor_map, 0, ctx);
+  double matching_s = seconds_since(t0), localization_s = 0;
 
   // Orientation: cat(M_1 with all R channels, l2norm(A_1)), then up without
   // matching. It needs only M_1, so with two threads or more it runs beside
   // the localisation decoder, each with half the threads.
-  auto orientation = [&](int t) {
+  auto orientation = [&](Context& c) {
     const auto t_ori = Clock::now();
     const Tensor norm1 = l2_normalize_channels(a.descriptor_map);
     Tensor y = concat_channels({&scores1, &norm1});
     Tensor* ori_trace[3] = {nullptr, nullptr, nullptr};
     if (trace) ori_trace[0] = &trace->conv6_ori, ori_trace[1] = &trace->conv5_ori, ori_trace[2] = &trace->conv4_ori;
     for (int l = 0; l < 6; ++l) {
-      y = run_level(ori_[l], std::move(y), l, [t] { return t; });
+      y = run_level(ori_[l], std::move(y), l, c);
       if (l < 3 && ori_trace[l]) *ori_trace[l] = y;
     }
     Tensor field = l2_normalize_channels(y);
-    time.orientation += seconds_since(t_ori);
+    c.add_time("orientation_decoder", seconds_since(t_ori));
     return field;
   };
   const int ori_threads = threads / 2;
+  Context ori_ctx = ctx.beside([ori_threads] { return ori_threads; });
   std::future<Tensor> concurrent;
-  if (threads >= 2) concurrent = std::async(std::launch::async, orientation, ori_threads);
+  if (threads >= 2) concurrent = std::async(std::launch::async, orientation, std::ref(ori_ctx));
   // The localisation decoder is the longer one (wider convs, matching at
   // every level): once the orientation decoder is done it takes all threads.
   // Every kernel splits its work independently of the thread count, so the
   // result does not depend on when that happens.
-  const ThreadCount loc_threads = all_once_done(concurrent, threads, threads - ori_threads);
+  Context loc_ctx = ctx.beside(all_once_done(concurrent, threads, threads - ori_threads));
 
   // Localisation: at every level, match, then cat(max_r M_k, l2norm(A_k)).
   Tensor* loc_trace[3] = {nullptr, nullptr, nullptr};
@@ -268,57 +278,71 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
     t0 = Clock::now();
     Tensor input;  // cat(max_r M_k, l2norm(A_k)); the matching volume and A_k are dropped before the convs
     {
-      Tensor m = l == 0 ? scores1 : match(x, l, loc_threads());
+      Tensor m = l == 0 ? scores1 : match(x, l, loc_ctx);
       const Tensor best = max_over_channels(m, prior);
       const Tensor norm = l2_normalize_channels(x);
       input = concat_channels({&best, &norm});
       if (trace) trace->scores[l] = std::move(m);
     }
     x = Tensor();
-    time.matching += seconds_since(t0);
+    matching_s += seconds_since(t0);
     t0 = Clock::now();
-    x = run_level(loc_[l], std::move(input), l, loc_threads);
-    time.localization += seconds_since(t0);
+    x = run_level(loc_[l], std::move(input), l, loc_ctx);
+    localization_s += seconds_since(t0);
     if (l < 3 && loc_trace[l]) *loc_trace[l] = x;
   }
   out.logits = std::move(x);
-  out.orientation = concurrent.valid() ? concurrent.get() : orientation(threads);
+  ctx.add_time("matching", matching_s);
+  ctx.add_time("localization_decoder", localization_s);
+  out.orientation = concurrent.valid() ? concurrent.get() : orientation(ctx);
   // Finite inputs, non-finite outputs: overflow (encodings of huge magnitude).
   require_finite(out.logits, "decode: overflow in the logits");
   require_finite(out.orientation, "decode: overflow in the orientation field");
   return out;
 }
 
-Estimate Model::estimate(const cv::Mat& ground, const cv::Mat& aerial, const EstimateOptions& o) const {
-  return estimate(view_of(ground), view_of(aerial), o);
+Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& o) const {
+  Context ctx(o.threads);
+  return estimate(ground, aerial, o, ctx);
 }
 
-Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& o) const {
+Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& o,
+                         Context& ctx) const {
+  using Clock = std::chrono::steady_clock;
+  auto seconds_since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
   fov_of(o);  // reject bad options before anything runs
-  if (o.threads < 2) {
-    const AerialEncoding a = encode_aerial(aerial_input(aerial), 1);
-    return finish(encode_ground(ground_input(ground, o), 1), a, aerial.width, aerial.height, o);
-  }
+  const int threads = ctx.threads();
   // The encoders side by side: the ground one (the smaller in every family;
   // Oxford's input is a tenth of its aerial one) on half the threads, the
   // aerial one on the rest, and on all of them once the ground one is done.
-  // Each layer split over two threads runs at ~1.45x; whole encoders side by
-  // side waste less.
-  const int ground_threads = o.threads / 2;
-  std::future<GroundEncoding> g =
-      std::async(std::launch::async, [&] { return encode_ground(ground_input(ground, o), ground_threads); });
-  const AerialEncoding a = encode_aerial(aerial_input(aerial), all_once_done(g, o.threads, o.threads - ground_threads));
-  return finish(g.get(), a, aerial.width, aerial.height, o);
+  // Whole encoders side by side waste less than each layer split over two
+  // threads.
+  const int ground_threads = threads / 2;
+  Context ground_ctx = ctx.beside([ground_threads] { return ground_threads; });
+  auto ground_encoding = [&] {
+    const auto t0 = Clock::now();
+    GroundEncoding g = encode_ground(ground_input(ground, o), ground_ctx);
+    ground_ctx.add_time("ground_encoder", seconds_since(t0));
+    return g;
+  };
+  std::future<GroundEncoding> g;
+  if (threads >= 2) g = std::async(std::launch::async, ground_encoding);
+  Context aerial_ctx = ctx.beside(all_once_done(g, threads, threads - ground_threads));
+  const auto t0 = Clock::now();
+  const AerialEncoding a = encode_aerial(aerial_input(aerial), aerial_ctx);
+  ctx.add_time("aerial_encoder", seconds_since(t0));
+  return finish(g.valid() ? g.get() : ground_encoding(), a, aerial.width, aerial.height, o, ctx);
 }
 
 Estimate Model::estimate(const ImageView& ground, const AerialEncoding& a, int aerial_width, int aerial_height,
                          const EstimateOptions& o) const {
   fov_of(o);
-  return finish(encode_ground(ground_input(ground, o), o.threads), a, aerial_width, aerial_height, o);
+  Context ctx(o.threads);
+  return finish(encode_ground(ground_input(ground, o), ctx), a, aerial_width, aerial_height, o, ctx);
 }
 
 Estimate Model::finish(const GroundEncoding& g, const AerialEncoding& a, int aerial_width, int aerial_height,
-                       const EstimateOptions& o) const {
+                       const EstimateOptions& o, Context& ctx) const {
   if (aerial_width <= 0 || aerial_height <= 0)
     throw Error("estimate: aerial image size " + std::to_string(aerial_width) + "x" + std::to_string(aerial_height) +
                 " is not positive");
@@ -326,7 +350,7 @@ Estimate Model::finish(const GroundEncoding& g, const AerialEncoding& a, int aer
   std::vector<int> prior;
   if (o.heading_prior_deg) prior = prior_channels(config_, *o.heading_prior_deg, o.prior_halfwidth_deg, fov);
   DecoderTrace trace;
-  DecoderOutput d = decode(g, a, prior, o.threads, o.keep_scores ? &trace : nullptr);
+  DecoderOutput d = decode(g, a, prior, ctx, o.keep_scores ? &trace : nullptr);
 
   Estimate e;
   auto flag = [&e](EstimateFlag f, const std::string& text) {

@@ -9,7 +9,7 @@
 
 #include <opencv2/core.hpp>
 
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 #include "golden.hpp"
 
 using namespace ccvpe;

@@ -82,3 +82,51 @@ TEST_CASE("gemm: row and column blocks of a product give its results bit for bit
                   b.data() + j0, n, blocks.data() + i0 * n + j0, n);
   CHECK(whole == blocks);
 }
+
+TEST_CASE("gemm: PackedMatrix products match the reference, on sub-blocks of rows and columns, in both layouts") {
+  const int64_t ns[] = {1, 2, 4, 5, 31, 33, 70};  // <= 4: columns layout; else 32-column panels
+  const int64_t ks[] = {1, 9, 257, 600};
+  uint32_t seed = 100;
+  int cases = 0;
+  for (int64_t n : ns)
+    for (int64_t k : ks) {
+      const int64_t m = 13 + n % 7, ldb = n + 3, lda = k + 1;
+      const std::vector<float> a = random_floats(static_cast<std::size_t>(m * lda), seed++);
+      const std::vector<float> b = random_floats(static_cast<std::size_t>(k * ldb), seed++);
+      const ccvpe::PackedMatrix p(b.data(), k, n, ldb);
+      INFO("n=" << n << " k=" << k);
+      REQUIRE(p.rows() == k);
+      REQUIRE(p.cols() == n);
+      for (int64_t r = 0; r < k; r += 7)
+        for (int64_t j = 0; j < n; ++j) REQUIRE(p.at(r, j) == b[r * ldb + j]);
+      // Whole product, = and +=.
+      for (bool accumulate : {false, true}) {
+        const std::vector<float> c0 = random_floats(static_cast<std::size_t>(m * n), seed++);
+        std::vector<float> c = c0;
+        p.multiply(m, a.data(), lda, c.data(), n, accumulate);
+        REQUIRE(first_difference(m, n, k, a, lda, b, ldb, c, n, c0, accumulate) == "");
+      }
+      // Rows r0 .. r0 + kr of B (A's columns from a + r0).
+      const int64_t r0 = k / 3, kr = k - r0 - k / 4;
+      if (kr > 0) {
+        std::vector<float> c(static_cast<std::size_t>(m * n)), c0(c.size(), 0.0f);
+        p.multiply(m, a.data() + r0, lda, c.data(), n, false, r0, kr);
+        std::vector<float> bs(static_cast<std::size_t>(kr * ldb));
+        std::copy(b.begin() + r0 * ldb, b.begin() + (r0 + kr) * ldb, bs.begin());
+        std::vector<float> as(static_cast<std::size_t>(m * lda));
+        for (int64_t i = 0; i < m; ++i) std::copy_n(a.begin() + i * lda + r0, kr, as.begin() + i * lda);
+        REQUIRE(first_difference(m, n, kr, as, lda, bs, ldb, c, n, c0, false) == "");
+      }
+      // Column blocks (multiples of 32 with panels) and row blocks give the whole product bit for bit.
+      std::vector<float> whole(static_cast<std::size_t>(m * n)), blocks(whole.size());
+      p.multiply(m, a.data(), lda, whole.data(), n, false);
+      const int64_t cb = ccvpe::PackedMatrix::columns_for(n) ? 1 : 32;
+      for (int64_t i0 = 0; i0 < m; i0 += 5)
+        for (int64_t j0 = 0; j0 < n; j0 += cb)
+          p.multiply(std::min<int64_t>(5, m - i0), a.data() + i0 * lda, lda, blocks.data() + i0 * n + j0, n, false, 0,
+                     -1, j0, std::min(cb, n - j0));
+      REQUIRE(whole == blocks);
+      ++cases;
+    }
+  CHECK(cases == 7 * 4);
+}

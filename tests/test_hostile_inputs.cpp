@@ -17,7 +17,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "ccvpe/error.hpp"
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 
 using Catch::Matchers::Contains;
 

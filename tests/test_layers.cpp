@@ -32,6 +32,14 @@
 
 namespace {
 
+// layer.forward in a context of `threads` threads.
+template <class Layer>
+ccvpe::Tensor run(const Layer& layer, const ccvpe::Tensor& x, int threads) {
+  ccvpe::Context ctx(threads);
+  return layer.forward(x, ctx);
+}
+
+
 constexpr double kTol = 1e-5;         // float32 vs double reference
 // threads = 2, 3 vs threads = 1. The library's GEMM row tiles depend on the
 // thread count, so Eigen blocks K differently and results may differ in the
@@ -348,10 +356,10 @@ void run_conv_case(const ConvCase& cc, uint64_t seed, Tally& tally, bool winogra
   try {
     ccvpe::Conv2d conv = build_conv(cc, d);
     if (winograd) conv.use_winograd();
-    got1 = conv.forward(in.hwc, 1);
+    got1 = run(conv, in.hwc, 1);
     if (!tally.check(compare(got1, want, cc.name() + " threads=1"))) return;
     for (int t : {2, 3}) {
-      const ccvpe::Tensor gt = conv.forward(in.hwc, t);
+      const ccvpe::Tensor gt = run(conv, in.hwc, t);
       tally.check(compare(gt, want, cc.name() + " threads=" + std::to_string(t)));
       tally.check(compare(gt, got1, cc.name() + " threads=" + std::to_string(t) + " vs threads=1"), true);
       if (!bit_identical(gt, got1)) tally.not_bit_identical();
@@ -415,7 +423,7 @@ TEST_CASE("layers: a deliberately perturbed conv weight is detected") {
   ConvCase cc{9, 11, 4, 5, 3, 3, 1, 1, make_pad(1, 1, 1, 1), ccvpe::PadMode::Zero, ccvpe::Activation::None, true};
   const Input in = random_input(cc.cin, cc.h, cc.w, 21);
   ConvData d = conv_data(cc, 22);
-  const ccvpe::Tensor got = build_conv(cc, d).forward(in.hwc, 1);
+  const ccvpe::Tensor got = run(build_conv(cc, d), in.hwc, 1);
   REQUIRE(compare(got, ref_conv(cc, d, in.chw), cc.name()).ok);
 
   // Reference with weight [o=2, ci=1, ky=0, kx=2] moved by 1e-3: the library
@@ -673,7 +681,7 @@ TEST_CASE("layers: conv2d circular padding wider than the map wraps modulo W") {
           const Input in = random_input(cc.cin, cc.h, cc.w, 9500 + idx);
           const ConvData d = conv_data(cc, 9600 + idx);
           try {
-            const ccvpe::Tensor got = build_conv(cc, d).forward(in.hwc, 1);
+            const ccvpe::Tensor got = run(build_conv(cc, d), in.hwc, 1);
             tally.check(compare(got, ref_conv(cc, d, in.chw), cc.name()));
           } catch (const ccvpe::Error&) {
             tally.skip();  // rejected: accepted behaviour
@@ -738,9 +746,9 @@ TEST_CASE("layers: conv2d fold_batchnorm equals reference conv then reference BN
             ccvpe::Conv2d conv = build_conv(built, d);
             conv.fold_batchnorm(bn);
             if (act_way == 1) conv.set_activation(act);
-            const ccvpe::Tensor got = conv.forward(in.hwc, 1);
+            const ccvpe::Tensor got = run(conv, in.hwc, 1);
             if (tally.check(compare(got, want, name.str() + " threads=1"))) {
-              const ccvpe::Tensor got3 = conv.forward(in.hwc, 3);
+              const ccvpe::Tensor got3 = run(conv, in.hwc, 3);
               tally.check(compare(got3, got, name.str() + " threads=3 vs threads=1"), true);
             }
           } catch (const std::exception& e) {
@@ -774,7 +782,7 @@ TEST_CASE("layers: conv2d fold_batchnorm equals reference conv then reference BN
     conv.fold_batchnorm(b1);
     conv.fold_batchnorm(b2);
     tally.combo();
-    tally.check(compare(conv.forward(in.hwc, 1), want, cc.name() + " fold_batchnorm twice"));
+    tally.check(compare(run(conv, in.hwc, 1), want, cc.name() + " fold_batchnorm twice"));
   }
   tally.finish();
 }
@@ -820,10 +828,10 @@ TEST_CASE("layers: ConvTranspose2x2 matches the reference on odd sizes") {
         const ccvpe::ConvTranspose2x2 up(wt.data(), b.data(), cin, cout);
         CHECK(up.cin() == cin);
         CHECK(up.cout() == cout);
-        const ccvpe::Tensor got = up.forward(in.hwc, 1);
+        const ccvpe::Tensor got = run(up, in.hwc, 1);
         if (tally.check(compare(got, want, name.str() + " threads=1")))
           for (int t : {2, 3}) {
-            const ccvpe::Tensor gt = up.forward(in.hwc, t);
+            const ccvpe::Tensor gt = run(up, in.hwc, t);
             tally.check(compare(gt, want, name.str() + " threads=" + std::to_string(t)));
             tally.check(compare(gt, got, name.str() + " threads=" + std::to_string(t) + " vs threads=1"), true);
             if (!bit_identical(gt, got)) tally.not_bit_identical();
@@ -864,18 +872,18 @@ TEST_CASE("layers: Linear forward and apply match the reference") {
         // rank-1 input
         ccvpe::Tensor x1(ccvpe::Shape{in});
         std::copy(x.begin(), x.end(), x1.data());
-        const ccvpe::Tensor y1 = lin.forward(x1);
+        const ccvpe::Tensor y1 = run(lin, x1, 1);
         CHECK(y1.rank() == 1);
         tally.check(compare(y1, want, name.str() + " forward([in])"));
         // any shape whose size is `in`: [1, in, 1]
         ccvpe::Tensor x3(ccvpe::Shape{1, in, 1});
         std::copy(x.begin(), x.end(), x3.data());
-        const ccvpe::Tensor y3 = lin.forward(x3);
+        const ccvpe::Tensor y3 = run(lin, x3, 1);
         CHECK(y3.rank() == 1);
         tally.check(compare(y3, want, name.str() + " forward([1, in, 1])"));
         // raw pointers
         ccvpe::Tensor ya(ccvpe::Shape{out});
-        lin.apply(x.data(), ya.data());
+        { ccvpe::Context c; lin.apply(x.data(), ya.data(), c); }
         tally.check(compare(ya, want, name.str() + " apply"));
       } catch (const std::exception& e) {
         Comparison c;
@@ -909,7 +917,7 @@ TEST_CASE("layers: SqueezeExcite matches mean -> reduce -> swish -> expand -> si
       try {
         const ccvpe::SqueezeExcite se(rw.data(), rb.data(), ew.data(), eb.data(), c, cs);
         ccvpe::Tensor got = in.hwc;
-        se.apply(got);
+        { ccvpe::Context c; se.apply(got, c); }
         tally.check(compare(got, want, name.str()));
       } catch (const std::exception& e) {
         Comparison cmp;
@@ -1138,14 +1146,14 @@ TEST_CASE("layers: pad in both modes, including pads wider than 1") {
 TEST_CASE("layers: bad input throws ccvpe::Error") {
   const std::vector<float> w(static_cast<std::size_t>(8) * 4 * 9, 0.1f);
   const ccvpe::Conv2d conv(w.data(), nullptr, 4, 8, 3, 3, 1, make_pad(1, 1, 1, 1));
-  CHECK_THROWS_AS(conv.forward(make_hwc(5, 5, 3)), ccvpe::Error);  // wrong channel count
+  CHECK_THROWS_AS(run(conv, make_hwc(5, 5, 3), 1), ccvpe::Error);  // wrong channel count
   CHECK_THROWS_AS(ccvpe::Conv2d(w.data(), nullptr, 4, 8, 3, 3, 1, make_pad(1, 1, 1, 1), 3), ccvpe::Error);  // groups
   const ccvpe::Tensor a = make_hwc(3, 4, 2), b = make_hwc(3, 5, 2);
   CHECK_THROWS_AS(ccvpe::concat_channels({&a, &b}), ccvpe::Error);  // H/W differ
   const ccvpe::Linear lin(w.data(), nullptr, 6, 2);
-  CHECK_THROWS_AS(lin.forward(ccvpe::Tensor(ccvpe::Shape{5})), ccvpe::Error);
+  CHECK_THROWS_AS(run(lin, ccvpe::Tensor(ccvpe::Shape{5}), 1), ccvpe::Error);
   const ccvpe::ConvTranspose2x2 up(w.data(), w.data(), 4, 2);
-  CHECK_THROWS_AS(up.forward(make_hwc(3, 3, 5)), ccvpe::Error);
+  CHECK_THROWS_AS(run(up, make_hwc(3, 3, 5), 1), ccvpe::Error);
 }
 
 TEST_CASE("layers: Winograd F(4x4, 3x3) conv matches the NCHW reference") {

@@ -61,8 +61,9 @@ TEST_CASE("matching: rolled cosine scores equal the naive reference", "[matching
     for (float& v : g) v = u(rng);
     const Tensor want = naive_match(map, g, k.r, k.step, k.centre);
     for (int threads : {1, 2}) {
+      ccvpe::Context ctx(threads);
       const Tensor got = match_descriptor(map, g.data(), k.len, k.r, k.step,
-                                          k.centre ? MatchingWindow::Centre : MatchingWindow::Front, threads);
+                                          k.centre ? MatchingWindow::Centre : MatchingWindow::Front, ctx);
       CHECK_CLOSE_TENSOR(got, want, 0, 2e-6);
     }
     for (int r = 0; r < k.r; ++r) CHECK(want.at(0, 0, r) == 0.0f);

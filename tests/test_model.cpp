@@ -5,7 +5,7 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 #include "golden.hpp"
 
 using namespace ccvpe;
@@ -51,7 +51,7 @@ TEST_CASE("model: estimate from the PNGs matches every golden case", "[model][go
     const Model& m = cached_model(model_of(c));
     const cv::Mat ground = read_image(golden_path(c, "ground.png"));
     const cv::Mat aerial = read_image(golden_path(c, "aerial.png"));
-    const Estimate e = m.estimate(ground, aerial, full_output(2));
+    const Estimate e = m.estimate(view_of(ground), view_of(aerial), full_output(2));
 
     const Tensor logits = golden_tensor(c, "logits");
     CHECK_CLOSE_TENSOR(e.logits, logits, 0, 1e-3);
@@ -102,11 +102,11 @@ TEST_CASE("model: concurrent estimates on one model equal sequential ones", "[mo
   cv::Mat flipped;
   cv::flip(pano, flipped, 1);
   const EstimateOptions o = full_output(2);
-  const Estimate a1 = m.estimate(pano, aerial, o);
-  const Estimate b1 = m.estimate(flipped, aerial, o);
+  const Estimate a1 = m.estimate(view_of(pano), view_of(aerial), o);
+  const Estimate b1 = m.estimate(view_of(flipped), view_of(aerial), o);
   Estimate a2, b2;
-  std::thread ta([&] { a2 = m.estimate(pano, aerial, o); });
-  std::thread tb([&] { b2 = m.estimate(flipped, aerial, o); });
+  std::thread ta([&] { a2 = m.estimate(view_of(pano), view_of(aerial), o); });
+  std::thread tb([&] { b2 = m.estimate(view_of(flipped), view_of(aerial), o); });
   ta.join();
   tb.join();
   CHECK_CLOSE_TENSOR(a2.logits, a1.logits, 0, 0);
@@ -123,10 +123,10 @@ TEST_CASE("model: a heading prior restricts the localisation max only", "[model]
   const cv::Mat pano = read_image(golden_path("vigor-pano", "ground.png"));
   const cv::Mat aerial = read_image(golden_path("vigor-pano", "aerial.png"));
   EstimateOptions o = full_output(2);
-  const Estimate free = m.estimate(pano, aerial, o);
+  const Estimate free = m.estimate(view_of(pano), view_of(aerial), o);
   o.heading_prior_deg = 0;
   o.prior_halfwidth_deg = 36;
-  const Estimate prior = m.estimate(pano, aerial, o);
+  const Estimate prior = m.estimate(view_of(pano), view_of(aerial), o);
   CHECK_CLOSE_TENSOR(prior.scores[0], free.scores[0], 0, 0);        // matching volumes unchanged
   CHECK_CLOSE_TENSOR(prior.orientation, free.orientation, 0, 0);    // the OMU sees all R
   CHECK_FALSE(compare(prior.logits, free.logits, 1e-4, 0).ok);      // the LMU sees 5 of 20
@@ -139,7 +139,7 @@ TEST_CASE("model: limited field of view options", "[model][vigor]") {
   o.threads = 2;
   o.crop_fov_deg = 180;
   // A circular (360 deg) model refuses a crop; the zero-padding one takes it.
-  CHECK_THROWS_WITH(cached_model("vigor").estimate(pano, aerial, o), Catch::Contains("--no-circular"));
+  CHECK_THROWS_WITH(cached_model("vigor").estimate(view_of(pano), view_of(aerial), o), Catch::Contains("--no-circular"));
   const Model& zero = cached_model("vigor-zero");
   const Tensor crop = zero.ground_input(view_of(pano), o);
   CHECK(crop.shape() == Shape{320, 320, 3});
@@ -147,7 +147,7 @@ TEST_CASE("model: limited field of view options", "[model][vigor]") {
   EstimateOptions full;
   const Tensor whole = zero.ground_input(view_of(pano), full);
   CHECK(std::equal(crop.data(), crop.data() + 320 * 3, whole.data()));
-  const Estimate e = zero.estimate(pano, aerial, o);
+  const Estimate e = zero.estimate(view_of(pano), view_of(aerial), o);
   CHECK(e.heading_deg >= 0);
   CHECK(e.heading_deg < 360);
   CHECK(std::isfinite(e.probability));
@@ -157,6 +157,6 @@ TEST_CASE("model: limited field of view options", "[model][vigor]") {
   CHECK(zero.ground_input(view_of(pano), narrow).shape() == Shape{320, 160, 3});
   EstimateOptions both = o;
   both.fov_deg = 90;
-  CHECK_THROWS_WITH(zero.estimate(pano, aerial, both), Catch::Contains("either"));
+  CHECK_THROWS_WITH(zero.estimate(view_of(pano), view_of(aerial), both), Catch::Contains("either"));
   CHECK_THROWS_WITH(cached_model("kitti").ground_input(view_of(pano), narrow), Catch::Contains("VIGOR"));
 }

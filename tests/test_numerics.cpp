@@ -9,7 +9,7 @@
 #include <opencv2/core.hpp>
 
 #include "ccvpe/layers.hpp"
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 #include "golden.hpp"
 
 using namespace ccvpe;
@@ -48,7 +48,7 @@ TEST_CASE("numerics: an all-zero aerial and a constant ground image give finite,
   // descriptor window is zero, so the reference gives no NaN here either.
   const Tensor x = m.aerial_input(view_of(zero));
   for (int c = 0; c < 3; ++c) CHECK(x.at(300, 17, c) == Approx(-cfg.normalize_mean[c] / cfg.normalize_std[c]));
-  const Estimate e = m.estimate(gray, zero, maps_and_scores());
+  const Estimate e = m.estimate(view_of(gray), view_of(zero), maps_and_scores());
   CHECK(e.flags == 0u);
   CHECK(e.warnings.empty());
   CHECK(all_finite(e.logits));

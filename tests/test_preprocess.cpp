@@ -22,7 +22,7 @@
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/npy.hpp"
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 
 using Catch::Matchers::Contains;
 using ccvpe::ImageView;

@@ -32,7 +32,7 @@
 #include <opencv2/core.hpp>
 
 #include "ccvpe/model.hpp"
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 
 namespace {
 

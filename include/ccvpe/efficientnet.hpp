@@ -5,8 +5,8 @@
 #include <string>
 #include <vector>
 
+#include "ccvpe/context.hpp"
 #include "ccvpe/layers.hpp"
-#include "ccvpe/parallel.hpp"
 #include "ccvpe/tensor.hpp"
 
 namespace ccvpe {
@@ -25,8 +25,7 @@ class EfficientNetB0 {
 
   // [H, W, 3] -> head output [H/32-ish, W/32-ish, 1280]. When taps is given it
   // receives the outputs of kTapBlocks, in that order.
-  Tensor forward(const Tensor& image, int threads, std::vector<Tensor>* taps = nullptr) const;
-  Tensor forward(const Tensor& image, const ThreadCount& threads, std::vector<Tensor>* taps = nullptr) const;
+  Tensor forward(const Tensor& image, Context& ctx, std::vector<Tensor>* taps = nullptr) const;
 
  private:
   struct Block {

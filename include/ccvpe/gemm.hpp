@@ -1,21 +1,56 @@
-// Single-precision matrix product on row-major operands with row strides:
+// Single-precision matrix products on row-major operands with row strides,
+// the one interface every product of the runtime goes through:
 //   C[M, N] = A[M, K] * B[K, N]          (accumulate = false)
 //   C[M, N] += A[M, K] * B[K, N]         (accumulate = true)
-// With AVX-512 (built with -march=native on such a CPU) a register-blocked
-// kernel: B packed in 256 x 32 panels that stay in L1, 12 rows of A
-// broadcast against two vectors of B into 24 accumulators. It ran at ~195
-// GFLOP/s on one Zen 5 core against Eigen's ~135 on the decoders' shapes;
-// under 32 columns lanes go unused (a 1- or 2-column product is better left
-// to a GEMV). Without AVX-512, Eigen's product.
+// The kernels behind it are per ISA level (isa.hpp): B in panels of 32
+// columns and 256 rows that stay in L1, register-blocked tiles of A rows
+// against them (AVX-512: 12 x 32 and, for 16-column panels, 24 x 16; AVX2:
+// 6 x 16; SSE2: 6 x 8), and for 4 columns or fewer dot products along K.
 // Every element is summed over k in the same order whatever M and N are, so
-// splitting a product into row or column blocks does not change its results.
+// splitting a product into row blocks, or into column blocks of more than 4
+// columns, does not change its results (a PackedMatrix fixes its layout by
+// its own width, so any of its column blocks keeps them).
 #pragma once
 
 #include <cstdint>
 
+#include "ccvpe/tensor.hpp"
+
 namespace ccvpe {
 
+// B given as it is (packed per call).
 void gemm(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c,
           int64_t ldc, bool accumulate = false);
+
+// A B operand packed once (weights, at load) into the kernels' layout.
+class PackedMatrix {
+ public:
+  PackedMatrix() = default;
+  // b [k, n] with row stride ldb (>= n).
+  PackedMatrix(const float* b, int64_t k, int64_t n, int64_t ldb);
+  // The layout for a [k, n] operand: panels of 32 columns, or columns.
+  static bool columns_for(int64_t n);
+  static int64_t floats_for(int64_t k, int64_t n);  // storage it takes
+  static int64_t index(int64_t k, int64_t n, int64_t r, int64_t c);  // where element (r, c) goes
+  // Packs b [k, n] (stride ldb) into dst (floats_for(k, n) floats).
+  static void pack(const float* b, int64_t k, int64_t n, int64_t ldb, float* dst);
+
+  int64_t rows() const { return k_; }
+  int64_t cols() const { return n_; }
+  float at(int64_t r, int64_t c) const;
+  void scale_columns(const float* s);  // column j *= s[j]
+
+  // C[m, nc] (+)= A[m, kr] * B[r0 .. r0 + kr, c0 .. c0 + nc]. kr < 0: to the
+  // last row; nc < 0: to the last column. With panels, c0 is a multiple of 32.
+  void multiply(int64_t m, const float* a, int64_t lda, float* c, int64_t ldc, bool accumulate, int64_t r0 = 0,
+                int64_t kr = -1, int64_t c0 = 0, int64_t nc = -1) const;
+  // The same on storage packed by pack() for a [k, n] operand.
+  static void multiply(const float* packed, int64_t k, int64_t n, int64_t m, const float* a, int64_t lda, float* c,
+                       int64_t ldc, bool accumulate, int64_t r0 = 0, int64_t kr = -1, int64_t c0 = 0, int64_t nc = -1);
+
+ private:
+  int64_t k_ = 0, n_ = 0;
+  WeightVector data_;
+};
 
 }  // namespace ccvpe

@@ -1,14 +1,22 @@
 // CNN layers on [H, W, C] tensors (see tensor.hpp).
 //
 // Weights are repacked once, when a layer is built, into the layout its kernel
-// multiplies with; BatchNorm is folded into the preceding convolution then,
-// never per call. Every layer here has a naive NCHW reference implementation
-// in tests/reference_layers.hpp that tests/test_layers.cpp compares it with.
+// multiplies with (gemm.hpp); BatchNorm is folded into the preceding
+// convolution then, never per call. Every forward() runs in a Context
+// (threads, scratch, FLOP count, timings; context.hpp). Every layer here has
+// a naive NCHW reference implementation in tests/reference_layers.hpp that
+// tests/test_layers.cpp compares it with, at every ISA level (isa.hpp).
+//
+// Each convolution algorithm has its own file in src/runtime/:
+// conv_depthwise.cpp, conv_gemm.cpp (1x1 and im2col), conv_implicit.cpp,
+// conv_shifted.cpp, conv_winograd.cpp; Conv2d::forward (conv2d.cpp) picks one.
 #pragma once
 
 #include <cstdint>
 #include <vector>
 
+#include "ccvpe/context.hpp"
+#include "ccvpe/gemm.hpp"
 #include "ccvpe/tensor.hpp"
 
 namespace ccvpe {
@@ -62,7 +70,7 @@ class Conv2d {
   bool winograd() const { return winograd_; }
 
   // [H, W, Cin] -> [H', W', Cout]
-  Tensor forward(const Tensor& x, int threads = 1) const;
+  Tensor forward(const Tensor& x, Context& ctx) const;
 
   int cin() const { return cin_; }
   int cout() const { return cout_; }
@@ -72,22 +80,23 @@ class Conv2d {
   const Padding& padding() const { return pad_; }
 
  private:
-  Tensor forward_depthwise(const Tensor& x, int threads) const;
-  Tensor forward_gemm(const Tensor& x, int threads) const;
-  Tensor forward_winograd(const Tensor& x, int threads) const;
-  void winograd_weights(float* u, int threads) const;
-  Tensor forward_implicit(const Tensor& x, int threads) const;
-  Tensor forward_shifted(const Tensor& x, int threads) const;
+  Tensor forward_depthwise(const Tensor& x, Context& ctx) const;
+  Tensor forward_gemm(const Tensor& x, Context& ctx) const;
+  Tensor forward_winograd(const Tensor& x, Context& ctx) const;
+  void winograd_weights(float* u, Context& ctx) const;
+  Tensor forward_implicit(const Tensor& x, Context& ctx) const;
+  Tensor forward_shifted(const Tensor& x, Context& ctx) const;
+  bool depthwise() const { return groups_ > 1 && groups_ == cin_ && groups_ == cout_; }
   static constexpr int64_t kImplicitMinWidth = 64;  // output columns
 
   int cin_ = 0, cout_ = 0, kh_ = 0, kw_ = 0, stride_ = 1, groups_ = 1;
   Padding pad_;
   PadMode mode_ = PadMode::Zero;
   Activation act_ = Activation::None;
-  // GEMM path: per group [KH*KW*Cin_g, Cout_g] row-major, rows ordered (ky, kx, ci).
-  // Depthwise path: [KH*KW, C]. Winograd: [36, Cin, Cout], U = G g G^T.
-  WeightVector packed_;
-  bool winograd_ = false;
+  // GEMM paths: per group the [KH*KW*Cin_g, Cout_g] operand, rows ordered (ky, kx, ci).
+  std::vector<PackedMatrix> packed_;
+  WeightVector depthwise_;  // depthwise path: [KH*KW, C]
+  bool winograd_ = false;   // U = G g G^T made per call from packed_
   std::vector<float> bias_;  // [Cout], zeros when the conv has none
 };
 
@@ -97,18 +106,18 @@ class Linear {
   Linear() = default;
   Linear(const float* weight, const float* bias /* nullable */, int in, int out);
   // [in] -> [out] (any shape whose size is `in`; returns rank 1)
-  Tensor forward(const Tensor& x) const;
+  Tensor forward(const Tensor& x, Context& ctx) const;
   // Raw [in] -> [out] on plain pointers.
-  void apply(const float* x, float* y) const;
+  void apply(const float* x, float* y, Context& ctx) const;
   // [rows, in] -> [rows, out], row-major, as GEMMs over blocks of outputs
   // (the weights are read once, threads split the outputs).
-  void apply_rows(const float* x, int64_t rows, float* y, int threads = 1) const;
+  void apply_rows(const float* x, int64_t rows, float* y, Context& ctx) const;
   int in() const { return in_; }
   int out() const { return out_; }
 
  private:
   int in_ = 0, out_ = 0;
-  WeightVector weight_;  // [out, in] row-major
+  PackedMatrix weight_;  // W^T [in, out]
   std::vector<float> bias_;
 };
 
@@ -119,7 +128,7 @@ class SqueezeExcite {
   SqueezeExcite() = default;
   SqueezeExcite(const float* reduce_w, const float* reduce_b, const float* expand_w, const float* expand_b,
                 int channels, int squeezed);
-  void apply(Tensor& x) const;  // in place on [H, W, C]
+  void apply(Tensor& x, Context& ctx) const;  // in place on [H, W, C]
 
  private:
   Linear reduce_, expand_;
@@ -131,13 +140,13 @@ class ConvTranspose2x2 {
  public:
   ConvTranspose2x2() = default;
   ConvTranspose2x2(const float* weight, const float* bias /* nullable */, int cin, int cout);
-  Tensor forward(const Tensor& x, int threads = 1) const;  // [H, W, Cin] -> [2H, 2W, Cout]
+  Tensor forward(const Tensor& x, Context& ctx) const;  // [H, W, Cin] -> [2H, 2W, Cout]
   int cin() const { return cin_; }
   int cout() const { return cout_; }
 
  private:
   int cin_ = 0, cout_ = 0;
-  WeightVector packed_;  // [Cin, 4 * Cout], columns ordered (dy, dx, o)
+  PackedMatrix packed_;  // [Cin, 4 * Cout], columns ordered (dy, dx, o)
   std::vector<float> bias_;
 };
 
@@ -146,6 +155,9 @@ void apply_activation(Tensor& x, Activation act);
 void relu_inplace(Tensor& x);
 void swish_inplace(Tensor& x);
 void sigmoid_inplace(Tensor& x);
+
+// y += x element by element (same shape; the encoder's residual connections).
+void add_inplace(Tensor& y, const Tensor& x);
 
 // Softmax over every element of x (the whole map at once), in place.
 void softmax_all_inplace(Tensor& x);

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "ccvpe/context.hpp"
 #include "ccvpe/tensor.hpp"
 #include "ccvpe/weights.hpp"
 
@@ -17,7 +18,7 @@ namespace ccvpe {
 // |g| = 0 or |w|^2 overflowing, the score is 0 instead of NaN (or 0 / NaN).
 // zero_windows, when given, receives the number of (i, j, r) so scored.
 Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int orientations, int roll_step,
-                        MatchingWindow window, int threads = 1, int64_t* zero_windows = nullptr);
+                        MatchingWindow window, Context& ctx, int64_t* zero_windows = nullptr);
 
 // [N, M, R] -> [N, M, 1]: max over the listed channels (all when empty).
 Tensor max_over_channels(const Tensor& scores, const std::vector<int>& channels = {});

@@ -10,11 +10,9 @@
 #include <string>
 #include <vector>
 
-#include <opencv2/core.hpp>
-
+#include "ccvpe/context.hpp"
 #include "ccvpe/efficientnet.hpp"
 #include "ccvpe/layers.hpp"
-#include "ccvpe/parallel.hpp"
 #include "ccvpe/preprocess.hpp"
 #include "ccvpe/tensor.hpp"
 #include "ccvpe/weights.hpp"
@@ -73,11 +71,6 @@ struct DecoderTrace {
   std::array<Tensor, 6> scores;  // [N_k, N_k, R]
   Tensor conv6, conv5, conv4, conv6_ori, conv5_ori, conv4_ori;
 };
-// Wall time of the decoder's parts, seconds. With two threads or more the
-// orientation decoder runs beside the other two, so the times overlap.
-struct DecodeTimings {
-  double matching = 0, localization = 0, orientation = 0;
-};
 struct DecoderOutput {
   Tensor logits;       // [512, 512, 1]
   Tensor orientation;  // [512, 512, 2]
@@ -92,13 +85,18 @@ class Model {
 
   const ModelConfig& config() const { return config_; }
 
-  // 8-bit images: cv::Mat in OpenCV's BGR order (CV_8UC3; CV_8UC1 and CV_8UC4
-  // are converted as preprocess.hpp says), or plain views with their order.
-  Estimate estimate(const cv::Mat& ground, const cv::Mat& aerial, const EstimateOptions& options = {}) const;
+  // 8-bit images as plain views with their channel order (preprocess.hpp;
+  // view_of in image_io.hpp makes one of a cv::Mat).
   Estimate estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& options = {}) const;
   // With the aerial image already encoded (encode_aerial on its network input).
   Estimate estimate(const ImageView& ground, const AerialEncoding& aerial, int aerial_width, int aerial_height,
                     const EstimateOptions& options = {}) const;
+  // The same in a given context: threads from ctx (options.threads is not
+  // used), and ctx counts the call's FLOPs and, when it records layers, times
+  // each layer. Stage times ("ground_encoder", "aerial_encoder", "matching",
+  // "localization_decoder", "orientation_decoder") are always added.
+  Estimate estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& options,
+                    Context& ctx) const;
 
   // Network input of the ground image for these options: [320, W, 3] etc.
   Tensor ground_input(const ImageView& ground, const EstimateOptions& options) const;
@@ -106,10 +104,16 @@ class Model {
 
   // The stages throw ccvpe::Error on NaN or Inf in their inputs or outputs.
   GroundEncoding encode_ground(const Tensor& ground_input, int threads = 1) const;
+  GroundEncoding encode_ground(const Tensor& ground_input, Context& ctx) const;
   AerialEncoding encode_aerial(const Tensor& aerial_input, int threads = 1) const;
+  AerialEncoding encode_aerial(const Tensor& aerial_input, Context& ctx) const;
   // prior: orientation channels the localisation max runs over (empty = all R).
+  // With two threads or more the orientation decoder runs beside the
+  // localisation decoder (their stage times overlap).
   DecoderOutput decode(const GroundEncoding& ground, const AerialEncoding& aerial, const std::vector<int>& prior,
-                       int threads = 1, DecoderTrace* trace = nullptr, DecodeTimings* timings = nullptr) const;
+                       int threads = 1, DecoderTrace* trace = nullptr) const;
+  DecoderOutput decode(const GroundEncoding& ground, const AerialEncoding& aerial, const std::vector<int>& prior,
+                       Context& ctx, DecoderTrace* trace = nullptr) const;
 
  private:
   struct DoubleConv {  // 3x3 -> ReLU -> 3x3
@@ -121,10 +125,9 @@ class Model {
   };
 
   double fov_of(const EstimateOptions& options) const;
-  AerialEncoding encode_aerial(const Tensor& aerial_input, const ThreadCount& threads) const;
   // decode + read-out of the pose
   Estimate finish(const GroundEncoding& ground, const AerialEncoding& aerial, int aerial_width, int aerial_height,
-                  const EstimateOptions& options) const;
+                  const EstimateOptions& options, Context& ctx) const;
 
   ModelConfig config_;
   EfficientNetB0 ground_encoder_, aerial_encoder_;

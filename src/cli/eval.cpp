@@ -17,7 +17,7 @@
 #include "ccvpe/error.hpp"
 #include "ccvpe/evaluation.hpp"
 #include "ccvpe/model.hpp"
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 #include "ccvpe/viz.hpp"
 #include "common.hpp"
 

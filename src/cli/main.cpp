@@ -15,14 +15,14 @@
 #include "ccvpe/atomic_file.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/evaluation.hpp"
-#include "ccvpe/flops.hpp"
+#include "ccvpe/isa.hpp"
 #include "ccvpe/geo.hpp"
 #include "ccvpe/hypotheses.hpp"
 #include "ccvpe/model.hpp"
 #include "ccvpe/npy.hpp"
 #include "ccvpe/pose.hpp"
 #include "ccvpe/viz.hpp"
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 #include "common.hpp"
 
 namespace fs = std::filesystem;
@@ -87,6 +87,7 @@ struct EstimateArgs {
   double fov = 0, crop_fov = 0, prior = 0, halfwidth = 0;
   int threads = 1;
   int runs = 5;
+  bool layers = false;  // bench --layers
   // geo-reference, map crop
   std::string geo_tile, world_file, utm_zone, map, gnss;
   // hypotheses, confidence, pictures
@@ -151,7 +152,7 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   ccvpe::EstimateOptions o = options_of(a, prior_opt);
   o.keep_maps = true;
   o.keep_scores = !a.dump_dir.empty();
-  const ccvpe::Estimate e = model.estimate(ground, aerial, o);
+  const ccvpe::Estimate e = model.estimate(ccvpe::view_of(ground), ccvpe::view_of(aerial), o);
   const double fov = a.fov ? a.fov : a.crop_fov ? a.crop_fov : 360.0;
   auto to_heading = [&](double native) { return ccvpe::heading_from_native(cfg, native, fov); };
 
@@ -257,6 +258,7 @@ int run_info(const std::string& path) {
   const ccvpe::WeightFile w = ccvpe::WeightFile::load(path);
   json j = config_json(w.config());
   j["tensors"] = w.size();
+  j["isa"] = ccvpe::isa_name(ccvpe::active_isa());  // the kernels this CPU runs (CCVPE_ISA can lower it)
   std::cout << j.dump(2) << "\n";
   return 0;
 }
@@ -280,6 +282,7 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
   const char* names[kCount] = {"preprocess", "ground_encoder", "aerial_encoder", "matching", "localization_decoder",
                                "orientation_decoder", "estimate", "estimate_aerial_reused"};
   std::vector<std::vector<double>> times(kCount);
+  std::map<std::string, std::vector<double>> layers;  // per layer algorithm, within estimate
   int64_t flops = 0;
   for (int run = -1; run < a.runs; ++run) {  // run -1 warms up
     double v[kCount];
@@ -293,31 +296,49 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
     t0 = Clock::now();
     const ccvpe::AerialEncoding ae = model.encode_aerial(ai, o.threads);
     v[kAerial] = seconds_since(t0);
-    ccvpe::DecodeTimings dt;
-    model.decode(g, ae, prior, o.threads, nullptr, &dt);
-    v[kMatch] = dt.matching, v[kLoc] = dt.localization, v[kOri] = dt.orientation;
+    ccvpe::Context decode_ctx(o.threads);
+    model.decode(g, ae, prior, decode_ctx);
+    const auto dt = decode_ctx.timings();
+    v[kMatch] = dt.at("matching"), v[kLoc] = dt.at("localization_decoder"), v[kOri] = dt.at("orientation_decoder");
 
-    const int64_t f0 = ccvpe::flops_counted();
+    ccvpe::Context ctx(o.threads);
     t0 = Clock::now();
-    model.estimate(ground, aerial, o);
+    model.estimate(ground, aerial, o, ctx);
     v[kEstimate] = seconds_since(t0);
-    flops = ccvpe::flops_counted() - f0;
+    flops = ctx.flops();
     t0 = Clock::now();
     model.estimate(ground, ae, aerial.width, aerial.height, o);
     v[kReuse] = seconds_since(t0);
+    if (a.layers) {  // one more estimate with each layer timed (two clock reads per layer)
+      ccvpe::Context lctx(o.threads);
+      lctx.record_layers(true);
+      model.estimate(ground, aerial, o, lctx);
+      if (run >= 0)
+        for (const auto& [name, sec] : lctx.timings())
+          if (name.find('.') != std::string::npos) layers[name].push_back(sec);
+    }
     if (run >= 0)
       for (int k = 0; k < kCount; ++k) times[k].push_back(v[k]);
   }
+  const char* isa = ccvpe::isa_name(ccvpe::active_isa());
   json j{{"model", a.model}, {"family", model.config().family_name}, {"threads", a.threads}, {"runs", a.runs},
-         {"load_s", load_s}};
-  std::printf("%s model, %d thread(s), median of %d runs after a warm-up (load %.2f s)\n",
-              model.config().family_name.c_str(), a.threads, a.runs, load_s);
+         {"load_s", load_s}, {"isa", isa}};
+  std::printf("%s model, %d thread(s), %s kernels, median of %d runs after a warm-up (load %.2f s)\n",
+              model.config().family_name.c_str(), a.threads, isa, a.runs, load_s);
   const char* notes[kCount] = {"", "", "", "", "", a.threads > 1 ? "(beside the localisation decoder)" : "",
                                "(whole call, from decoded images)", "(Model::encode_aerial done once)"};
   for (int k = 0; k < kCount; ++k) {
     const double m = ccvpe::median_of(times[k]);
     j["median_s"][names[k]] = m;
     std::printf("  %-24s %8.1f ms %s\n", names[k], m * 1e3, notes[k]);
+  }
+  if (a.layers) {
+    std::printf("  layers within estimate (each algorithm's calls summed; with two threads they overlap):\n");
+    for (const auto& [name, v] : layers) {
+      const double m = ccvpe::median_of(v);
+      j["layers_median_s"][name] = m;
+      std::printf("    %-24s %8.1f ms\n", name.c_str(), m * 1e3);
+    }
   }
   const double total = ccvpe::median_of(times[kEstimate]);
   j["gflop"] = flops / 1e9;
@@ -386,6 +407,7 @@ int main(int argc, char** argv) {
   CLI::Option* bench_prior = add_common(bench);
   bench->add_option("--runs", a.runs, "timed runs after one warm-up")->check(CLI::Range(1, 1000));
   bench->add_option("--json", a.json_out, "write the figures as JSON to this file");
+  bench->add_flag("--layers", a.layers, "also time each layer algorithm within estimate (one more estimate per run)");
 
   Commands commands;
   add_track_command(app, commands);

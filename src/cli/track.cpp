@@ -47,7 +47,7 @@
 #include "ccvpe/geo.hpp"
 #include "ccvpe/hypotheses.hpp"
 #include "ccvpe/model.hpp"
-#include "ccvpe/preprocess.hpp"
+#include "ccvpe/image_io.hpp"
 #include "ccvpe/tracking.hpp"
 #include "common.hpp"
 

@@ -1,0 +1,63 @@
+// ConvTranspose2x2 (kernel 2, stride 2): one GEMM [pixels, Cin] x [Cin, 4 Cout]
+// per tile, then a scatter of each pixel's four outputs with the bias.
+#include <algorithm>
+
+#include "layer_util.hpp"
+
+namespace ccvpe {
+
+namespace {
+// [Cin, Cout, 2, 2] -> [Cin, (dy, dx, o)]
+std::vector<float> grouped_by_tap(const float* weight, int cin, int cout) {
+  std::vector<float> w(static_cast<std::size_t>(cin) * 4 * cout);
+  for (int c = 0; c < cin; ++c)
+    for (int o = 0; o < cout; ++o)
+      for (int t = 0; t < 4; ++t)
+        w[(static_cast<std::size_t>(c) * 4 + t) * cout + o] = weight[(static_cast<std::size_t>(c) * cout + o) * 4 + t];
+  return w;
+}
+}  // namespace
+
+ConvTranspose2x2::ConvTranspose2x2(const float* weight, const float* bias, int cin, int cout)
+    : cin_(cin), cout_(cout), bias_(static_cast<std::size_t>(std::max(cout, 0)), 0.0f) {
+  if (cin <= 0 || cout <= 0)
+    throw Error("ConvTranspose2x2: invalid size " + std::to_string(cin) + " -> " + std::to_string(cout));
+  packed_ = PackedMatrix(grouped_by_tap(weight, cin, cout).data(), cin, 4 * static_cast<int64_t>(cout), 4 * cout);
+  if (bias) std::copy_n(bias, cout, bias_.begin());
+}
+
+Tensor ConvTranspose2x2::forward(const Tensor& x, Context& ctx) const {
+  detail::require_hwc(x, cin_, "ConvTranspose2x2");
+  LayerTimer timer(ctx, "deconv.2x2");
+  const int64_t h = x.dim(0), w = x.dim(1), n = 4 * static_cast<int64_t>(cout_);
+  Tensor out = Tensor::uninitialized({2 * h, 2 * w, cout_});
+  ctx.count_flops(2 * h * w * cin_ * n);
+  // Row tiles as in Conv2d. A small map (deconv6: 8x8 in, D+1 -> 4 x 1024)
+  // is one row tile split over blocks of 512 output columns instead (a
+  // multiple of the packed panels' 32), so the weights stream once. Neither
+  // split depends on the thread count.
+  const bool small = h * w < 256;
+  const int64_t rows = small ? h : std::clamp<int64_t>(1024 / w, 1, std::max<int64_t>(1, (h + 3) / 4));
+  const int64_t tiles = (h + rows - 1) / rows;
+  const int64_t cols = small ? 512 : n, col_blocks = (n + cols - 1) / cols;
+  const kernels::Table& kt = kernels::active();
+  ctx.parallel_for(tiles * col_blocks, [&](int64_t job, Scratch& scratch) {
+    const int64_t t = job / col_blocks, c0 = job % col_blocks * cols, c1 = std::min(n, c0 + cols);
+    const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;
+    float* prod = scratch.floats(static_cast<std::size_t>(pixels * (c1 - c0)));
+    packed_.multiply(pixels, x.data() + y0 * w * cin_, cin_, prod, c1 - c0, false, 0, -1, c0, c1 - c0);
+    // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o], columns c0..c1 of the product
+    for (int64_t y = y0; y < y1; ++y)
+      for (int64_t xi = 0; xi < w; ++xi) {
+        const float* src = prod + ((y - y0) * w + xi) * (c1 - c0) - c0;
+        for (int64_t t2 = c0 / cout_; t2 * cout_ < c1; ++t2) {
+          float* dst = out.data() + ((2 * y + t2 / 2) * 2 * w + 2 * xi + t2 % 2) * cout_;
+          const int64_t k0 = std::max<int64_t>(0, c0 - t2 * cout_), k1 = std::min<int64_t>(cout_, c1 - t2 * cout_);
+          kt.add_bias(dst + k0, src + t2 * cout_ + k0, bias_.data() + k0, k1 - k0);
+        }
+      }
+  });
+  return out;
+}
+
+}  // namespace ccvpe

@@ -1,0 +1,486 @@
+// The runtime's hot loops, written once on GCC/Clang vector types and
+// compiled once per ISA level (see kernels.hpp for why and how). The vector
+// width follows the flags this file is compiled with: 16 floats with
+// AVX-512, 8 with AVX2, 4 with SSE2 or NEON. -ffp-contract=fast makes
+// a * b + c one fused multiply-add where the level has one.
+//
+// No standard or Eigen header may be included here (ODR, kernels.hpp).
+#include "kernels.hpp"
+
+#ifndef CCVPE_KERNEL_ISA
+#error "CCVPE_KERNEL_ISA (the namespace: baseline, avx2, avx512, neon) must be defined"
+#endif
+
+namespace ccvpe::kernels::CCVPE_KERNEL_ISA {
+namespace {
+
+#if defined(__AVX512F__)
+constexpr int kBytes = 64;
+// 12 x 32 tiles: 24 accumulators + 2 B vectors + 1 broadcast of 32 registers;
+// a half panel (<= 16 columns) 24 x 16.
+constexpr int kMr = 12, kMrHalf = 24;
+#elif defined(__AVX2__)
+constexpr int kBytes = 32;
+// 16 registers: 6 x 16 (12 accumulators + 2 B + 1 broadcast), a 32-column
+// panel in two passes.
+constexpr int kMr = 6, kMrHalf = 6;
+#elif defined(__aarch64__)
+constexpr int kBytes = 16;
+// 32 registers: 6 x 16 in 24 accumulators + 4 B + 1 broadcast.
+constexpr int kMr = 6, kMrHalf = 6;
+#else
+constexpr int kBytes = 16;
+// SSE2's 16 registers: 6 x 8 (12 accumulators + 2 B + 1 broadcast).
+constexpr int kMr = 6, kMrHalf = 6;
+#endif
+constexpr int kW = kBytes / 4;  // floats per vector
+
+typedef float V __attribute__((vector_size(kBytes)));
+typedef int VI __attribute__((vector_size(kBytes)));
+
+// Columns one micro-kernel call covers: the whole panel where the registers
+// allow, else a part of it (kNv vectors).
+#if defined(__AVX512F__)
+constexpr int kNv = 2;
+#elif defined(__AVX2__) || defined(__aarch64__)
+constexpr int kNv = 16 / kW;
+#else
+constexpr int kNv = 2;
+#endif
+constexpr int kCols = kNv * kW;  // <= kPanel, divides it
+
+inline V load(const float* p) {
+  V v;
+  __builtin_memcpy(&v, p, sizeof v);
+  return v;
+}
+inline void store(float* p, V v) { __builtin_memcpy(p, &v, sizeof v); }
+inline V splat(float s) { return V{} + s; }
+inline int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
+inline int64_t max64(int64_t a, int64_t b) { return a > b ? a : b; }
+inline V vmax(V a, V b) {
+  const VI gt = a > b;
+  return (V)(((VI)a & gt) | ((VI)b & ~gt));
+}
+inline V vmin(V a, V b) {
+  const VI lt = a < b;
+  return (V)(((VI)a & lt) | ((VI)b & ~lt));
+}
+
+// ------------------------------------------------------------------ GEMM
+
+// c[R, kNv*kW (first `cols` valid)] (+)= a[R, kc] * b[kc, 32-stride panel]
+template <int R>
+void micro(int64_t kc, const float* a, int64_t lda, const float* b, float* c, int64_t ldc, int64_t cols,
+           bool accumulate) {
+  V acc[R][kNv];
+#pragma GCC unroll 32
+  for (int i = 0; i < R; ++i)
+#pragma GCC unroll 4
+    for (int j = 0; j < kNv; ++j) acc[i][j] = V{};
+  for (int64_t p = 0; p < kc; ++p) {
+    V bv[kNv];
+#pragma GCC unroll 4
+    for (int j = 0; j < kNv; ++j) bv[j] = load(b + p * kPanel + j * kW);
+#pragma GCC unroll 32
+    for (int i = 0; i < R; ++i) {
+      const V ai = splat(a[i * lda + p]);
+#pragma GCC unroll 4
+      for (int j = 0; j < kNv; ++j) acc[i][j] += ai * bv[j];
+    }
+  }
+  if (cols == kCols) {
+#pragma GCC unroll 32
+    for (int i = 0; i < R; ++i)
+#pragma GCC unroll 4
+      for (int j = 0; j < kNv; ++j) {
+        float* ci = c + i * ldc + j * kW;
+        store(ci, accumulate ? acc[i][j] + load(ci) : acc[i][j]);
+      }
+    return;
+  }
+  for (int i = 0; i < R; ++i) {
+    float t[kCols];
+    for (int j = 0; j < kNv; ++j) store(t + j * kW, acc[i][j]);
+    float* ci = c + i * ldc;
+    for (int64_t j = 0; j < cols; ++j) ci[j] = accumulate ? ci[j] + t[j] : t[j];
+  }
+}
+
+// One vector of columns, more rows: for panels of <= kW columns (AVX-512's
+// 16-channel Winograd products).
+template <int R>
+void micro_half(int64_t kc, const float* a, int64_t lda, const float* b, float* c, int64_t ldc, int64_t cols,
+                bool accumulate) {
+  V acc[R];
+#pragma GCC unroll 32
+  for (int i = 0; i < R; ++i) acc[i] = V{};
+  for (int64_t p = 0; p < kc; ++p) {
+    const V bv = load(b + p * kPanel);
+#pragma GCC unroll 32
+    for (int i = 0; i < R; ++i) acc[i] += splat(a[i * lda + p]) * bv;
+  }
+  for (int i = 0; i < R; ++i) {
+    float* ci = c + i * ldc;
+    if (cols == kW) {
+      store(ci, accumulate ? acc[i] + load(ci) : acc[i]);
+    } else {
+      float t[kW];
+      store(t, acc[i]);
+      for (int64_t j = 0; j < cols; ++j) ci[j] = accumulate ? ci[j] + t[j] : t[j];
+    }
+  }
+}
+
+using Micro = void (*)(int64_t, const float*, int64_t, const float*, float*, int64_t, int64_t, bool);
+
+#define CCVPE_MICROS(f)                                                                                      \
+  {nullptr, f<1>,  f<2>,  f<3>,  f<4>,  f<5>,  f<6>,  f<7>,  f<8>,  f<9>,  f<10>, f<11>, f<12>,             \
+   f<13>,   f<14>, f<15>, f<16>, f<17>, f<18>, f<19>, f<20>, f<21>, f<22>, f<23>, f<24>}
+constexpr int kMaxR = 24;
+static_assert(kMr <= kMaxR && kMrHalf <= kMaxR, "tile rows");
+const Micro kMicro[kMaxR + 1] = CCVPE_MICROS(micro);
+const Micro kMicroHalf[kMaxR + 1] = CCVPE_MICROS(micro_half);
+#undef CCVPE_MICROS
+
+// c[m, nr] (+)= a[m, kc] * panel[kc, nr], nr <= 32, panel rows 32 apart.
+void panel_product(int64_t m, int64_t nr, int64_t kc, const float* a, int64_t lda, const float* panel, float* c,
+                   int64_t ldc, bool accumulate) {
+  if (nr <= kW && kMrHalf != kMr) {
+    for (int64_t i0 = 0; i0 < m; i0 += kMrHalf) {
+      const int64_t mr = min64(kMrHalf, m - i0);
+      kMicroHalf[mr](kc, a + i0 * lda, lda, panel, c + i0 * ldc, ldc, nr, accumulate);
+    }
+    return;
+  }
+  for (int64_t j0 = 0; j0 < nr; j0 += kCols) {
+    const int64_t cols = min64(kCols, nr - j0);
+    for (int64_t i0 = 0; i0 < m; i0 += kMr) {
+      const int64_t mr = min64(kMr, m - i0);
+      kMicro[mr](kc, a + i0 * lda, lda, panel + j0, c + i0 * ldc + j0, ldc, cols, accumulate);
+    }
+  }
+}
+
+// Few columns (the 1- and 2-output heads): dot products along k, B given as
+// columns bt[j][k] (row stride ldbt). Lanes hold k mod kW, summed pairwise at
+// the end.
+void gemm_columns(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bt, int64_t ldbt, float* c,
+                  int64_t ldc, bool accumulate) {
+  const int64_t kv = k / kW * kW;
+  for (int64_t i = 0; i < m; ++i) {
+    const float* ai = a + i * lda;
+    for (int64_t j = 0; j < n; ++j) {
+      const float* bj = bt + j * ldbt;
+      V acc = V{};
+      for (int64_t p = 0; p < kv; p += kW) acc += load(ai + p) * load(bj + p);
+      float lanes[kW];
+      store(lanes, acc);
+      for (int s = kW / 2; s >= 1; s /= 2)
+        for (int l = 0; l < s; ++l) lanes[l] += lanes[l + s];
+      float sum = lanes[0];
+      for (int64_t p = kv; p < k; ++p) sum += ai[p] * bj[p];
+      c[i * ldc + j] = accumulate ? c[i * ldc + j] + sum : sum;
+    }
+  }
+}
+
+void gemm_packed(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bp, int64_t ldp, float* c,
+                 int64_t ldc, bool accumulate) {
+  if (m <= 0 || n <= 0) return;
+  if (k <= 0) {
+    if (!accumulate)
+      for (int64_t i = 0; i < m; ++i)
+        for (int64_t j = 0; j < n; ++j) c[i * ldc + j] = 0.0f;
+    return;
+  }
+  for (int64_t k0 = 0; k0 < k; k0 += kDepth) {
+    const int64_t kc = min64(kDepth, k - k0);
+    for (int64_t n0 = 0; n0 < n; n0 += kPanel) {
+      const float* panel = bp + n0 / kPanel * ldp + k0 * kPanel;
+      panel_product(m, min64(kPanel, n - n0), kc, a + k0, lda, panel, c + n0, ldc, accumulate || k0 > 0);
+    }
+  }
+}
+
+void gemm(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c,
+          int64_t ldc, bool accumulate) {
+  if (m <= 0 || n <= 0) return;
+  if (k <= 0) {
+    gemm_packed(m, n, k, a, lda, b, 0, c, ldc, accumulate);
+    return;
+  }
+  if (n <= kColumnsMax) {
+    // Columns of B as rows, a block of k at a time (stack-bounded).
+    float bt[kColumnsMax * kDepth];
+    for (int64_t k0 = 0; k0 < k; k0 += kDepth) {
+      const int64_t kc = min64(kDepth, k - k0);
+      for (int64_t j = 0; j < n; ++j)
+        for (int64_t p = 0; p < kc; ++p) bt[j * kc + p] = b[(k0 + p) * ldb + j];
+      gemm_columns(m, n, kc, a + k0, lda, bt, kc, c, ldc, accumulate || k0 > 0);
+    }
+    return;
+  }
+  alignas(64) float panel[kDepth * kPanel];
+  for (int64_t k0 = 0; k0 < k; k0 += kDepth) {
+    const int64_t kc = min64(kDepth, k - k0);
+    for (int64_t n0 = 0; n0 < n; n0 += kPanel) {
+      const int64_t nr = min64(kPanel, n - n0);
+      for (int64_t p = 0; p < kc; ++p) {  // [kc, nr] of B -> panel, zero-padded to 32 columns
+        const float* src = b + (k0 + p) * ldb + n0;
+        float* dst = panel + p * kPanel;
+        for (int64_t j = 0; j < nr; ++j) dst[j] = src[j];
+        for (int64_t j = nr; j < kPanel; ++j) dst[j] = 0.0f;
+      }
+      panel_product(m, nr, kc, a + k0, lda, panel, c + n0, ldc, accumulate || k0 > 0);
+    }
+  }
+}
+
+// ------------------------------------------------------------ element-wise
+
+// exp(x) for x in [-87.3, 88.7] (clamped outside), Cephes' expf: x = n ln2 + r,
+// |r| <= ln2 / 2, a degree-5 polynomial for e^r, 2^n from the exponent bits.
+// About 1 ulp.
+inline V vexp(V x) {
+  x = vmin(vmax(x, splat(-87.3f)), splat(88.7f));
+  const V t = x * splat(1.44269504088896341f);
+  const V magic = splat(12582912.0f);  // 1.5 * 2^23: adding it rounds to an integer
+  const V n = (t + magic) - magic;
+  V r = x - n * splat(0.693359375f);
+  r = r - n * splat(-2.12194440e-4f);
+  V p = splat(1.9875691500e-4f);
+  p = p * r + splat(1.3981999507e-3f);
+  p = p * r + splat(8.3334519073e-3f);
+  p = p * r + splat(4.1665795894e-2f);
+  p = p * r + splat(1.6666665459e-1f);
+  p = p * r + splat(5.0000001201e-1f);
+  const V e = p * (r * r) + r + splat(1.0f);
+  const VI bits = (__builtin_convertvector(n, VI) + 127) << 23;
+  return e * (V)bits;
+}
+
+inline V act_v(V x, int act) {
+  switch (act) {
+    case kActReLU: return vmax(x, V{});
+    case kActSwish: return x / (splat(1.0f) + vexp(-x));
+    case kActSigmoid: return splat(1.0f) / (splat(1.0f) + vexp(-x));
+    default: return x;
+  }
+}
+
+// f over n floats, whole vectors then the tail through a padded vector.
+template <class F>
+inline void each_vector(float* p, int64_t n, F f) {
+  int64_t i = 0;
+  for (; i + kW <= n; i += kW) store(p + i, f(load(p + i), i));
+  if (i < n) {
+    float t[kW] = {};
+    for (int64_t l = 0; l < n - i; ++l) t[l] = p[i + l];
+    store(t, f(load(t), i));
+    for (int64_t l = 0; l < n - i; ++l) p[i + l] = t[l];
+  }
+}
+
+void activate(float* p, int64_t n, int act) {
+  if (act == kActNone) return;
+  each_vector(p, n, [act](V x, int64_t) { return act_v(x, act); });
+}
+
+void bias_activate(float* p, int64_t rows, int64_t stride, int64_t c, const float* bias, int act) {
+  for (int64_t r = 0; r < rows; ++r) {
+    float* row = p + r * stride;
+    int64_t i = 0;
+    for (; i + kW <= c; i += kW) store(row + i, act_v(load(row + i) + load(bias + i), act));
+    if (i < c) {
+      float t[kW] = {}, b[kW] = {};
+      for (int64_t l = 0; l < c - i; ++l) t[l] = row[i + l], b[l] = bias[i + l];
+      store(t, act_v(load(t) + load(b), act));
+      for (int64_t l = 0; l < c - i; ++l) row[i + l] = t[l];
+    }
+  }
+}
+
+void add(float* y, const float* x, int64_t n) {
+  int64_t i = 0;
+  for (; i + kW <= n; i += kW) store(y + i, load(y + i) + load(x + i));
+  for (; i < n; ++i) y[i] += x[i];
+}
+
+void scale_channels(float* x, const float* s, int64_t pixels, int64_t c) {
+  for (int64_t p = 0; p < pixels; ++p) {
+    float* v = x + p * c;
+    int64_t i = 0;
+    for (; i + kW <= c; i += kW) store(v + i, load(v + i) * load(s + i));
+    for (; i < c; ++i) v[i] *= s[i];
+  }
+}
+
+void sum_channels(const float* x, int64_t pixels, int64_t c, double* sum) {
+  for (int64_t p = 0; p < pixels; ++p) {
+    const float* v = x + p * c;
+#pragma omp simd
+    for (int64_t i = 0; i < c; ++i) sum[i] += v[i];
+  }
+}
+
+void add_bias(float* dst, const float* src, const float* bias, int64_t n) {
+  int64_t i = 0;
+  for (; i + kW <= n; i += kW) store(dst + i, load(src + i) + load(bias + i));
+  for (; i < n; ++i) dst[i] = src[i] + bias[i];
+}
+
+// ------------------------------------------------------------- depthwise
+
+void depthwise_rows(const DepthwiseParams& d, int64_t y0, int64_t y1) {
+  const int64_t c = d.c;
+  for (int64_t y = y0; y < y1; ++y) {
+    float* orow = d.out + y * d.wo * c;
+    for (int64_t xo = 0; xo < d.wo; ++xo)
+      for (int64_t k = 0; k < c; ++k) orow[xo * c + k] = d.bias[k];
+    for (int ky = 0; ky < d.kh; ++ky) {
+      const int64_t iy = y * d.stride - d.pad_top + ky;
+      if (iy < 0 || iy >= d.h) continue;
+      for (int kx = 0; kx < d.kw; ++kx) {
+        const float* wt = d.weights + (static_cast<int64_t>(ky) * d.kw + kx) * c;
+        for (int64_t xo = 0; xo < d.wo; ++xo) {
+          int64_t ix = xo * d.stride - d.pad_left + kx;
+          if (ix < 0 || ix >= d.w) {
+            if (!d.circular) continue;
+            ix = ((ix % d.w) + d.w) % d.w;
+          }
+          const float* ip = d.in + (iy * d.w + ix) * c;
+          float* op = orow + xo * c;
+          int64_t k = 0;
+          for (; k + kW <= c; k += kW) store(op + k, load(op + k) + load(ip + k) * load(wt + k));
+          for (; k < c; ++k) op[k] += ip[k] * wt[k];
+        }
+      }
+    }
+    activate(orow, d.wo * c, d.act);
+  }
+}
+
+// -------------------------------------------------------------- Winograd
+//
+// Lavin & Gray's F(4, 3) with points 0, +-1, +-2, inf:
+//   Y = A^T [ (G g G^T) .* (B^T d B) ] A   per 6x6 input tile d -> 4x4 output tile.
+
+// r_k = (B^T d)_k over n channels, six input vectors in, six out.
+inline void input_transform(const float* const d[6], float* const r[6], int64_t n) {
+  const float *__restrict d0 = d[0], *__restrict d1 = d[1], *__restrict d2 = d[2], *__restrict d3 = d[3],
+                           *__restrict d4 = d[4], *__restrict d5 = d[5];
+  float *__restrict r0 = r[0], *__restrict r1 = r[1], *__restrict r2 = r[2], *__restrict r3 = r[3],
+                     *__restrict r4 = r[4], *__restrict r5 = r[5];
+#pragma omp simd
+  for (int64_t c = 0; c < n; ++c) {
+    r0[c] = 4 * d0[c] - 5 * d2[c] + d4[c];
+    r1[c] = -4 * d1[c] - 4 * d2[c] + d3[c] + d4[c];
+    r2[c] = 4 * d1[c] - 4 * d2[c] - d3[c] + d4[c];
+    r3[c] = -2 * d1[c] - d2[c] + 2 * d3[c] + d4[c];
+    r4[c] = 2 * d1[c] - d2[c] - 2 * d3[c] + d4[c];
+    r5[c] = 4 * d1[c] - 5 * d3[c] + d5[c];
+  }
+}
+
+// o_k = (A^T m)_k (+ bias when kBias, then ReLU when kReLU), six in, four out.
+template <bool kBias, bool kReLU>
+inline void output_transform(const float* const m[6], float* const o[4], const float* __restrict bias, int64_t n) {
+  const float *__restrict m0 = m[0], *__restrict m1 = m[1], *__restrict m2 = m[2], *__restrict m3 = m[3],
+                           *__restrict m4 = m[4], *__restrict m5 = m[5];
+  float *__restrict o0 = o[0], *__restrict o1 = o[1], *__restrict o2 = o[2], *__restrict o3 = o[3];
+#pragma omp simd
+  for (int64_t c = 0; c < n; ++c) {
+    const float a = m1[c] + m2[c], b = m1[c] - m2[c], p = m3[c] + m4[c], q = m3[c] - m4[c];
+    float y0 = m0[c] + a + p, y1 = b + 2 * q, y2 = a + 4 * p, y3 = b + 8 * q + m5[c];
+    if (kBias) y0 += bias[c], y1 += bias[c], y2 += bias[c], y3 += bias[c];
+    if (kReLU) {
+      y0 = y0 > 0.0f ? y0 : 0.0f, y1 = y1 > 0.0f ? y1 : 0.0f;
+      y2 = y2 > 0.0f ? y2 : 0.0f, y3 = y3 > 0.0f ? y3 : 0.0f;
+    }
+    o0[c] = y0, o1[c] = y1, o2[c] = y2, o3[c] = y3;
+  }
+}
+
+void winograd_input(const WinogradBlock& b) {
+  const int64_t ci = b.cin, cmax = max64(b.cin, b.cout), nt = (b.ty1 - b.ty0) * b.tiles_x;
+  const float* in[6];
+  float* dst[6];
+  for (int64_t ty = b.ty0; ty < b.ty1; ++ty)
+    for (int64_t tx = 0; tx < b.tiles_x; ++tx) {
+      const int64_t t = (ty - b.ty0) * b.tiles_x + tx;
+      // Columns j of the 6x6 tile, straight from the input (zeros outside):
+      // r[i][j] = (B^T d)[i] over the tile's rows i.
+      for (int j = 0; j < 6; ++j) {
+        const int64_t ix = tx * 4 - 1 + j;
+        for (int i = 0; i < 6; ++i) {
+          const int64_t iy = ty * 4 - 1 + i;
+          in[i] = ix < 0 || ix >= b.w || iy < 0 || iy >= b.h ? b.zeros : b.in + (iy * b.w + ix) * ci;
+          dst[i] = b.r + (i * 6 + j) * cmax;
+        }
+        input_transform(in, dst, ci);
+      }
+      // Rows i, scattered into V[e = i*6 + j][t].
+      for (int i = 0; i < 6; ++i) {
+        for (int j = 0; j < 6; ++j) {
+          in[j] = b.r + (i * 6 + j) * cmax;
+          dst[j] = b.v + ((i * 6 + j) * nt + t) * ci;
+        }
+        input_transform(in, dst, ci);
+      }
+    }
+}
+
+void winograd_output(const WinogradBlock& b) {
+  const int64_t co = b.cout, cmax = max64(b.cin, b.cout), nt = (b.ty1 - b.ty0) * b.tiles_x;
+  const bool relu = b.act == kActReLU, fused = relu || b.act == kActNone;
+  const float* mk[6];
+  float* ok[4];
+  for (int64_t ty = b.ty0; ty < b.ty1; ++ty)
+    for (int64_t tx = 0; tx < b.tiles_x; ++tx) {
+      const int64_t t = (ty - b.ty0) * b.tiles_x + tx;
+      // Columns j: r[i][j] = (A^T m)[i] over the rows of M[e][t].
+      for (int j = 0; j < 6; ++j) {
+        for (int i = 0; i < 6; ++i) mk[i] = b.m + ((i * 6 + j) * nt + t) * co;
+        for (int i = 0; i < 4; ++i) ok[i] = b.r + (i * 6 + j) * cmax;
+        output_transform<false, false>(mk, ok, nullptr, co);
+      }
+      // Rows i -> the tile's four outputs in that row, with bias and
+      // activation, straight into the output where they lie inside it.
+      const int64_t valid = min64(4, b.w - tx * 4);
+      for (int i = 0; i < 4; ++i) {
+        const int64_t oy = ty * 4 + i;
+        if (oy >= b.h) break;
+        for (int j = 0; j < 6; ++j) mk[j] = b.r + (i * 6 + j) * cmax;
+        float* o = b.out + (oy * b.w + tx * 4) * co;
+        for (int k = 0; k < 4; ++k) ok[k] = k < valid ? o + k * co : b.row + k * co;
+        if (relu)
+          output_transform<true, true>(mk, ok, b.bias, co);
+        else
+          output_transform<true, false>(mk, ok, b.bias, co);
+        if (!fused) activate(o, valid * co, b.act);
+      }
+    }
+}
+
+#define CCVPE_STR2(x) #x
+#define CCVPE_STR(x) CCVPE_STR2(x)
+const Table kTable = {CCVPE_STR(CCVPE_KERNEL_ISA),
+                      gemm_packed,
+                      gemm_columns,
+                      gemm,
+                      activate,
+                      bias_activate,
+                      add,
+                      scale_channels,
+                      sum_channels,
+                      add_bias,
+                      depthwise_rows,
+                      winograd_input,
+                      winograd_output};
+
+}  // namespace
+
+const Table& table() { return kTable; }
+
+}  // namespace ccvpe::kernels::CCVPE_KERNEL_ISA

@@ -1,0 +1,106 @@
+// The per-ISA kernel table: the hot inner loops of the runtime, compiled once
+// per instruction-set level (kernels.cpp, built three times on x86-64 with
+// that level's -m flags and CCVPE_KERNEL_ISA naming the namespace) and picked
+// once per process from what the CPU reports (cpu.cpp).
+//
+// Why this scheme and not target attributes or whole-program -march: every
+// kernel translation unit defines all its code inside its own namespace
+// ccvpe::kernels::<isa> and includes no header with inline functions or
+// templates (no standard library, no Eigen), so no AVX-512 instantiation of a
+// shared inline symbol can be merged by the linker into the baseline path
+// (the "ODR trap"). The test `kernel_symbols` checks this on the object files:
+// they may define weak symbols only inside their own namespace.
+//
+// This header is shared by the kernels and their callers, so it holds only
+// types and declarations.
+#pragma once
+
+#include <cstdint>
+
+namespace ccvpe::kernels {
+
+// Packed B operands are panels of kPanel columns (zero-padded): panel p
+// holds rows 0..K-1 of columns [32p, 32p + 32) as [K][32], so any block of
+// K rows of a panel is contiguous. The same layout for every ISA, so weights
+// packed at load serve whichever level runs.
+constexpr int64_t kPanel = 32;
+constexpr int64_t kDepth = 256;  // K rows per block: 256 x 32 floats = 32 KiB, in L1
+// Products with this many columns or fewer (the heads' 1 and 2 outputs) run
+// as dot products along k, B kept as columns: a 32-column panel would waste
+// 94 % of its lanes.
+constexpr int64_t kColumnsMax = 4;
+
+enum Act : int { kActNone = 0, kActReLU = 1, kActSwish = 2, kActSigmoid = 3 };
+
+struct DepthwiseParams {
+  const float* in;       // [H, W, C]
+  const float* weights;  // [KH * KW, C]
+  const float* bias;     // [C]
+  float* out;            // [HO, WO, C]
+  int64_t h, w, c, ho, wo;
+  int kh, kw, stride, pad_top, pad_left;
+  bool circular;  // wrap W (else zeros)
+  int act;
+};
+
+struct WinogradBlock {
+  const float* in;  // [H, W, Cin]
+  const float* zeros;  // >= max(Cin, Cout) zeros, read for taps outside the map
+  int64_t h, w, cin, cout, tiles_x;
+  int64_t ty0, ty1;  // tile rows of this block
+  float* v;          // [36, nt, Cin]   transformed input
+  float* m;          // [36, nt, Cout]  products
+  float* r;          // [36, max(Cin, Cout)] tile scratch
+  float* row;        // [4, Cout] outputs falling outside the map
+  float* out;        // [H, W, Cout]
+  const float* bias;  // [Cout]
+  int act;
+};
+
+struct Table {
+  const char* name;
+  // C[m, n] (+)= A[m, k] * B[k, n], A row-major with stride lda, B in
+  // panels: panel p (columns 32p ..) at bp + p * ldp, its row r at + 32 r.
+  // Each element is summed over k in one fixed order whatever m, n and the
+  // block it falls in, so splits do not change results.
+  void (*gemm_packed)(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bp, int64_t ldp,
+                      float* c, int64_t ldc, bool accumulate);
+  // The same with B given as columns: column j at bt + j * ldbt (for n <= kColumnsMax).
+  void (*gemm_columns)(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bt, int64_t ldbt,
+                       float* c, int64_t ldc, bool accumulate);
+  // The same with B row-major (stride ldb), packed per call (as columns for n <= kColumnsMax).
+  void (*gemm)(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c,
+               int64_t ldc, bool accumulate);
+  // In place on n floats.
+  void (*activate)(float* p, int64_t n, int act);
+  // rows of c channels, row stride `stride`: p += bias, then the activation.
+  void (*bias_activate)(float* p, int64_t rows, int64_t stride, int64_t c, const float* bias, int act);
+  // y[i] += x[i]
+  void (*add)(float* y, const float* x, int64_t n);
+  // x[p, c] *= s[c] over `pixels` rows of c
+  void (*scale_channels)(float* x, const float* s, int64_t pixels, int64_t c);
+  // sum[c] += x[p, c] over `pixels` rows of c, in double
+  void (*sum_channels)(const float* x, int64_t pixels, int64_t c, double* sum);
+  // dst[i] = src[i] + bias[i]
+  void (*add_bias)(float* dst, const float* src, const float* bias, int64_t n);
+  // Output rows [y0, y1) of a depthwise conv, bias and activation included.
+  void (*depthwise_rows)(const DepthwiseParams& p, int64_t y0, int64_t y1);
+  // Winograd F(4x4, 3x3) transforms of one block of tile rows.
+  void (*winograd_input)(const WinogradBlock& b);
+  void (*winograd_output)(const WinogradBlock& b);
+};
+
+namespace baseline {
+const Table& table();
+}
+namespace avx2 {
+const Table& table();
+}
+namespace avx512 {
+const Table& table();
+}
+namespace neon {
+const Table& table();
+}
+
+}  // namespace ccvpe::kernels
