@@ -12,7 +12,7 @@
 #include <fstream>
 #include <limits>
 
-#if defined(__SSE4_1__)
+#if defined(__x86_64__)
 #include <immintrin.h>
 #endif
 
@@ -117,13 +117,20 @@ void horizontal_pass(const ImageView& im, int y0, int y1, const AxisCoeffs& cx, 
   }
 }
 
-#if defined(__SSE4_1__)
+#if defined(__x86_64__)
 // The same sums with one pixel's channels in the lanes of one vector (the
 // integer arithmetic is identical, so is the result). A 3-channel pixel is
 // loaded as 4 bytes; the last pixel of a row is added in scalar code so that
-// nothing past the row is read.
+// nothing past the row is read. Compiled for SSE4.1 by attribute and run when
+// the CPU has it: a function of this file alone, so no SSE4.1 code can be
+// shared with the baseline build through an inline symbol.
+bool cpu_has_sse41() {
+  static const bool has = __builtin_cpu_supports("sse4.1");
+  return has;
+}
+
 template <int C>
-void horizontal_pass_sse(const ImageView& im, int y0, int y1, const AxisCoeffs& cx, int out_w, uint8_t* dst) {
+__attribute__((target("sse4.1"))) void horizontal_pass_sse(const ImageView& im, int y0, int y1, const AxisCoeffs& cx, int out_w, uint8_t* dst) {
   static_assert(C == 3 || C == 4, "3 or 4 channels");
   const ChannelMap m = channel_map(im);
   const __m128i bias = _mm_set1_epi32(1 << (kPrecisionBits - 1));
@@ -160,15 +167,16 @@ void horizontal_pass_sse(const ImageView& im, int y0, int y1, const AxisCoeffs& 
 #endif
 
 void horizontal(const ImageView& im, int y0, int y1, const AxisCoeffs& cx, int out_w, uint8_t* dst) {
+#if defined(__x86_64__)
+  if (im.channels != 1 && cpu_has_sse41()) {
+    if (im.channels == 3) return horizontal_pass_sse<3>(im, y0, y1, cx, out_w, dst);
+    return horizontal_pass_sse<4>(im, y0, y1, cx, out_w, dst);
+  }
+#endif
   switch (im.channels) {
     case 1: horizontal_pass<1>(im, y0, y1, cx, out_w, dst); break;
-#if defined(__SSE4_1__)
-    case 3: horizontal_pass_sse<3>(im, y0, y1, cx, out_w, dst); break;
-    default: horizontal_pass_sse<4>(im, y0, y1, cx, out_w, dst); break;
-#else
     case 3: horizontal_pass<3>(im, y0, y1, cx, out_w, dst); break;
     default: horizontal_pass<4>(im, y0, y1, cx, out_w, dst); break;
-#endif
   }
 }
 

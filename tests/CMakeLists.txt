@@ -45,3 +45,26 @@ add_test(NAME lists COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/te
 add_test(NAME cli_track COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_track_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_track PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+
+# The ODR trap (src/runtime/kernels/kernels.hpp): kernel objects define
+# globals only in their own ISA namespace; no AVX outside them.
+if(NOT BUILD_SHARED_LIBS)
+  string(REPLACE ";" "," kernel_levels "${CCVPE_KERNEL_LEVELS}")
+  set(no_avx_check ${CCVPE_NATIVE})
+  if(NOT CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+    set(no_avx_check ON)  # the instruction check is x86's; ON skips it
+  endif()
+  add_test(NAME kernel_symbols COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_kernel_symbols.py
+    ${kernel_levels} ${no_avx_check} $<TARGET_FILE:ccvpe_runtime> $<TARGET_FILE:ccvpe>)
+endif()
+
+# The installed package: no ISA flag in its interface; a consumer built with
+# plain flags links it and estimates the sample pair.
+if(CCVPE_BUILD_CLI AND NOT CCVPE_SANITIZE)
+  add_test(NAME install_consumer COMMAND ${CMAKE_COMMAND}
+    -DBUILD=${CMAKE_BINARY_DIR} -DSOURCE=${PROJECT_SOURCE_DIR} -DWORK=${CMAKE_BINARY_DIR}/install-test
+    -DMODEL=${CCVPE_MODELS_DIR}/vigor-s1.ccvpe -DGROUND=${CMAKE_CURRENT_SOURCE_DIR}/data/golden/vigor-pano/ground.png
+    -DAERIAL=${CMAKE_CURRENT_SOURCE_DIR}/data/golden/vigor-pano/aerial.png "-DEXPECT_CELL=119 258"
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/install_test.cmake)
+  set_tests_properties(install_consumer PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+endif()

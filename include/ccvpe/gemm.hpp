@@ -36,6 +36,7 @@ class PackedMatrix {
   static void pack(const float* b, int64_t k, int64_t n, int64_t ldb, float* dst);
 
   int64_t rows() const { return k_; }
+  const float* data() const { return data_.data(); }  // in the layout above
   int64_t cols() const { return n_; }
   float at(int64_t r, int64_t c) const;
   void scale_columns(const float* s);  // column j *= s[j]

@@ -23,22 +23,21 @@ constexpr double kG[6][3] = {{1.0 / 4, 0, 0},           {-1.0 / 6, -1.0 / 6, -1.
 void Conv2d::winograd_weights(float* u, Context& ctx) const {
   const int64_t ci = cin_, co = cout_, ue = PackedMatrix::floats_for(ci, co);
   const PackedMatrix& g = packed_[0];  // rows (ky, kx, ci), columns co
+  if (!PackedMatrix::columns_for(co)) {  // panels: each input channel's rows are contiguous per panel
+    const kernels::Table& kt = kernels::active();
+    ctx.parallel_for(ci, [&](int64_t c, Scratch&) { kt.winograd_weights(g.data(), ci, co, c, u, ue); });
+    return;
+  }
   ctx.parallel_for(ci, [&](int64_t c, Scratch&) {
-    constexpr int64_t kLanes = 16;  // output channels at a time, so the loops below vectorise
-    for (int64_t o0 = 0; o0 < co; o0 += kLanes) {
-      const int64_t n = std::min(kLanes, co - o0);
-      double gl[9][kLanes], t[6][3][kLanes];
-      for (int tap = 0; tap < 9; ++tap)
-        for (int64_t l = 0; l < n; ++l) gl[tap][l] = g.at(tap * ci + c, o0 + l);
+    for (int64_t o = 0; o < co; ++o) {
+      double gl[9], t[6][3];
+      for (int tap = 0; tap < 9; ++tap) gl[tap] = g.at(tap * ci + c, o);
       for (int i = 0; i < 6; ++i)
-        for (int j = 0; j < 3; ++j)
-          for (int64_t l = 0; l < n; ++l)
-            t[i][j][l] = kG[i][0] * gl[j][l] + kG[i][1] * gl[3 + j][l] + kG[i][2] * gl[6 + j][l];
+        for (int j = 0; j < 3; ++j) t[i][j] = kG[i][0] * gl[j] + kG[i][1] * gl[3 + j] + kG[i][2] * gl[6 + j];
       for (int i = 0; i < 6; ++i)
         for (int j = 0; j < 6; ++j)
-          for (int64_t l = 0; l < n; ++l)
-            u[(i * 6 + j) * ue + PackedMatrix::index(ci, co, c, o0 + l)] =
-                static_cast<float>(t[i][0][l] * kG[j][0] + t[i][1][l] * kG[j][1] + t[i][2][l] * kG[j][2]);
+          u[(i * 6 + j) * ue + PackedMatrix::index(ci, co, c, o)] =
+              static_cast<float>(t[i][0] * kG[j][0] + t[i][1] * kG[j][1] + t[i][2] * kG[j][2]);
     }
   });
 }

@@ -85,6 +85,10 @@ struct Table {
   void (*add_bias)(float* dst, const float* src, const float* bias, int64_t n);
   // Output rows [y0, y1) of a depthwise conv, bias and activation included.
   void (*depthwise_rows)(const DepthwiseParams& p, int64_t y0, int64_t y1);
+  // Winograd weights U = G g G^T (in double) of input channel c for every
+  // output, from 3x3 weights packed in panels (rows (ky, kx, ci), k = 9 Cin)
+  // into the 36 packed [Cin, Cout] operands u + e * ue.
+  void (*winograd_weights)(const float* g, int64_t cin, int64_t cout, int64_t c, float* u, int64_t ue);
   // Winograd F(4x4, 3x3) transforms of one block of tile rows.
   void (*winograd_input)(const WinogradBlock& b);
   void (*winograd_output)(const WinogradBlock& b);
