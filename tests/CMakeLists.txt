@@ -68,3 +68,15 @@ if(CCVPE_BUILD_CLI AND NOT CCVPE_SANITIZE)
     -P ${CMAKE_CURRENT_SOURCE_DIR}/install_test.cmake)
   set_tests_properties(install_consumer PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 endif()
+
+# The runtime layer tests and the goldens once per lower kernel level (the
+# suite above runs the CPU's best): CCVPE_ISA forced, skipped where the CPU
+# lacks the level.
+if(CCVPE_BUILD_CLI)
+  foreach(level ${CCVPE_KERNEL_LEVELS})
+    add_test(NAME level_${level} COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/run_at_level.py
+      $<TARGET_FILE:ccvpe-cli> ${level} $<TARGET_FILE:ccvpe_tests>
+      "layers:*,gemm*,matching*,[golden],model: estimate from the PNGs*")
+    set_tests_properties(level_${level} PROPERTIES FIXTURES_REQUIRED models TIMEOUT 1200 SKIP_RETURN_CODE 77)
+  endforeach()
+endif()

@@ -254,11 +254,17 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   return 0;
 }
 
+// Without a model: the kernels' ISA levels only.
 int run_info(const std::string& path) {
-  const ccvpe::WeightFile w = ccvpe::WeightFile::load(path);
-  json j = config_json(w.config());
-  j["tensors"] = w.size();
-  j["isa"] = ccvpe::isa_name(ccvpe::active_isa());  // the kernels this CPU runs (CCVPE_ISA can lower it)
+  json j;
+  if (!path.empty()) {
+    const ccvpe::WeightFile w = ccvpe::WeightFile::load(path);
+    j = config_json(w.config());
+    j["tensors"] = w.size();
+  }
+  j["isa"] = ccvpe::isa_name(ccvpe::active_isa());  // the level in use (CCVPE_ISA can lower it)
+  j["isa_available"] = json::array();
+  for (ccvpe::Isa l : ccvpe::available_isas()) j["isa_available"].push_back(ccvpe::isa_name(l));
   std::cout << j.dump(2) << "\n";
   return 0;
 }
@@ -401,7 +407,7 @@ int main(int argc, char** argv) {
   est->add_option("--heatmap", a.heatmap_out, "write the bare probability map as a picture");
 
   CLI::App* info = app.add_subcommand("info", "print a weight file's family, sizes and conventions");
-  info->add_option("--model", info_model, "converted weight file")->required();
+  info->add_option("--model", info_model, "converted weight file (without: only the CPU's kernel levels)");
 
   CLI::App* bench = app.add_subcommand("bench", "time every stage of the forward pass");
   CLI::Option* bench_prior = add_common(bench);

@@ -55,7 +55,7 @@ inline V load(const float* p) {
   return v;
 }
 inline void store(float* p, V v) { __builtin_memcpy(p, &v, sizeof v); }
-inline V splat(float s) { return V{} + s; }
+inline V splat(float s) { return s - V{}; }  // s - (+0) is s exactly (-0 too), so this is a plain broadcast
 inline int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
 inline int64_t max64(int64_t a, int64_t b) { return a > b ? a : b; }
 inline V vmax(V a, V b) {
