@@ -35,6 +35,7 @@ Conv2d::Conv2d(const float* w, const float* bias, int cin, int cout, int kh, int
   if (bias) std::copy_n(bias, cout, bias_.begin());
   const int taps = kh * kw;
   if (depthwise()) {
+    if (taps > 64) throw Error("Conv2d: depthwise kernels up to 64 taps, got " + std::to_string(kh) + "x" + std::to_string(kw));
     depthwise_.resize(static_cast<std::size_t>(taps) * cout);
     for (int c = 0; c < cout; ++c)
       for (int t = 0; t < taps; ++t) depthwise_[static_cast<std::size_t>(t) * cout + c] = w[c * taps + t];

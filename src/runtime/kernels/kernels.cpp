@@ -332,33 +332,49 @@ void add_bias(float* dst, const float* src, const float* bias, int64_t n) {
 
 // ------------------------------------------------------------- depthwise
 
+// Per output pixel, the taps inside the map (or wrapped) are listed once; then
+// each block of kW channels sums them in a register and is stored once, with
+// bias and activation.
 void depthwise_rows(const DepthwiseParams& d, int64_t y0, int64_t y1) {
   const int64_t c = d.c;
-  for (int64_t y = y0; y < y1; ++y) {
-    float* orow = d.out + y * d.wo * c;
-    for (int64_t xo = 0; xo < d.wo; ++xo)
-      for (int64_t k = 0; k < c; ++k) orow[xo * c + k] = d.bias[k];
-    for (int ky = 0; ky < d.kh; ++ky) {
-      const int64_t iy = y * d.stride - d.pad_top + ky;
-      if (iy < 0 || iy >= d.h) continue;
-      for (int kx = 0; kx < d.kw; ++kx) {
-        const float* wt = d.weights + (static_cast<int64_t>(ky) * d.kw + kx) * c;
-        for (int64_t xo = 0; xo < d.wo; ++xo) {
+  constexpr int kMaxTaps = 64;  // kernels up to 8 x 8 (EfficientNet's are 3 x 3 and 5 x 5)
+  const float* in_tap[kMaxTaps];
+  const float* w_tap[kMaxTaps];
+  for (int64_t y = y0; y < y1; ++y)
+    for (int64_t xo = 0; xo < d.wo; ++xo) {
+      int taps = 0;
+      for (int ky = 0; ky < d.kh; ++ky) {
+        const int64_t iy = y * d.stride - d.pad_top + ky;
+        if (iy < 0 || iy >= d.h) continue;
+        for (int kx = 0; kx < d.kw; ++kx) {
           int64_t ix = xo * d.stride - d.pad_left + kx;
           if (ix < 0 || ix >= d.w) {
             if (!d.circular) continue;
             ix = ((ix % d.w) + d.w) % d.w;
           }
-          const float* ip = d.in + (iy * d.w + ix) * c;
-          float* op = orow + xo * c;
-          int64_t k = 0;
-          for (; k + kW <= c; k += kW) store(op + k, load(op + k) + load(ip + k) * load(wt + k));
-          for (; k < c; ++k) op[k] += ip[k] * wt[k];
+          in_tap[taps] = d.in + (iy * d.w + ix) * c;
+          w_tap[taps] = d.weights + (static_cast<int64_t>(ky) * d.kw + kx) * c;
+          ++taps;
         }
       }
+      float* op = d.out + (y * d.wo + xo) * c;
+      int64_t k = 0;
+      for (; k + kW <= c; k += kW) {
+        V acc = load(d.bias + k);
+        for (int t = 0; t < taps; ++t) acc += load(in_tap[t] + k) * load(w_tap[t] + k);
+        store(op + k, act_v(acc, d.act));
+      }
+      if (k < c) {
+        float a[kW] = {};
+        for (int64_t l = 0; l < c - k; ++l) {
+          float sum = d.bias[k + l];
+          for (int t = 0; t < taps; ++t) sum += in_tap[t][k + l] * w_tap[t][k + l];
+          a[l] = sum;
+        }
+        store(a, act_v(load(a), d.act));
+        for (int64_t l = 0; l < c - k; ++l) op[k + l] = a[l];
+      }
     }
-    activate(orow, d.wo * c, d.act);
-  }
 }
 
 // -------------------------------------------------------------- Winograd
