@@ -44,6 +44,7 @@ add_library(ccvpe
   src/pose.cpp
   src/matching.cpp
   src/geo.cpp
+  src/enu.cpp
   src/hypotheses.cpp
   src/viz.cpp
   src/weights.cpp
@@ -80,6 +81,19 @@ if(CCVPE_FUZZ)
   add_subdirectory(fuzz)
 endif()
 
+# ccvpe::maps: GDAL rasters in any CRS, read by window (maps.hpp). The core
+# library stays free of GDAL.
+find_package(GDAL 3 REQUIRED)
+add_library(ccvpe_maps src/maps/maps.cpp)
+add_library(ccvpe::maps ALIAS ccvpe_maps)
+set_target_properties(ccvpe_maps PROPERTIES EXPORT_NAME maps)
+target_link_libraries(ccvpe_maps PUBLIC ccvpe PRIVATE GDAL::GDAL ${GeographicLib_LIBRARIES})
+target_include_directories(ccvpe_maps PRIVATE ${GeographicLib_INCLUDE_DIRS})
+target_compile_options(ccvpe_maps PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
+# Crop read time of a tiled GeoTIFF (medians of several runs).
+add_executable(ccvpe-map-bench tools/map_bench.cpp)
+target_link_libraries(ccvpe-map-bench PRIVATE ccvpe_maps GDAL::GDAL)
+
 add_executable(ccvpe-seeded-weights tools/seeded_weights.cpp)
 target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe nlohmann_json::nlohmann_json ZLIB::ZLIB)
 # Many estimates from several threads, watching RSS and reproducibility (tests: soak_short).
@@ -105,7 +119,7 @@ if(CCVPE_BUILD_CLI)
   add_executable(ccvpe-cli src/cli/main.cpp src/cli/track.cpp src/cli/eval.cpp)
   set_target_properties(ccvpe-cli PROPERTIES OUTPUT_NAME ccvpe)
   find_package(CLI11 REQUIRED)
-  target_link_libraries(ccvpe-cli PRIVATE ccvpe nlohmann_json::nlohmann_json CLI11::CLI11)
+  target_link_libraries(ccvpe-cli PRIVATE ccvpe ccvpe_maps nlohmann_json::nlohmann_json CLI11::CLI11)
 endif()
 
 if(CCVPE_BUILD_TESTS)
@@ -115,7 +129,7 @@ endif()
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-install(TARGETS ccvpe EXPORT ccvpeTargets
+install(TARGETS ccvpe ccvpe_maps EXPORT ccvpeTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY include/ccvpe DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})

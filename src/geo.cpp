@@ -371,18 +371,23 @@ MapCrop crop_around(const GeoReference& map, double lat, double lon, double exte
     throw Error("crop_around: a window of " + fmt(extent_m) + " m = " + std::to_string(side_l) + " px (" + fmt(mpp) +
                 " m/px) does not fit in the " + map_size + " map");
   const int side = static_cast<int>(side_l);
-  const int x_wanted = static_cast<int>(std::floor(uf - side / 2.0 + 0.5));
-  const int y_wanted = static_cast<int>(std::floor(vf - side / 2.0 + 0.5));
-  const int x = std::clamp(x_wanted, 0, W - side);
-  const int y = std::clamp(y_wanted, 0, H - side);
   MapCrop crop;
-  crop.roi = cv::Rect(x, y, side, side);
+  crop.roi = square_window_around(uf, vf, side, W, H, &crop.shifted);
+  const int x = crop.roi.x, y = crop.roi.y;
   crop.scale = 512.0 / side;
   crop.crop_reference = map.cropped(x, y, side, side);
   crop.fix_u = uf - x;
   crop.fix_v = vf - y;
-  crop.shifted = x != x_wanted || y != y_wanted;
   return crop;
+}
+
+cv::Rect square_window_around(double u, double v, int side, int width, int height, bool* shifted) {
+  const int x_wanted = static_cast<int>(std::floor(u - side / 2.0 + 0.5));
+  const int y_wanted = static_cast<int>(std::floor(v - side / 2.0 + 0.5));
+  const int x = std::clamp(x_wanted, 0, width - side);
+  const int y = std::clamp(y_wanted, 0, height - side);
+  if (shifted) *shifted = x != x_wanted || y != y_wanted;
+  return cv::Rect(x, y, side, side);
 }
 
 MapPose map_pose_from_crop(const MapCrop& crop, const GeoReference& map, double u_crop, double v_crop,

@@ -285,3 +285,32 @@ Spread spread_around(const Tensor& heatmap, int row, int col) {
 }
 
 }  // namespace ccvpe
+
+namespace ccvpe {
+
+double orientation_variance(const Tensor& heatmap, const Tensor& orientation, int row, int col, double radius_cells) {
+  require_heatmap(heatmap, "orientation_variance");
+  require_cell(heatmap, row, col, "orientation_variance");
+  require_radius(radius_cells, "orientation_variance");
+  const int64_t h = heatmap.dim(0), w = heatmap.dim(1);
+  if (orientation.rank() != 3 || orientation.dim(0) != h || orientation.dim(1) != w || orientation.dim(2) != 2)
+    throw Error("orientation_variance: orientation must be [" + std::to_string(h) + ", " + std::to_string(w) +
+                ", 2], got " + shape_string(orientation.shape()));
+  constexpr double kUniform = 3.14159265358979323846 * 3.14159265358979323846 / 3;
+  const int k = reach(radius_cells);
+  double total = 0, sc = 0, ss = 0;
+  for (int64_t i = std::max<int64_t>(0, row - k); i <= std::min<int64_t>(h - 1, row + k); ++i)
+    for (int64_t j = std::max<int64_t>(0, col - k); j <= std::min<int64_t>(w - 1, col + k); ++j) {
+      if (!within(i - row, j - col, radius_cells)) continue;
+      const double p = clean(heatmap.at(i, j, 0));
+      const double c = orientation.at(i, j, 0), s = orientation.at(i, j, 1), n = std::hypot(c, s);
+      if (p == 0 || !(n > 0) || !std::isfinite(n)) continue;
+      total += p, sc += p * c / n, ss += p * s / n;
+    }
+  if (!(total > 0)) return kUniform;
+  const double r = std::hypot(sc, ss) / total;
+  if (!(r > 0)) return kUniform;
+  return std::min(-2 * std::log(std::min(r, 1.0)), kUniform);
+}
+
+}  // namespace ccvpe

@@ -1,4 +1,5 @@
 find_package(Catch2 2 REQUIRED)
+find_package(PROJ REQUIRED CONFIG)  # the tests' independent path for positions
 
 include(Catch)
 
@@ -6,7 +7,9 @@ set(CCVPE_MODELS_DIR ${CMAKE_BINARY_DIR}/models)
 
 file(GLOB CCVPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 add_executable(ccvpe_tests main.cpp ${CCVPE_TEST_SOURCES})
-target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe nlohmann_json::nlohmann_json ZLIB::ZLIB)
+target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe ccvpe::maps GDAL::GDAL PROJ::proj nlohmann_json::nlohmann_json ZLIB::ZLIB
+  ${GeographicLib_LIBRARIES})
+target_include_directories(ccvpe_tests PRIVATE ${GeographicLib_INCLUDE_DIRS})
 target_compile_definitions(ccvpe_tests PRIVATE
   CCVPE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
   CCVPE_TEST_MODELS="${CCVPE_MODELS_DIR}"

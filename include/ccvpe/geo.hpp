@@ -170,6 +170,11 @@ struct MapCrop {
 // a bad extent are ccvpe::Errors naming the fix / the sizes.
 // map_width / map_height must equal map.width() / height() (the orthophoto's
 // size as loaded; a mismatch is an Error naming both).
+// The square window of side x side pixels whose centre is the
+// integer-rounded (u, v), clamped inside a width x height map (side <= both);
+// *shifted says whether the clamp moved it. crop_around's rule.
+cv::Rect square_window_around(double u, double v, int side, int width, int height, bool* shifted);
+
 MapCrop crop_around(const GeoReference& map, int map_width, int map_height, double lat, double lon,
                     double extent_m);
 MapCrop crop_around(const GeoReference& map, double lat, double lon, double extent_m);

@@ -109,4 +109,16 @@ struct Spread {
 };
 Spread spread_around(const Tensor& heatmap, int row, int col);
 
+// Variance of the heading at the estimate, rad^2, from the orientation field
+// around it (what EnuPose's yaw variance is). Method: the cells within
+// radius_cells of (row, col), each weighted by its probability p and its
+// orientation taken as the unit vector (cos, sin) / |(cos, sin)|, give the
+// weighted mean resultant length R = |sum p u| / sum p; the variance is that
+// of a wrapped normal with this R, -2 ln R, capped at pi^2 / 3 (a uniform
+// heading). Spread is invariant under the native-angle -> heading mapping (a
+// reflection and a shift), so the field is used as the decoder gives it.
+// Cells with p == 0 (or non-finite) or a zero / non-finite vector are skipped;
+// when none is left, the cap. orientation must be [N, M, 2] like heatmap.
+double orientation_variance(const Tensor& heatmap, const Tensor& orientation, int row, int col, double radius_cells);
+
 }  // namespace ccvpe
