@@ -202,6 +202,22 @@ TEST_CASE("maps: Web Mercator is read directly", "[maps]") {
   const auto [plat, plon] = proj.lat_lon(x0 + 0.15 * (c.roi.x + 10), y0 - 0.15 * (c.roi.y + 20));
   CHECK(metres_between(p.geo.lat, p.geo.lon, plat, plon) < 1e-3);
   CHECK(std::fabs(std::remainder(p.image_up_true_deg, 360.0)) < 1e-6);  // Mercator: north-up
+
+  // The same map as MBTiles (GDAL resamples it to a zoom level's pixels): read directly too.
+  GDALDatasetH src = GDALOpen((tmp / "wm.tif").c_str(), GA_ReadOnly);
+  const char* argv[] = {"-of", "MBTILES", nullptr};
+  GDALTranslateOptions* topt = GDALTranslateOptionsNew(const_cast<char**>(argv), nullptr);
+  int err = 0;
+  GDALClose(GDALTranslate((tmp / "wm.mbtiles").c_str(), src, topt, &err));
+  GDALTranslateOptionsFree(topt);
+  GDALClose(src);
+  REQUIRE(err == 0);
+  const GeoRaster mb = GeoRaster::open(tmp / "wm.mbtiles");
+  CHECK(mb.crs_name() == "EPSG:3857");
+  const RasterCrop m = mb.crop_around(lat, lon, 40);
+  CHECK_FALSE(m.warped);
+  const MapPoint f = m.locate(m.fix_u, m.fix_v, 0);
+  CHECK(metres_between(f.geo.lat, f.geo.lon, lat, lon) < 1e-3);
 }
 
 namespace {

@@ -1,7 +1,9 @@
 // ccvpe-map-bench MAP LAT LON [EXTENT_M [RUNS]]: the time GeoRaster::crop_around
-// takes on MAP (a tiled GeoTIFF, say), median of RUNS runs at fixes spread
-// over a 200 m square around (LAT, LON) so that each run reads new blocks,
-// after one warm-up. Prints the median and the fastest / slowest run in ms.
+// takes on MAP (a tiled GeoTIFF, say), median of RUNS (<= 25) runs at distinct
+// fixes on a 5 x 5 grid of ~100 m steps around (LAT, LON), so that each run
+// reads blocks no earlier run read (cold in GDAL's cache; the OS page cache
+// is warm), after one warm-up fix between them. Prints the median and the
+// fastest / slowest run in ms.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -19,12 +21,12 @@ int main(int argc, char** argv) {
   try {
     const double lat = std::atof(argv[2]), lon = std::atof(argv[3]);
     const double extent = argc > 4 ? std::atof(argv[4]) : 72.479;
-    const int runs = argc > 5 ? std::atoi(argv[5]) : 11;
+    const int runs = std::min(argc > 5 ? std::atoi(argv[5]) : 25, 25);
     const ccvpe::GeoRaster map = ccvpe::GeoRaster::open(argv[1]);
     std::vector<double> ms;
     for (int r = -1; r < runs; ++r) {
-      // ~100 m steps in a 3 x 3 pattern (1e-3 deg is ~111 m of latitude)
-      const double dlat = ((r + 9) % 3 - 1) * 9e-4, dlon = ((r + 9) / 3 % 3 - 1) * 9e-4;
+      // ~100 m steps (1e-3 deg is ~111 m of latitude); the warm-up half a step off
+      const double dlat = r < 0 ? 4.5e-4 : (r % 5 - 2) * 9e-4, dlon = r < 0 ? 4.5e-4 : (r / 5 - 2) * 1.2e-3;
       const auto t0 = std::chrono::steady_clock::now();
       const ccvpe::RasterCrop c = map.crop_around(lat + dlat, lon + dlon, extent);
       const double t = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

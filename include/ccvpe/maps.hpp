@@ -29,6 +29,8 @@
 //
 // Memory does not grow with the map: a crop reads its window, and GDAL's
 // block cache is capped at 128 MB unless GDAL_CACHEMAX is set.
+// Threads: a GeoRaster (and its copies, which share the GDAL dataset) is for
+// one thread at a time; open one per thread. RasterCrops are independent.
 //
 // Errors (ccvpe::Error, one line, naming the file): not a raster GDAL
 // reads; no geotransform; no CRS and no MapOptions::crs; an unknown CRS;
@@ -49,6 +51,13 @@
 #include "ccvpe/geo.hpp"
 
 namespace ccvpe {
+
+// What GeoRaster::open throws for a raster with no geotransform, or no CRS
+// and no MapOptions::crs: an argument is missing (the CLI exits 2).
+class MissingGeoreference : public Error {
+ public:
+  using Error::Error;
+};
 
 struct MapOptions {
   std::string crs;                   // e.g. "EPSG:28992": the map's CRS (overrides the file's)

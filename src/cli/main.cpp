@@ -16,14 +16,17 @@
 #include "ccvpe/error.hpp"
 #include "ccvpe/evaluation.hpp"
 #include "ccvpe/flops.hpp"
+#include "ccvpe/enu.hpp"
 #include "ccvpe/geo.hpp"
 #include "ccvpe/hypotheses.hpp"
+#include "ccvpe/maps.hpp"
 #include "ccvpe/model.hpp"
 #include "ccvpe/npy.hpp"
 #include "ccvpe/pose.hpp"
 #include "ccvpe/viz.hpp"
 #include "ccvpe/preprocess.hpp"
 #include "common.hpp"
+#include "map_source.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::ordered_json;
@@ -88,7 +91,7 @@ struct EstimateArgs {
   int threads = 1;
   int runs = 5;
   // geo-reference, map crop
-  std::string geo_tile, world_file, utm_zone, map, gnss;
+  std::string geo_tile, world_file, utm_zone, map, gnss, map_crs, enu_origin;
   // hypotheses, confidence, pictures
   int top_k = 3;
   double nms_radius_m = 5, confidence_radius_m = 3, min_confidence = 0;
@@ -135,10 +138,25 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   std::optional<ccvpe::GeoReference> geo;
   std::optional<ccvpe::MapCrop> crop;
   std::optional<ccvpe::GeoReference> map_geo;
-  if (!a.map.empty()) {
+  std::optional<ccvpe::RasterCrop> raster_crop;  // --map through GDAL (no --world-file / --geo-tile)
+  std::string map_description, map_crs_name;
+  std::vector<std::string> warnings;
+  const std::optional<ccvpe::EnuOrigin> enu_origin =
+      a.enu_origin.empty() ? std::nullopt : std::optional(ccvpe::parse_enu_origin_arg(a.enu_origin));
+  if (!a.map.empty() && a.geo_tile.empty() && a.world_file.empty()) {
+    ccvpe::MapOptions mo;
+    mo.crs = a.map_crs;
+    mo.network_side = static_cast<int>(cfg.aerial_size);
+    const ccvpe::GeoRaster raster = ccvpe::GeoRaster::open(a.map, mo);
+    const auto [lat, lon] = ccvpe::parse_lat_lon_arg(a.gnss);
+    raster_crop = raster.crop_around(lat, lon, ccvpe::training_extent_m(cfg.family));
+    aerial = raster_crop->image;
+    map_description = raster.describe() + "; " + raster_crop->describe;
+    map_crs_name = raster.crs_name();
+    warnings = raster_crop->warnings;
+  } else if (!a.map.empty()) {
     const cv::Mat map = ccvpe::read_image(a.map);
     map_geo = geo_reference_of(a, map.cols, map.rows);
-    if (!map_geo) throw ccvpe::Error("--map " + a.map + " needs --world-file and --utm-zone, or --geo-tile");
     const auto [lat, lon] = ccvpe::parse_lat_lon_arg(a.gnss);
     crop = ccvpe::crop_around(*map_geo, map.cols, map.rows, lat, lon, ccvpe::training_extent_m(cfg.family));
     aerial = map(crop->roi).clone();
@@ -157,8 +175,17 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
 
   // Metres per cell of the 512 grid: from the geo-reference where there is one.
   const int64_t grid = e.heatmap.dim(1);
+  // The estimate in every frame, where the aerial image is placed on Earth.
+  std::optional<ccvpe::MapPoint> point;
+  if (raster_crop) {
+    point = raster_crop->locate(e.u, e.v, e.heading_deg);
+  } else if (geo) {
+    point = ccvpe::MapPoint{};
+    point->geo = geo->pose_at(e.u, e.v, e.heading_deg);
+    point->image_up_true_deg = geo->convergence_deg_at(e.u, e.v);
+  }
   const double metres_per_cell =
-      geo ? geo->metres_per_pixel_at(e.u, e.v) * aerial.cols / static_cast<double>(grid) : cfg.metres_per_pixel;
+      point ? point->geo.metres_per_pixel * aerial.cols / static_cast<double>(grid) : cfg.metres_per_pixel;
   ccvpe::ModeOptions mode_options;
   mode_options.refinement = a.refine ? ccvpe::Refinement::Quadratic : ccvpe::Refinement::None;
   const std::vector<ccvpe::Mode> modes =
@@ -192,9 +219,29 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   }
   if (a.refine && !modes.empty())
     j["pixel_refined"] = {{"u", modes[0].sub_col * cell_u}, {"v", modes[0].sub_row * cell_v}};
-  if (geo) {
-    j["geo"] = geo_json(geo->pose_at(e.u, e.v, e.heading_deg));
-    j["geo"]["reference"] = geo->describe();
+  if (point) {
+    j["geo"] = geo_json(point->geo);
+    j["geo"]["reference"] = raster_crop ? map_description : geo->describe();
+    const std::array<double, 4> cov =
+        spread.valid ? std::array<double, 4>{spread.cov_cc, spread.cov_rc, spread.cov_rc, spread.cov_rr}
+                     : std::array<double, 4>{};
+    std::array<double, 4> cov_m2;
+    for (int k = 0; k < 4; ++k) cov_m2[k] = cov[k] * metres_per_cell * metres_per_cell;
+    const double yaw_var = ccvpe::orientation_variance(e.heatmap, e.orientation, e.row, e.col,
+                                                       a.confidence_radius_m / metres_per_cell);
+    j["enu"] = enu_json(ccvpe::enu_pose(point->geo.lat, point->geo.lon, point->geo.heading_true_deg,
+                                        point->image_up_true_deg, cov_m2, yaw_var, enu_origin),
+                        spread.valid);
+  }
+  if (raster_crop) {
+    j["map_pixel"] = {{"u", point->map_u}, {"v", point->map_v}};
+    j["map_crs"] = {{"crs", map_crs_name},
+                    {"x", point->map_x},
+                    {"y", point->map_y}};
+    j["crop"] = {{"x", raster_crop->roi.x},         {"y", raster_crop->roi.y},
+                 {"width", raster_crop->roi.width}, {"height", raster_crop->roi.height},
+                 {"shifted", raster_crop->shifted}, {"warped", raster_crop->warped},
+                 {"nodata_fraction", raster_crop->nodata_fraction}};
   }
   if (crop) {
     const ccvpe::MapPose mp = ccvpe::map_pose_from_crop(*crop, *map_geo, e.u, e.v, e.heading_deg);
@@ -215,7 +262,10 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
             {"mass", m.mass},
             {"heading_deg", mode_headings.back()}};
     if (a.refine) jk["pixel_refined"] = {{"u", m.sub_col * cell_u}, {"v", m.sub_row * cell_v}};
-    if (geo) jk["geo"] = geo_json(geo->pose_at(u, v, mode_headings.back()));
+    if (raster_crop)
+      jk["geo"] = geo_json(raster_crop->locate(u, v, mode_headings.back()).geo);
+    else if (geo)
+      jk["geo"] = geo_json(geo->pose_at(u, v, mode_headings.back()));
     jm.push_back(jk);
   }
   j["modes"] = jm;
@@ -223,8 +273,9 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   if (a.fov) j["fov_deg"] = a.fov;
   if (a.crop_fov) j["crop_fov_deg"] = a.crop_fov;
   // Numerical hazards (ccvpe::EstimateFlag); empty on the normal path.
-  j["warnings"] = e.warnings;
-  for (const std::string& w : e.warnings) std::fprintf(stderr, "ccvpe: warning: %s\n", w.c_str());
+  warnings.insert(warnings.end(), e.warnings.begin(), e.warnings.end());
+  j["warnings"] = warnings;
+  for (const std::string& w : warnings) std::fprintf(stderr, "ccvpe: warning: %s\n", w.c_str());
 
   if (!a.dump_dir.empty()) write_dumps(a.dump_dir, e);
   if (!a.viz_out.empty())
@@ -240,8 +291,8 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
                 e.native_angle_deg);
     std::printf("  probability at the cell: %.3g, confidence (mass within %.1f m): %.3g\n", e.probability,
                 a.confidence_radius_m, conf);
-    if (geo) {
-      const ccvpe::GeoPose g = geo->pose_at(e.u, e.v, e.heading_deg);
+    if (point) {
+      const ccvpe::GeoPose& g = point->geo;
       std::printf("  geo: %.7f, %.7f (UTM %d%s %.2f E %.2f N), heading %.1f deg from true north\n", g.lat, g.lon,
                   g.utm_zone, g.northern ? "N" : "S", g.easting, g.northing, g.heading_true_deg);
     }
@@ -364,7 +415,13 @@ int main(int argc, char** argv) {
   auto zone = est->add_option("--utm-zone", a.utm_zone, "UTM zone of --world-file, e.g. 32N");
   world->needs(zone)->excludes(tile);
   zone->needs(world);
-  auto map = est->add_option("--map", a.map, "cut the aerial patch from this geo-referenced map around --gnss");
+  auto map = est->add_option("--map", a.map,
+                             "cut the aerial patch from this map around --gnss: with --world-file or --geo-tile an "
+                             "image, else any GDAL raster with a geotransform and a CRS (GeoTIFF, VRT, MBTiles...)");
+  auto map_crs = est->add_option("--map-crs", a.map_crs, "the CRS of --map, e.g. EPSG:28992 (a PNG + world file)");
+  map_crs->needs(map)->excludes(world)->excludes(tile);
+  est->add_option("--enu-origin", a.enu_origin,
+                  "the enu block's frame: a local tangent plane at LAT,LON[,H] (default: the estimate's UTM zone)");
   auto gnss = est->add_option("--gnss", a.gnss, "coarse GNSS fix LAT,LON for --map");
   map->needs(gnss);
   gnss->needs(map);
@@ -407,6 +464,10 @@ int main(int argc, char** argv) {
     if (*bench) return run_bench(a, bench_prior);
     for (const Command& c : commands)
       if (*c.app) return c.run();
+  } catch (const ccvpe::MissingGeoreference& e) {
+    std::fprintf(stderr, "ccvpe: error: %s (or place an image with --world-file and --utm-zone, or --geo-tile)\n",
+                 e.what());
+    return 2;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "ccvpe: error: %s\n", e.what());
     return 1;

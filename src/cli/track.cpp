@@ -30,8 +30,18 @@
 //           degrees [0, 180].
 // map_u / map_v are big-map pixels (corner convention), headings clockwise
 // from true north (_true_) or from map up (_image_).
+// single.enu and filtered.enu {frame, x_m, y_m, yaw_rad, covariance}: the
+// pose in the stack frame (enu.hpp; --enu-origin or the UTM zone), covariance
+// 3x3 over (x, y, yaw): single from the heatmap's spread and the orientation
+// field (orientation_variance), filtered diag(std_m^2, std_m^2, heading_std^2).
+//
+// --map is an image with --world-file/--utm-zone or --geo-tile, or any GDAL
+// raster read by window (map_source.hpp): a VRT mosaic across tile seams in
+// bounded memory. The filter works in map pixels, so a GDAL map must be
+// conformal north-up at every fix (a crop that would be warped is an error).
 #include <unistd.h>
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -50,6 +60,7 @@
 #include "ccvpe/preprocess.hpp"
 #include "ccvpe/tracking.hpp"
 #include "common.hpp"
+#include "map_source.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::ordered_json;
@@ -58,7 +69,8 @@ namespace ccvpe::cli {
 namespace {
 
 struct TrackArgs {
-  std::string model, map, geo_tile, world_file, utm_zone, frames, out, motion = "heading";
+  std::string model, frames, out, motion = "heading", enu_origin;
+  MapArgs map;
   bool odometry = false;
   int threads = 1, particles = 4096;
   uint64_t seed = 1;
@@ -138,14 +150,9 @@ int run_track(const TrackArgs& a) {
 
   const Model model = Model::load(a.model);
   const ModelConfig& cfg = model.config();
-  const cv::Mat map = read_image(a.map);
-  GeoReference geo;
-  if (!a.geo_tile.empty()) {
-    geo = parse_geo_tile_arg(a.geo_tile, map.cols, map.rows);
-  } else {
-    const UtmZone z = parse_utm_zone_arg(a.utm_zone);
-    geo = GeoReference::world_file(a.world_file, z.zone, z.northern, map.cols, map.rows);
-  }
+  const MapSource geo(a.map, static_cast<int>(cfg.aerial_size));
+  const std::optional<EnuOrigin> enu_origin =
+      a.enu_origin.empty() ? std::nullopt : std::optional(parse_enu_origin_arg(a.enu_origin));
   // The filter's frame: map pixels times the metres per pixel at the first fix.
   std::pair<double, double> first;
   try {
@@ -153,14 +160,14 @@ int run_track(const TrackArgs& a) {
   } catch (const Error& e) {
     throw Error(frames[0].where + ": " + e.what());
   }
-  const double mpp = geo.metres_per_pixel_at(first.first, first.second);
+  const double mpp = geo.locate(first.first, first.second, 0).geo.metres_per_pixel;
   const HeadingConvention convention = heading_convention_of(cfg);
   const double extent = training_extent_m(cfg.family);
 
   AtomicFile out(a.out);
   ProgressBar progress("track", "frames", frames.size());
   const Clock::time_point t0 = Clock::now();
-  std::optional<MapCrop> crop;
+  std::optional<MapSourceCrop> crop;
   std::pair<double, double> crop_fix{0, 0};  // map pixel of the fix the crop was cut around
   AerialEncoding encoding;
   int encodings = 0, reused = 0, with_gt = 0, with_gt_heading = 0;
@@ -176,13 +183,16 @@ int run_track(const TrackArgs& a) {
           std::hypot(fix.first - crop_fix.first, fix.second - crop_fix.second) * mpp <= a.recrop_m) {
         reuse = true;
       } else {
-        const MapCrop next = crop_around(geo, map.cols, map.rows, f.lat, f.lon, extent);
+        MapSourceCrop next = geo.crop_around(f.lat, f.lon, extent);
+        if (next.warped)
+          throw Error(a.map.path + " is not conformal north-up at the fix (" + next.raster_crop->describe +
+                      "): track needs a map it can cut by pixels (gdalwarp -t_srs it to UTM first)");
+        for (const std::string& w : next.warnings) std::fprintf(stderr, "ccvpe: warning: %s: %s\n", f.where.c_str(), w.c_str());
         reuse = crop && next.roi == crop->roi;
-        if (!reuse) crop = next, crop_fix = fix;
+        if (!reuse) crop = std::move(next), crop_fix = fix;
       }
       if (!reuse) {
-        const cv::Mat aerial = map(crop->roi).clone();
-        encoding = model.encode_aerial(model.aerial_input(view_of(aerial)), a.threads);
+        encoding = model.encode_aerial(model.aerial_input(view_of(crop->image)), a.threads);
         ++encodings;
       } else {
         ++reused;
@@ -192,7 +202,7 @@ int run_track(const TrackArgs& a) {
       o.threads = a.threads;
       o.keep_maps = true;
       if (f.prior_deg) {
-        o.heading_prior_deg = geo.image_heading_of(fix.first, fix.second, *f.prior_deg);
+        o.heading_prior_deg = *f.prior_deg - geo.locate(fix.first, fix.second, 0).image_up_true_deg;
         o.prior_halfwidth_deg = f.halfwidth_deg;
       }
       const cv::Mat ground = read_image(f.ground_path);
@@ -210,10 +220,22 @@ int run_track(const TrackArgs& a) {
                      convention);
       const TrackState s = tracker.state();
 
-      const MapPose single = map_pose_from_crop(*crop, geo, e.u, e.v, e.heading_deg);
+      const MapPoint single = geo.locate(*crop, e.u, e.v, e.heading_deg);
       const double metres_per_cell = single.geo.metres_per_pixel * cell_px;
       const double fu = s.x / mpp, fv = s.y / mpp;
-      const GeoPose filtered = geo.pose_at(fu, fv, s.heading_deg);
+      const MapPoint filtered_point = geo.locate(fu, fv, s.heading_deg);
+      const GeoPose& filtered = filtered_point.geo;
+      const Spread spread = spread_around(e.heatmap, e.row, e.col);
+      std::array<double, 4> cov_m2{spread.cov_cc, spread.cov_rc, spread.cov_rc, spread.cov_rr};
+      for (double& c : cov_m2) c *= metres_per_cell * metres_per_cell;
+      const double radius_cells = a.confidence_radius_m / metres_per_cell;
+      const EnuPose single_enu =
+          enu_pose(single.geo.lat, single.geo.lon, single.geo.heading_true_deg, single.image_up_true_deg, cov_m2,
+                   orientation_variance(e.heatmap, e.orientation, e.row, e.col, radius_cells), enu_origin);
+      const double heading_std_rad = s.heading_std_deg * 3.14159265358979323846 / 180;
+      const EnuPose filtered_enu =
+          enu_pose(filtered.lat, filtered.lon, filtered.heading_true_deg, filtered_point.image_up_true_deg,
+                   {s.std_m * s.std_m, 0, 0, s.std_m * s.std_m}, heading_std_rad * heading_std_rad, enu_origin);
       j = json{{"frame", k},
                {"line", f.line},
                {"timestamp", f.timestamp},
@@ -225,13 +247,14 @@ int run_track(const TrackArgs& a) {
                {"single",
                 {{"lat", single.geo.lat},
                  {"lon", single.geo.lon},
-                 {"map_u", single.u},
-                 {"map_v", single.v},
+                 {"map_u", single.map_u},
+                 {"map_v", single.map_v},
                  {"heading_true_deg", single.geo.heading_true_deg},
                  {"heading_image_deg", e.heading_deg},
                  {"probability", e.probability},
-                 {"confidence", confidence(e.heatmap, e.row, e.col, a.confidence_radius_m / metres_per_cell)},
-                 {"warnings", e.warnings}}},
+                 {"confidence", confidence(e.heatmap, e.row, e.col, radius_cells)},
+                 {"warnings", e.warnings},
+                 {"enu", enu_json(single_enu, spread.valid)}}},
                {"filtered",
                 {{"lat", filtered.lat},
                  {"lon", filtered.lon},
@@ -242,11 +265,13 @@ int run_track(const TrackArgs& a) {
                  {"std_m", s.std_m},
                  {"heading_std_deg", s.heading_std_deg},
                  {"mass", s.mass},
-                 {"reinitialized", s.reinitialized}}}};
+                 {"reinitialized", s.reinitialized},
+                 {"enu", enu_json(filtered_enu, true)}}}};
       if (f.gt_lat) {
         const auto [gu, gv] = geo.pixel_of(*f.gt_lat, *f.gt_lon);
-        const double gm = geo.metres_per_pixel_at(gu, gv);
-        const double es = std::hypot(single.u - gu, single.v - gv) * gm, ef = std::hypot(fu - gu, fv - gv) * gm;
+        const double gm = geo.locate(gu, gv, 0).geo.metres_per_pixel;
+        const double es = std::hypot(single.map_u - gu, single.map_v - gv) * gm,
+                     ef = std::hypot(fu - gu, fv - gv) * gm;
         j["error"] = {{"single_m", es}, {"filtered_m", ef}};
         sum_single_m += es, sum_filtered_m += ef, ++with_gt;
         if (f.gt_heading_deg) {
@@ -284,12 +309,20 @@ void add_track_command(CLI::App& app, Commands& commands) {
   auto a = std::make_shared<TrackArgs>();
   CLI::App* s = app.add_subcommand("track", "track the pose along a sequence of frames: single-frame and filtered");
   s->add_option("--model", a->model, "converted weight file")->required();
-  s->add_option("--map", a->map, "geo-referenced map (orthophoto) the aerial crops are cut from")->required();
-  auto tile = s->add_option("--geo-tile", a->geo_tile, "the map is a Web-Mercator tile: LAT,LON,ZOOM[,SCALE] of its centre");
-  auto world = s->add_option("--world-file", a->world_file, "the map is a north-up UTM orthophoto with this world file");
-  auto zone = s->add_option("--utm-zone", a->utm_zone, "UTM zone of --world-file, e.g. 30N");
+  s->add_option("--map", a->map.path,
+                "map the aerial crops are cut from: an image with --world-file or --geo-tile, or any GDAL raster "
+                "(GeoTIFF, VRT mosaic, MBTiles...)")
+      ->required();
+  auto tile = s->add_option("--geo-tile", a->map.geo_tile, "the map is a Web-Mercator tile: LAT,LON,ZOOM[,SCALE] of its centre");
+  auto world = s->add_option("--world-file", a->map.world_file, "the map is a north-up UTM orthophoto with this world file");
+  auto zone = s->add_option("--utm-zone", a->map.utm_zone, "UTM zone of --world-file, e.g. 30N");
   world->needs(zone)->excludes(tile);
   zone->needs(world);
+  s->add_option("--map-crs", a->map.crs, "the CRS of a GDAL --map without one, e.g. EPSG:28992")
+      ->excludes(world)
+      ->excludes(tile);
+  s->add_option("--enu-origin", a->enu_origin, "the enu blocks' frame: a local tangent plane at LAT,LON[,H] "
+                                               "(default: each pose's UTM zone)");
   s->add_option("--frames", a->frames, "FRAMES.csv: ground,timestamp,lat,lon[,heading_prior_deg,...] (see README)")
       ->required();
   s->add_flag("--odometry", a->odometry, "use the odom_forward_m, odom_right_m, odom_yaw_deg columns");
@@ -306,15 +339,7 @@ void add_track_command(CLI::App& app, Commands& commands) {
       ->check(CLI::NonNegativeNumber);
   s->add_option("--confidence-radius-m", a->confidence_radius_m, "single-frame confidence radius, metres")
       ->check(CLI::PositiveNumber);
-  commands.push_back(Command{s, [a, world, tile]() {
-                               if (!world->count() && !tile->count()) {
-                                 std::fprintf(stderr,
-                                              "ccvpe: error: track needs --world-file and --utm-zone, or --geo-tile, "
-                                              "to place --map\n");
-                                 return 2;
-                               }
-                               return run_track(*a);
-                             }});
+  commands.push_back(Command{s, [a]() { return run_track(*a); }});
 }
 
 }  // namespace ccvpe::cli

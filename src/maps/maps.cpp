@@ -192,7 +192,7 @@ GeoRaster GeoRaster::open(const std::string& path, const MapOptions& options) {
   }
   auto grid = std::make_shared<Grid>();
   if (GDALGetGeoTransform(ds, grid->gt) != CE_None)
-    throw Error(path + ": no geotransform (a GeoTIFF's tags, or a world file beside the image)");
+    throw MissingGeoreference(path + ": no geotransform (a GeoTIFF's tags, or a world file beside the image)");
   if (!GDALInvGeoTransform(grid->gt, grid->inv)) throw Error(path + ": the geotransform is not invertible");
   OGRSpatialReference srs;
   if (!options.crs.empty()) {
@@ -201,7 +201,7 @@ GeoRaster GeoRaster::open(const std::string& path, const MapOptions& options) {
       throw Error("--map-crs " + options.crs + ": unknown CRS (" + gdal_message() + ")");
   } else {
     const OGRSpatialReferenceH own = GDALGetSpatialRef(ds);
-    if (!own) throw Error(path + ": the raster has no CRS: give it with --map-crs EPSG:N");
+    if (!own) throw MissingGeoreference(path + ": the raster has no CRS: give it with --map-crs EPSG:N");
     srs = *OGRSpatialReference::FromHandle(own);
   }
   grid->crs = make_crs(srs, path);
