@@ -146,6 +146,34 @@ class Maps(unittest.TestCase):
                     open(os.path.join(self.d, 'dw', name + '.npy'), 'rb') as b:
                 self.assertEqual(a.read(), b.read(), name)
 
+    def test_xyz_tile_folder_through_gdal_wms_xml(self):
+        # a Web-Mercator GeoTIFF (0.3 m grid, 384 m) cut into an XYZ folder at zoom 19 by gdal2tiles
+        R, x0, y0 = 6378137.0, -8236600.0, 4975600.0
+        wm = os.path.join(self.d, 'wm.tif')
+        gdal('gdal_translate', '-q', '-outsize', '1280', '1280', '-a_srs', 'EPSG:3857', '-a_ullr', str(x0), str(y0),
+             str(x0 + 384), str(y0 - 384), AERIAL, wm)
+        xyz = os.path.join(self.d, 'xyz')
+        gdal('gdal2tiles.py', '--xyz', '-q', '-z', '19', wm, xyz)
+        xml = os.path.join(self.d, 'xyz.xml')
+        with open(xml, 'w') as f:
+            f.write('<GDAL_WMS><Service name="TMS"><ServerUrl>file://%s/${z}/${x}/${y}.png</ServerUrl></Service>'
+                    '<DataWindow><UpperLeftX>-20037508.34</UpperLeftX><UpperLeftY>20037508.34</UpperLeftY>'
+                    '<LowerRightX>20037508.34</LowerRightX><LowerRightY>-20037508.34</LowerRightY>'
+                    '<TileLevel>19</TileLevel><TileCountX>1</TileCountX><TileCountY>1</TileCountY>'
+                    '<YOrigin>top</YOrigin></DataWindow><Projection>EPSG:3857</Projection>'
+                    '<BlockSizeX>256</BlockSizeX><BlockSizeY>256</BlockSizeY><BandsCount>4</BandsCount>'
+                    '<ZeroBlockHttpCodes>204,404</ZeroBlockHttpCodes></GDAL_WMS>\n' % os.path.abspath(xyz))
+        x, y = x0 + 192, y0 - 192  # the map's centre, spherical Mercator in closed form
+        lat, lon = math.degrees(math.atan(math.sinh(y / R))), math.degrees(x / R)
+        rc, j, err = estimate('--map', xml, '--gnss', '%.9f,%.9f' % (lat, lon))
+        self.assertEqual(rc, 0, err)
+        self.assertFalse(j['crop']['warped'])
+        self.assertEqual(j['crop']['nodata_fraction'], 0)
+        self.assertEqual(j['map_crs']['crs'], 'EPSG:3857')
+        # 72.5 m of ground at 0.2986 m * cos(lat) per pixel
+        self.assertAlmostEqual(j['crop']['width'], 72.479 / (156543.03392 / 2 ** 19 * math.cos(math.radians(lat))),
+                               delta=1)
+
     def test_memory_on_a_30x30_repeated_tile_vrt(self):
         tile = os.path.join(self.d, 'big-tile.tif')
         gdal('gdal_translate', '-q', '-outsize', '1280', '1280', '-co', 'TILED=YES', '-a_srs', 'EPSG:32618',
