@@ -187,7 +187,8 @@ int run_track(const TrackArgs& a) {
         if (next.warped)
           throw Error(a.map.path + " is not conformal north-up at the fix (" + next.raster_crop->describe +
                       "): track needs a map it can cut by pixels (gdalwarp -t_srs it to UTM first)");
-        for (const std::string& w : next.warnings) std::fprintf(stderr, "ccvpe: warning: %s: %s\n", f.where.c_str(), w.c_str());
+        for (const std::string& w : next.warnings)
+          std::fprintf(stderr, "ccvpe: warning: %s: %s\n", f.where.c_str(), w.c_str());
         reuse = crop && next.roi == crop->roi;
         if (!reuse) crop = std::move(next), crop_fix = fix;
       }
@@ -202,7 +203,8 @@ int run_track(const TrackArgs& a) {
       o.threads = a.threads;
       o.keep_maps = true;
       if (f.prior_deg) {
-        o.heading_prior_deg = *f.prior_deg - geo.locate(fix.first, fix.second, 0).image_up_true_deg;
+        const double image_deg = *f.prior_deg - geo.locate(fix.first, fix.second, 0).image_up_true_deg;
+        o.heading_prior_deg = image_deg - 360.0 * std::floor(image_deg / 360.0);  // [0, 360)
         o.prior_halfwidth_deg = f.halfwidth_deg;
       }
       const cv::Mat ground = read_image(f.ground_path);
