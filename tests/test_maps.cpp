@@ -379,6 +379,13 @@ TEST_CASE("maps: bad rasters and fixes are one-line errors", "[maps]") {
     const MapPoint q = m.locate(320, 320, 0);
     CHECK_THROWS_WITH(m.crop_around(q.geo.lat, q.geo.lon, 72.479), Contains("too coarse") && Contains("upsampled"));
   }
+  SECTION("a map so fine that the crop would be huge, refused before allocating") {
+    const double fine[6] = {400000, 0.005, 0, 4600000, 0, -0.005};
+    write_tiff(tmp / "fine.tif", img, "EPSG:32616", fine);
+    const GeoRaster m = GeoRaster::open(tmp / "fine.tif");
+    const MapPoint q = m.locate(320, 320, 0);
+    CHECK_THROWS_WITH(m.crop_around(q.geo.lat, q.geo.lon, 72.479), Contains("too fine") && Contains("8192"));
+  }
   SECTION("nodata: an error above the fraction, a warning below") {
     cv::Mat holes = img.clone();
     holes(cv::Rect(0, 0, 400, 640)).setTo(cv::Scalar(0, 0, 0));

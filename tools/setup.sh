@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 packages=(cmake g++ ninja-build pkg-config python3 zlib1g-dev libeigen3-dev libopencv-dev
-          libgeographiclib-dev catch2 nlohmann-json3-dev libcli11-dev libgdal-dev gdal-bin)
+          libgeographiclib-dev catch2 nlohmann-json3-dev libcli11-dev libgdal-dev libproj-dev gdal-bin)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -38,7 +38,8 @@
 // map; a read that fails (corrupt / truncated file, a VRT source missing);
 // more than max_nodata_fraction of the crop nodata (below it, a warning in
 // RasterCrop::warnings); a crop upsampled more than max_upsampling times
-// to the network's side (the map's GSD too coarse for the model).
+// to the network's side (the map's GSD too coarse for the model); a crop
+// side over kMaxCropSide (too fine: checked before anything is allocated).
 #pragma once
 
 #include <memory>
@@ -58,6 +59,9 @@ class MissingGeoreference : public Error {
  public:
   using Error::Error;
 };
+
+// 8192 px: a crop 16 times the network's 512 (192 MiB as BGR).
+constexpr int kMaxCropSide = 8192;
 
 struct MapOptions {
   std::string crs;                   // e.g. "EPSG:28992": the map's CRS (overrides the file's)

@@ -259,6 +259,10 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
     throw Error(path_ + ": the map's " + fmt(mpp) + " m pixels are too coarse: the " + fmt(extent_m) + " m crop is " +
                 std::to_string(side_l) + " px, upsampled " + fmt(upsampling) + "x to " +
                 std::to_string(options_.network_side) + " (more than " + fmt(options_.max_upsampling) + "x)");
+  if (side_l > kMaxCropSide)
+    throw Error(path_ + ": the map's " + fmt(mpp) + " m pixels are too fine: the " + fmt(extent_m) + " m crop would be " +
+                std::to_string(side_l) + " px, over " + std::to_string(kMaxCropSide) +
+                " (resample the map, e.g. gdal_translate -tr)");
   const int side = static_cast<int>(side_l);
 
   RasterCrop c;
