@@ -1,4 +1,5 @@
 find_package(Catch2 2 REQUIRED)
+find_package(PROJ REQUIRED CONFIG)  # the tests' independent path for positions
 
 include(Catch)
 
@@ -6,7 +7,9 @@ set(CCVPE_MODELS_DIR ${CMAKE_BINARY_DIR}/models)
 
 file(GLOB CCVPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 add_executable(ccvpe_tests main.cpp ${CCVPE_TEST_SOURCES})
-target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe nlohmann_json::nlohmann_json ZLIB::ZLIB)
+target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe ccvpe::maps GDAL::GDAL PROJ::proj nlohmann_json::nlohmann_json ZLIB::ZLIB
+  ${GeographicLib_LIBRARIES})
+target_include_directories(ccvpe_tests PRIVATE ${GeographicLib_INCLUDE_DIRS})
 target_compile_definitions(ccvpe_tests PRIVATE
   CCVPE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
   CCVPE_TEST_MODELS="${CCVPE_MODELS_DIR}"
@@ -45,6 +48,11 @@ add_test(NAME lists COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/te
 add_test(NAME cli_track COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_track_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_track PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+
+# GDAL maps in estimate and track: rasters made with gdal-bin, errors, seams, peak RSS on a 30 x 30 tile VRT.
+add_test(NAME cli_maps COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_maps_test.py
+  $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set_tests_properties(cli_maps PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 
 # The ODR trap (src/runtime/kernels/kernels.hpp): kernel objects define
 # globals only in their own ISA namespace; no AVX outside them.
