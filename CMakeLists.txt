@@ -7,6 +7,7 @@ endif()
 
 option(CCVPE_BUILD_TESTS "Build the test suite" ON)
 option(CCVPE_BUILD_CLI "Build the ccvpe command-line tool" ON)
+option(CCVPE_PYTHON "Build the Python module ccvpe (python/, pybind11) and its tests" OFF)
 option(CCVPE_NATIVE "Compile for this machine's CPU (-march=native)" ON)
 set(CCVPE_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined or thread")
 option(CCVPE_FUZZ "Build the libFuzzer targets in fuzz/ (clang++ only; implies CCVPE_SANITIZE=address,undefined)" OFF)
@@ -88,7 +89,14 @@ target_link_libraries(ccvpe-soak PRIVATE ccvpe)
 
 # build/models/vigor-s1.ccvpe: the seeded VIGOR checkpoint of the golden
 # tests, made and converted here (README's first command).
-find_package(Python3 REQUIRED COMPONENTS Interpreter)
+# With CCVPE_PYTHON the same interpreter builds and tests the module: it needs
+# numpy and pytest (Debian's /usr/bin/python3; pass -DPython3_EXECUTABLE=...
+# where another python3 comes first on PATH).
+if(CCVPE_PYTHON)
+  find_package(Python3 REQUIRED COMPONENTS Interpreter Development.Module)
+else()
+  find_package(Python3 REQUIRED COMPONENTS Interpreter)
+endif()
 add_custom_target(sample-model
   COMMAND ${CMAKE_COMMAND}
     -DGENERATOR=$<TARGET_FILE:ccvpe-seeded-weights>
@@ -106,6 +114,12 @@ if(CCVPE_BUILD_CLI)
   set_target_properties(ccvpe-cli PROPERTIES OUTPUT_NAME ccvpe)
   find_package(CLI11 REQUIRED)
   target_link_libraries(ccvpe-cli PRIVATE ccvpe nlohmann_json::nlohmann_json CLI11::CLI11)
+endif()
+
+if(CCVPE_PYTHON)
+  # The static library goes into the module, a shared object.
+  set_target_properties(ccvpe PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  add_subdirectory(python)
 endif()
 
 if(CCVPE_BUILD_TESTS)

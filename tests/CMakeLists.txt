@@ -45,3 +45,15 @@ add_test(NAME lists COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/te
 add_test(NAME cli_track COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_track_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_track PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+
+# The Python module (CCVPE_PYTHON=ON): pytest with the interpreter it was built for.
+if(CCVPE_PYTHON)
+  set(python_env "PYTHONPATH=$<TARGET_FILE_DIR:ccvpe_python>" "CCVPE_MODELS=${CCVPE_MODELS_DIR}"
+      "CCVPE_DATA=${CMAKE_CURRENT_SOURCE_DIR}/data" "PYTHONDONTWRITEBYTECODE=1")
+  if(CCVPE_BUILD_CLI)
+    list(APPEND python_env "CCVPE_CLI=$<TARGET_FILE:ccvpe-cli>")
+  endif()
+  add_test(NAME python COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
+    ${CMAKE_CURRENT_SOURCE_DIR}/python_test.py)
+  set_tests_properties(python PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600 ENVIRONMENT "${python_env}")
+endif()

@@ -1,0 +1,581 @@
+// Python bindings: `import ccvpe` (pybind11). Images in as numpy arrays
+// (RGB, HxW / HxWx3 / HxWx4 uint8, any strides) or file paths; maps out as
+// numpy arrays that own the library's tensors (no copy). The GIL is released
+// from the first pixel read to the last hypothesis, so Python threads can
+// share one Model. ccvpe.pyi documents the API for IDEs; the docstrings here
+// are what help() shows.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <array>
+#include <cmath>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "ccvpe/error.hpp"
+#include "ccvpe/geo.hpp"
+#include "ccvpe/hypotheses.hpp"
+#include "ccvpe/model.hpp"
+#include "ccvpe/pose.hpp"
+#include "ccvpe/preprocess.hpp"
+
+namespace py = pybind11;
+using ccvpe::ImageView;
+
+namespace {
+
+// ---- images in ------------------------------------------------------------
+
+bool is_path(const py::handle& obj) {
+  return py::isinstance<py::str>(obj) || py::isinstance<py::bytes>(obj) ||
+         py::isinstance(obj, py::module_::import("os").attr("PathLike"));
+}
+
+// An input image: a numpy array viewed in place (or a packed copy of one
+// whose pixels are not interleaved), or a file decoded by load() without the GIL.
+struct Image {
+  std::string what;     // "ground", "aerial", "map": for messages
+  py::object keep;      // the array the view points into (held with the GIL)
+  std::string path;     // set for a file
+  cv::Mat decoded;      // the file's pixels (BGR)
+  ImageView view;
+
+  void load() {  // GIL released
+    if (path.empty()) return;
+    decoded = ccvpe::read_image(path);
+    view = ccvpe::view_of(decoded);
+  }
+};
+
+ImageView::ChannelOrder order_of(const std::string& order) {
+  if (order == "rgb" || order == "RGB") return ImageView::ChannelOrder::RGB;
+  if (order == "bgr" || order == "BGR") return ImageView::ChannelOrder::BGR;
+  throw py::value_error("order: expected 'rgb' or 'bgr', got '" + order + "'");
+}
+
+std::string shape_text(const py::array& a) {
+  std::string s = "(";
+  for (py::ssize_t i = 0; i < a.ndim(); ++i) s += (i ? ", " : "") + std::to_string(a.shape(i));
+  return s + (a.ndim() == 1 ? ",)" : ")");
+}
+
+// obj: str / bytes / os.PathLike (a file), or anything numpy.asarray takes
+// (ndarray, PIL image, memoryview). Held with the GIL.
+Image image_of(const py::handle& obj, const std::string& what, ImageView::ChannelOrder order) {
+  Image im;
+  im.what = what;
+  if (is_path(obj)) {
+    im.path = py::module_::import("os").attr("fsdecode")(obj).cast<std::string>();
+    return im;
+  }
+  // A released memoryview raises ValueError here (numpy would make an object array of it).
+  if (py::isinstance<py::memoryview>(obj)) py::object(obj.attr("nbytes"));
+  const py::module_ np = py::module_::import("numpy");
+  py::array a = np.attr("asarray")(obj);  // ValueError from a closed PIL image
+  if (a.dtype().kind() != 'u' || a.itemsize() != 1)
+    throw py::type_error(what + ": expected a uint8 image, got dtype " + py::str(a.dtype()).cast<std::string>() +
+                         " (convert with numpy.clip(x, 0, 255).astype(numpy.uint8))");
+  const bool grey = a.ndim() == 2;
+  if (!(grey || (a.ndim() == 3 && (a.shape(2) == 1 || a.shape(2) == 3 || a.shape(2) == 4))))
+    throw py::value_error(what + ": expected an image of shape (H, W), (H, W, 3) or (H, W, 4), got " + shape_text(a));
+  if (a.shape(0) < 1 || a.shape(1) < 1) throw py::value_error(what + ": empty image of shape " + shape_text(a));
+  const int channels = grey ? 1 : static_cast<int>(a.shape(2));
+  // The library reads interleaved rows: channel stride 1, pixel stride = channels,
+  // a positive row stride. Anything else (column steps, Fortran order, flips) is packed.
+  const bool interleaved = (grey || a.strides(2) == 1) && a.strides(1) == channels &&
+                           a.strides(0) >= a.shape(1) * channels;
+  if (!interleaved) a = np.attr("ascontiguousarray")(a);
+  im.keep = a;
+  im.view.data = static_cast<const uint8_t*>(a.data());
+  im.view.height = static_cast<int>(std::min<py::ssize_t>(a.shape(0), ccvpe::kMaxImageSide + 1));
+  im.view.width = static_cast<int>(std::min<py::ssize_t>(a.shape(1), ccvpe::kMaxImageSide + 1));
+  im.view.row_stride_bytes = a.strides(0);
+  im.view.channels = channels;
+  im.view.order = order;
+  try {
+    ccvpe::validate(im.view);  // sides, pixel count: a shape problem
+  } catch (const ccvpe::Error& e) {
+    throw py::value_error(what + ": " + e.what());
+  }
+  return im;
+}
+
+// ---- arrays out -----------------------------------------------------------
+
+// A float32 array owning the tensor (moved, not copied), of the given shape (C order).
+py::array numpy_of(ccvpe::Tensor&& t, std::vector<py::ssize_t> shape) {
+  auto* owned = new ccvpe::Tensor(std::move(t));
+  py::capsule base(owned, [](void* p) { delete static_cast<ccvpe::Tensor*>(p); });
+  return py::array_t<float>(shape, owned->data(), base);
+}
+py::array map_numpy(ccvpe::Tensor&& t) {  // [N, M, 1] -> (N, M); [N, M, C] -> (N, M, C)
+  std::vector<py::ssize_t> shape{t.dim(0), t.dim(1)};
+  if (t.dim(2) != 1) shape.push_back(t.dim(2));
+  return numpy_of(std::move(t), shape);
+}
+
+// ---- results --------------------------------------------------------------
+
+struct Uncertainty {
+  std::array<std::array<double, 2>, 2> cov_xy_m2{};  // image axes x right, y down
+  double radius95_m = 0;
+};
+struct Crop {
+  int x = 0, y = 0, width = 0, height = 0;
+  bool shifted = false;
+};
+struct Hypothesis {
+  int rank = 0, row = 0, col = 0;
+  double u = 0, v = 0, probability = 0, mass = 0, heading_deg = 0, native_angle_deg = 0;
+  std::optional<double> u_refined, v_refined;
+  std::optional<ccvpe::GeoPose> geo;
+};
+struct Result {
+  int row = 0, col = 0, aerial_width = 0, aerial_height = 0;
+  double u = 0, v = 0, heading_deg = 0, native_angle_deg = 0, probability = 0;
+  double confidence = 0, confidence_radius_m = 0, metres_per_cell = 0;
+  std::optional<double> u_refined, v_refined;
+  std::optional<Uncertainty> uncertainty;
+  std::vector<Hypothesis> modes;
+  std::optional<ccvpe::GeoPose> geo;
+  std::optional<std::string> geo_reference;
+  std::optional<double> map_u, map_v;
+  std::optional<Crop> crop;
+  unsigned flags = 0;
+  std::vector<std::string> warnings;
+  // numpy arrays, set by attach_maps with the GIL (null until then: a Result is
+  // built and moved without the GIL)
+  py::object logits, heatmap, orientation, scores;
+};
+
+// An aerial image encoded once for many ground images.
+struct Encoding {
+  std::shared_ptr<const ccvpe::Model> model;  // the one that made it
+  std::shared_ptr<const ccvpe::AerialEncoding> encoding;
+  int width = 0, height = 0;  // of the original aerial image, pixels
+};
+
+// ---- options --------------------------------------------------------------
+
+struct Options {
+  ccvpe::EstimateOptions estimate;
+  int top_k = 3;
+  double nms_radius_m = 5, confidence_radius_m = 3;
+  bool refine = false;
+  std::optional<std::string> geo_tile, world_file, utm_zone, gnss;
+};
+
+// "a,b,c" from a str or a sequence of numbers (then parsed as the CLI does).
+std::optional<std::string> csv_arg(const py::object& obj, const char* name) {
+  if (obj.is_none()) return std::nullopt;
+  if (py::isinstance<py::str>(obj)) return obj.cast<std::string>();
+  if (!py::isinstance<py::sequence>(obj))
+    throw py::type_error(std::string(name) + ": expected a str or a sequence of numbers");
+  std::string s;
+  for (const py::handle& x : obj.cast<py::sequence>()) {
+    if (!s.empty()) s += ",";
+    // ints as ints (a zoom level), other numbers as Python's round-trip float text
+    const py::object number = py::isinstance<py::int_>(x) ? py::reinterpret_borrow<py::object>(x)
+                                                           : py::float_(py::reinterpret_borrow<py::object>(x));
+    s += py::str(number).cast<std::string>();
+  }
+  return s;
+}
+
+void check_range(double x, double lo, double hi, const char* name) {
+  if (!(x >= lo && x <= hi))
+    throw py::value_error(std::string(name) + ": " + py::repr(py::float_(x)).cast<std::string>() +
+                          " is outside [" + py::repr(py::float_(lo)).cast<std::string>() + ", " +
+                          py::repr(py::float_(hi)).cast<std::string>() + "]");
+}
+
+// The `ccvpe estimate` options, with its ranges and combinations.
+Options options_of(std::optional<double> fov, std::optional<double> crop_fov, std::optional<double> heading_prior,
+                   std::optional<double> prior_halfwidth, int threads, int top_k, double nms_radius_m,
+                   double confidence_radius_m, bool refine, bool scores, const py::object& geo_tile,
+                   std::optional<std::string> world_file, std::optional<std::string> utm_zone,
+                   const py::object& gnss) {
+  Options o;
+  if (fov && crop_fov) throw py::value_error("fov, crop_fov: give one of them, not both");
+  if (fov) check_range(*fov, 1, 360, "fov");
+  if (crop_fov) check_range(*crop_fov, 1, 360, "crop_fov");
+  o.estimate.fov_deg = fov.value_or(0);
+  o.estimate.crop_fov_deg = crop_fov.value_or(0);
+  if (prior_halfwidth && !heading_prior) throw py::value_error("prior_halfwidth: needs heading_prior");
+  if (heading_prior) {
+    if (!std::isfinite(*heading_prior)) throw py::value_error("heading_prior: not a finite number");
+    o.estimate.heading_prior_deg = *heading_prior;
+    o.estimate.prior_halfwidth_deg = prior_halfwidth.value_or(0);
+    check_range(o.estimate.prior_halfwidth_deg, 0, 180, "prior_halfwidth");
+  }
+  if (threads < 1 || threads > 256) throw py::value_error("threads: " + std::to_string(threads) + " is outside [1, 256]");
+  o.estimate.threads = threads;
+  o.estimate.keep_maps = true;
+  o.estimate.keep_scores = scores;
+  if (top_k < 1 || top_k > 100) throw py::value_error("top_k: " + std::to_string(top_k) + " is outside [1, 100]");
+  o.top_k = top_k;
+  if (!(nms_radius_m > 0)) throw py::value_error("nms_radius_m: must be positive");
+  if (!(confidence_radius_m > 0)) throw py::value_error("confidence_radius_m: must be positive");
+  o.nms_radius_m = nms_radius_m;
+  o.confidence_radius_m = confidence_radius_m;
+  o.refine = refine;
+  o.geo_tile = csv_arg(geo_tile, "geo_tile");
+  o.world_file = std::move(world_file);
+  o.utm_zone = std::move(utm_zone);
+  o.gnss = csv_arg(gnss, "gnss");
+  if (o.world_file && o.geo_tile) throw py::value_error("world_file, geo_tile: give one of them, not both");
+  if (o.world_file.has_value() != o.utm_zone.has_value())
+    throw py::value_error("world_file, utm_zone: give both or neither");
+  return o;
+}
+
+// The geo-reference the options give for an image of w x h pixels, if any.
+std::optional<ccvpe::GeoReference> geo_reference_of(const Options& o, int w, int h) {
+  if (o.geo_tile) return ccvpe::parse_geo_tile_arg(*o.geo_tile, w, h);
+  if (o.world_file) {
+    const ccvpe::UtmZone z = ccvpe::parse_utm_zone_arg(*o.utm_zone);
+    return ccvpe::GeoReference::world_file(*o.world_file, z.zone, z.northern, w, h);
+  }
+  return std::nullopt;
+}
+
+// ---- the estimate ---------------------------------------------------------
+
+// Pose, hypotheses, confidence and geo-pose of an estimate, as `ccvpe estimate`
+// reports them. GIL released.
+Result summarize(const ccvpe::Model& model, ccvpe::Estimate& e, int aerial_w, int aerial_h, const Options& a,
+                 const std::optional<ccvpe::GeoReference>& geo) {
+  const ccvpe::ModelConfig& cfg = model.config();
+  const double fov = a.estimate.fov_deg ? a.estimate.fov_deg : a.estimate.crop_fov_deg ? a.estimate.crop_fov_deg : 360.0;
+  const int64_t grid = e.heatmap.dim(1);
+  const double metres_per_cell =
+      geo ? geo->metres_per_pixel_at(e.u, e.v) * aerial_w / static_cast<double>(grid) : cfg.metres_per_pixel;
+  ccvpe::ModeOptions mode_options;
+  mode_options.refinement = a.refine ? ccvpe::Refinement::Quadratic : ccvpe::Refinement::None;
+  const std::vector<ccvpe::Mode> modes =
+      ccvpe::find_modes(e.heatmap, e.orientation, a.top_k, a.nms_radius_m / metres_per_cell, mode_options);
+  const ccvpe::Spread spread = ccvpe::spread_around(e.heatmap, e.row, e.col);
+  const double cell_u = aerial_w / static_cast<double>(grid), cell_v = aerial_h / static_cast<double>(grid);
+
+  Result r;
+  r.row = e.row, r.col = e.col, r.u = e.u, r.v = e.v;
+  r.aerial_width = aerial_w, r.aerial_height = aerial_h;
+  r.heading_deg = e.heading_deg, r.native_angle_deg = e.native_angle_deg, r.probability = e.probability;
+  r.metres_per_cell = metres_per_cell;
+  r.confidence_radius_m = a.confidence_radius_m;
+  r.confidence = ccvpe::confidence(e.heatmap, e.row, e.col, a.confidence_radius_m / metres_per_cell);
+  if (spread.valid) {
+    const double m2 = metres_per_cell * metres_per_cell;
+    r.uncertainty = Uncertainty{{{{spread.cov_cc * m2, spread.cov_rc * m2}, {spread.cov_rc * m2, spread.cov_rr * m2}}},
+                                spread.radius95_cells * metres_per_cell};
+  }
+  if (a.refine && !modes.empty()) r.u_refined = modes[0].sub_col * cell_u, r.v_refined = modes[0].sub_row * cell_v;
+  if (geo) r.geo = geo->pose_at(e.u, e.v, e.heading_deg), r.geo_reference = geo->describe();
+  for (std::size_t k = 0; k < modes.size(); ++k) {
+    const ccvpe::Mode& m = modes[k];
+    Hypothesis h;
+    h.rank = static_cast<int>(k) + 1, h.row = m.row, h.col = m.col;
+    h.u = (m.col + 0.5) * cell_u, h.v = (m.row + 0.5) * cell_v;
+    h.probability = m.probability, h.mass = m.mass, h.native_angle_deg = m.native_angle_deg;
+    h.heading_deg = ccvpe::heading_from_native(cfg, m.native_angle_deg, fov);
+    if (a.refine) h.u_refined = m.sub_col * cell_u, h.v_refined = m.sub_row * cell_v;
+    if (geo) h.geo = geo->pose_at(h.u, h.v, h.heading_deg);
+    r.modes.push_back(h);
+  }
+  r.flags = e.flags;
+  r.warnings = e.warnings;
+  return r;
+}
+
+// Hands the estimate's maps to numpy (with the GIL).
+void attach_maps(Result& r, ccvpe::Estimate& e) {
+  r.logits = map_numpy(std::move(e.logits));
+  r.heatmap = map_numpy(std::move(e.heatmap));
+  r.orientation = map_numpy(std::move(e.orientation));
+  py::list scores;
+  for (ccvpe::Tensor& s : e.scores) {
+    std::vector<py::ssize_t> shape{s.dim(0), s.dim(1), s.dim(2)};
+    scores.append(numpy_of(std::move(s), shape));
+  }
+  r.scores = scores;
+}
+
+Result estimate(const std::shared_ptr<ccvpe::Model>& model, const py::object& ground_obj,
+                const py::object& aerial_obj, const std::string& order, std::optional<double> fov,
+                std::optional<double> crop_fov, std::optional<double> heading_prior,
+                std::optional<double> prior_halfwidth, int threads, int top_k, double nms_radius_m,
+                double confidence_radius_m, bool refine, bool scores, const py::object& geo_tile,
+                std::optional<std::string> world_file, std::optional<std::string> utm_zone,
+                const py::object& map_obj, const py::object& gnss) {
+  const Options o = options_of(fov, crop_fov, heading_prior, prior_halfwidth, threads, top_k, nms_radius_m,
+                               confidence_radius_m, refine, scores, geo_tile, std::move(world_file),
+                               std::move(utm_zone), gnss);
+  const ImageView::ChannelOrder ord = order_of(order);
+  const bool from_map = !map_obj.is_none();
+  if (aerial_obj.is_none() == !from_map)
+    throw py::value_error("aerial, map: give the aerial image (or its encoding), or a map to cut it from (one of them)");
+  if (from_map && !o.gnss) throw py::value_error("map: needs gnss (the coarse fix LAT, LON)");
+  if (!from_map && o.gnss) throw py::value_error("gnss: needs map");
+  if (from_map && !o.geo_tile && !o.world_file)
+    throw py::value_error("map: needs world_file and utm_zone, or geo_tile");
+
+  Image ground = image_of(ground_obj, "ground", ord);
+  const Encoding* encoding = nullptr;
+  Image aerial;
+  if (!from_map && py::isinstance<Encoding>(aerial_obj)) {
+    encoding = &aerial_obj.cast<const Encoding&>();
+    if (encoding->model != model)
+      throw py::value_error("aerial: this AerialEncoding was made by another Model (encode with this one)");
+  } else {
+    aerial = image_of(from_map ? map_obj : aerial_obj, from_map ? "map" : "aerial", ord);
+  }
+
+  ccvpe::Estimate e;
+  Result r;
+  {
+    py::gil_scoped_release unlocked;
+    ground.load();
+    aerial.load();
+    ImageView view = aerial.view;  // the aerial image, or the window of the map
+    int w = encoding ? encoding->width : view.width, h = encoding ? encoding->height : view.height;
+    std::optional<ccvpe::GeoReference> geo, map_geo;
+    std::optional<ccvpe::MapCrop> crop;
+    if (from_map) {
+      map_geo = geo_reference_of(o, w, h);
+      const auto [lat, lon] = ccvpe::parse_lat_lon_arg(*o.gnss);
+      crop = ccvpe::crop_around(*map_geo, w, h, lat, lon, ccvpe::training_extent_m(model->config().family));
+      view.data += crop->roi.y * view.row_stride_bytes + static_cast<std::ptrdiff_t>(crop->roi.x) * view.channels;
+      w = view.width = crop->roi.width;
+      h = view.height = crop->roi.height;
+      geo = crop->crop_reference;
+    } else {
+      geo = geo_reference_of(o, w, h);
+    }
+    e = encoding ? model->estimate(ground.view, *encoding->encoding, w, h, o.estimate)
+                 : model->estimate(ground.view, view, o.estimate);
+    r = summarize(*model, e, w, h, o, geo);
+    if (crop) {
+      const ccvpe::MapPose mp = ccvpe::map_pose_from_crop(*crop, *map_geo, e.u, e.v, e.heading_deg);
+      r.map_u = mp.u, r.map_v = mp.v;
+      r.crop = Crop{crop->roi.x, crop->roi.y, crop->roi.width, crop->roi.height, crop->shifted};
+    }
+  }
+  attach_maps(r, e);
+  return r;
+}
+
+Encoding encode_aerial(const std::shared_ptr<ccvpe::Model>& model, const py::object& aerial_obj,
+                       const std::string& order, int threads) {
+  if (threads < 1 || threads > 256) throw py::value_error("threads: " + std::to_string(threads) + " is outside [1, 256]");
+  Image aerial = image_of(aerial_obj, "aerial", order_of(order));
+  Encoding enc;
+  enc.model = model;
+  py::gil_scoped_release unlocked;
+  aerial.load();
+  enc.encoding = std::make_shared<const ccvpe::AerialEncoding>(
+      model->encode_aerial(model->aerial_input(aerial.view), threads));
+  enc.width = aerial.view.width, enc.height = aerial.view.height;
+  return enc;
+}
+
+py::array read_image(const py::object& path_obj) {
+  if (!is_path(path_obj)) throw py::type_error("read_image: expected a path (str, bytes or os.PathLike)");
+  const std::string path = py::module_::import("os").attr("fsdecode")(path_obj).cast<std::string>();
+  auto rgb = std::make_unique<ccvpe::RgbImage>();
+  {
+    py::gil_scoped_release unlocked;
+    *rgb = ccvpe::to_rgb(ccvpe::view_of(ccvpe::read_image(path)));
+  }
+  const py::ssize_t h = rgb->height, w = rgb->width;
+  uint8_t* data = rgb->data.data();
+  py::capsule base(rgb.release(), [](void* p) { delete static_cast<ccvpe::RgbImage*>(p); });
+  return py::array_t<uint8_t>({h, w, py::ssize_t{3}}, data, base);
+}
+
+std::string fmt(double x) { return py::repr(py::float_(x)).cast<std::string>(); }
+
+}  // namespace
+
+PYBIND11_MODULE(ccvpe, m) {
+  m.doc() =
+      "CCVPE cross-view pose estimation (Xia et al., T-PAMI 2023): where a ground image was taken in an aerial\n"
+      "image, and which way it faces.\n\n"
+      "Conventions: images are numpy uint8 arrays in RGB order (H x W grey, H x W x 3 RGB, H x W x 4 RGBA, any\n"
+      "strides; order='bgr' for OpenCV arrays) or image file paths. Pixel coordinates (u, v) are in the original\n"
+      "aerial image: u right, v down, (0, 0) the top-left corner of the top-left pixel. Headings are degrees\n"
+      "clockwise from aerial-image up, of the ground image's centre, in [0, 360). Maps are 512 x 512 cells\n"
+      "(row down, col right) over the aerial image.\n\n"
+      "Errors: ccvpe.Error (a RuntimeError) carries the library's message (missing or broken files, options the\n"
+      "model cannot serve); TypeError for a wrong dtype or argument type; ValueError for a wrong shape or option.";
+  m.attr("__version__") = "0.1.0";
+  py::register_exception<ccvpe::Error>(m, "Error", PyExc_RuntimeError);
+
+  py::class_<ccvpe::GeoPose>(m, "GeoPose", "Where a pixel is on Earth (WGS 84).")
+      .def_readonly("lat", &ccvpe::GeoPose::lat, "latitude, degrees")
+      .def_readonly("lon", &ccvpe::GeoPose::lon, "longitude, degrees, in [-180, 180)")
+      .def_readonly("utm_zone", &ccvpe::GeoPose::utm_zone, "UTM zone (0 = UPS)")
+      .def_readonly("northern", &ccvpe::GeoPose::northern, "UTM hemisphere")
+      .def_readonly("easting", &ccvpe::GeoPose::easting, "UTM easting, metres")
+      .def_readonly("northing", &ccvpe::GeoPose::northing, "UTM northing, metres")
+      .def_readonly("heading_true_deg", &ccvpe::GeoPose::heading_true_deg,
+                    "heading clockwise from true north, degrees, [0, 360)")
+      .def_readonly("metres_per_pixel", &ccvpe::GeoPose::metres_per_pixel, "ground size of an aerial pixel there")
+      .def("__repr__", [](const ccvpe::GeoPose& g) {
+        return "GeoPose(lat=" + fmt(g.lat) + ", lon=" + fmt(g.lon) + ", heading_true_deg=" + fmt(g.heading_true_deg) +
+               ")";
+      });
+
+  py::class_<Uncertainty>(m, "Uncertainty", "Spread of the probability map around the arg-max cell.")
+      .def_readonly("cov_xy_m2", &Uncertainty::cov_xy_m2,
+                    "2 x 2 second moments around the cell, square metres, image axes x right, y down")
+      .def_readonly("radius95_m", &Uncertainty::radius95_m, "radius around the cell holding 95% of the mass, metres");
+
+  py::class_<Crop>(m, "Crop", "The window of the map the aerial image was cut from, map pixels.")
+      .def_readonly("x", &Crop::x)
+      .def_readonly("y", &Crop::y)
+      .def_readonly("width", &Crop::width)
+      .def_readonly("height", &Crop::height)
+      .def_readonly("shifted", &Crop::shifted, "moved to stay inside the map (the fix is off its centre)");
+
+  py::class_<Hypothesis>(m, "Mode", "One hypothesis: a mode of the probability map (as `ccvpe estimate --top-k`).")
+      .def_readonly("rank", &Hypothesis::rank, "1 = the arg-max")
+      .def_readonly("row", &Hypothesis::row)
+      .def_readonly("col", &Hypothesis::col)
+      .def_readonly("u", &Hypothesis::u, "the cell's centre, aerial pixels")
+      .def_readonly("v", &Hypothesis::v)
+      .def_readonly("probability", &Hypothesis::probability, "heatmap value at the cell")
+      .def_readonly("mass", &Hypothesis::mass, "probability within nms_radius_m, each cell counted for one mode")
+      .def_readonly("heading_deg", &Hypothesis::heading_deg, "clockwise from aerial up, [0, 360)")
+      .def_readonly("native_angle_deg", &Hypothesis::native_angle_deg)
+      .def_readonly("u_refined", &Hypothesis::u_refined, "sub-cell position (refine=True), else None")
+      .def_readonly("v_refined", &Hypothesis::v_refined)
+      .def_readonly("geo", &Hypothesis::geo, "GeoPose with a geo-reference, else None")
+      .def("__repr__", [](const Hypothesis& h) {
+        return "Mode(rank=" + std::to_string(h.rank) + ", u=" + fmt(h.u) + ", v=" + fmt(h.v) +
+               ", heading_deg=" + fmt(h.heading_deg) + ", probability=" + fmt(h.probability) + ")";
+      });
+
+  py::class_<Result>(m, "Estimate",
+                     "The result of Model.estimate: the pose, its hypotheses and the maps it was read from.")
+      .def_readonly("u", &Result::u, "the arg-max cell's centre in the aerial image, pixels (x right)")
+      .def_readonly("v", &Result::v, "... (y down)")
+      .def_readonly("heading_deg", &Result::heading_deg,
+                    "heading of the ground image's centre, degrees clockwise from aerial up, [0, 360)")
+      .def_readonly("native_angle_deg", &Result::native_angle_deg,
+                    "atan2(sin, cos) of the orientation field at the cell, [0, 360)")
+      .def_readonly("probability", &Result::probability, "heatmap value at the cell")
+      .def_readonly("row", &Result::row, "arg-max cell of the 512 x 512 heatmap, row (down)")
+      .def_readonly("col", &Result::col, "... column (right)")
+      .def_readonly("confidence", &Result::confidence, "probability mass within confidence_radius_m of the cell")
+      .def_readonly("confidence_radius_m", &Result::confidence_radius_m)
+      .def_readonly("metres_per_cell", &Result::metres_per_cell,
+                    "from the geo-reference where one is given, else the model family's")
+      .def_readonly("uncertainty", &Result::uncertainty, "Uncertainty, or None for a degenerate map")
+      .def_readonly("u_refined", &Result::u_refined, "sub-cell position of the arg-max (refine=True), else None")
+      .def_readonly("v_refined", &Result::v_refined)
+      .def_readonly("modes", &Result::modes, "list of Mode, at most top_k, highest first; modes[0] is the arg-max")
+      .def_readonly("geo", &Result::geo, "GeoPose of (u, v, heading_deg) with a geo-reference, else None")
+      .def_readonly("geo_reference", &Result::geo_reference, "the geo-reference in words, else None")
+      .def_readonly("map_u", &Result::map_u, "with map=: the position in the map's pixels, else None")
+      .def_readonly("map_v", &Result::map_v)
+      .def_readonly("crop", &Result::crop, "with map=: the Crop of the map used as the aerial image, else None")
+      .def_readonly("aerial_width", &Result::aerial_width, "size of the aerial image (or map crop), pixels")
+      .def_readonly("aerial_height", &Result::aerial_height)
+      .def_readonly("flags", &Result::flags, "numerical hazards met (bits, see warnings); 0 normally")
+      .def_readonly("warnings", &Result::warnings, "one line per hazard; empty normally")
+      .def_readonly("logits", &Result::logits, "float32 (512, 512): the localisation logits before softmax")
+      .def_readonly("heatmap", &Result::heatmap, "float32 (512, 512): softmax of the logits, sums to 1")
+      .def_readonly("orientation", &Result::orientation, "float32 (512, 512, 2): cos, sin of the native angle")
+      .def_readonly("scores", &Result::scores,
+                    "with scores=True: six float32 (N, N, R) matching volumes, N = 8 ... 256; else []")
+      .def("__repr__", [](const Result& r) {
+        return "Estimate(u=" + fmt(r.u) + ", v=" + fmt(r.v) + ", heading_deg=" + fmt(r.heading_deg) +
+               ", probability=" + fmt(r.probability) + ", confidence=" + fmt(r.confidence) + ")";
+      });
+
+  py::class_<Encoding>(m, "AerialEncoding",
+                       "An aerial image run through the aerial encoder once (Model.encode_aerial), for many ground "
+                       "images: pass it to Model.estimate as `aerial`.")
+      .def_readonly("width", &Encoding::width, "the aerial image's width, pixels")
+      .def_readonly("height", &Encoding::height, "the aerial image's height, pixels");
+
+  py::class_<ccvpe::Model, std::shared_ptr<ccvpe::Model>>(
+      m, "Model",
+      "A converted CCVPE weight file (tools/ccvpe-convert). Immutable: one Model can serve several Python threads "
+      "at once (the GIL is released while it computes).")
+      .def(py::init([](const py::object& path) {
+             if (!is_path(path)) throw py::type_error("Model: expected a path (str, bytes or os.PathLike)");
+             const std::string p = py::module_::import("os").attr("fsdecode")(path).cast<std::string>();
+             py::gil_scoped_release unlocked;
+             return std::make_shared<ccvpe::Model>(ccvpe::Model::load(p));
+           }),
+           py::arg("path"), "Loads a .ccvpe file. Raises ccvpe.Error when it is missing or broken.")
+      .def_property_readonly("family", [](const ccvpe::Model& md) { return md.config().family_name; },
+                             "'vigor', 'kitti' or 'oxford'")
+      .def_property_readonly(
+          "ground_size", [](const ccvpe::Model& md) { return std::make_pair(md.config().ground_height, md.config().ground_width); },
+          "(height, width) the ground image is resized to")
+      .def_property_readonly("aerial_size", [](const ccvpe::Model& md) { return md.config().aerial_size; },
+                             "side the aerial image is resized to (512)")
+      .def_property_readonly("orientations", [](const ccvpe::Model& md) { return md.config().orientations; },
+                             "orientation channels R")
+      .def_property_readonly("circular", [](const ccvpe::Model& md) { return md.config().ground_circular; },
+                             "circular ground padding (a 360 deg VIGOR model)")
+      .def_property_readonly("metres_per_pixel", [](const ccvpe::Model& md) { return md.config().metres_per_pixel; },
+                             "the family's ground size of a 512-grid cell, metres")
+      .def("__repr__", [](const ccvpe::Model& md) { return "<ccvpe.Model " + md.config().family_name + ">"; })
+      .def("estimate", &estimate, py::arg("ground"), py::arg("aerial") = py::none(), py::kw_only(),
+           py::arg("order") = "rgb", py::arg("fov") = py::none(), py::arg("crop_fov") = py::none(),
+           py::arg("heading_prior") = py::none(), py::arg("prior_halfwidth") = py::none(), py::arg("threads") = 1,
+           py::arg("top_k") = 3, py::arg("nms_radius_m") = 5.0, py::arg("confidence_radius_m") = 3.0,
+           py::arg("refine") = false, py::arg("scores") = false, py::arg("geo_tile") = py::none(),
+           py::arg("world_file") = py::none(), py::arg("utm_zone") = py::none(), py::arg("map") = py::none(),
+           py::arg("gnss") = py::none(),
+           R"(estimate(ground, aerial=None, *, order='rgb', fov=None, crop_fov=None, heading_prior=None,
+         prior_halfwidth=None, threads=1, top_k=3, nms_radius_m=5.0, confidence_radius_m=3.0,
+         refine=False, scores=False, geo_tile=None, world_file=None, utm_zone=None, map=None,
+         gnss=None) -> Estimate
+
+The pose of the ground image in the aerial image, as `ccvpe estimate` computes it.
+
+ground, aerial: uint8 numpy arrays (or PIL images), RGB: (H, W) grey, (H, W, 3) RGB or
+    (H, W, 4) RGBA (alpha dropped), any strides and size; or image file paths (str,
+    os.PathLike), decoded by the library. The images are resized inside, Pillow-exact.
+    aerial may also be an AerialEncoding from encode_aerial (same Model).
+order: 'rgb' or 'bgr' (OpenCV arrays), for 3- and 4-channel arrays; files need none.
+fov: VIGOR only: the ground image shows only this many degrees (1 .. 360).
+crop_fov: VIGOR only: crop a panorama to its first F degrees (reference evaluation).
+heading_prior, prior_halfwidth: known heading, degrees clockwise from aerial up, +- half-width
+    (0 .. 180): the localisation looks only at orientations in that window.
+threads: threads for this one estimate (1 .. 256).
+top_k, nms_radius_m: report up to top_k modes of the heatmap at least nms_radius_m apart.
+confidence_radius_m: Estimate.confidence is the mass within this radius of the arg-max.
+refine: sub-cell positions (u_refined, v_refined) by a quadratic fit of the log-probability.
+scores: also return the six matching volumes (Estimate.scores).
+geo_tile: the aerial image (or map) is a Web-Mercator tile: 'LAT,LON,ZOOM[,SCALE]' or a tuple.
+world_file, utm_zone: the aerial image (or map) is a north-up UTM orthophoto with this world file
+    (.pgw/.jgw/.tfw) in this zone ('32N').
+map, gnss: instead of aerial, cut the aerial image from this geo-referenced map (array or path,
+    with geo_tile or world_file) around the coarse fix gnss = (lat, lon).
+
+Pixel u right, v down in the aerial image; heading clockwise from aerial up.
+Raises TypeError (dtype, argument types), ValueError (shapes, options), ccvpe.Error (files,
+geo-references, options the model cannot serve). The GIL is released while it runs.)")
+      .def("encode_aerial", &encode_aerial, py::arg("aerial"), py::kw_only(), py::arg("order") = "rgb",
+           py::arg("threads") = 1,
+           R"(encode_aerial(aerial, *, order='rgb', threads=1) -> AerialEncoding
+
+Runs the aerial encoder once; estimate(ground, encoding) then runs only the ground encoder
+and the decoders, for many ground images against one aerial image. aerial as for estimate.)");
+
+  m.def("read_image", &read_image, py::arg("path"),
+        R"(read_image(path) -> numpy.ndarray
+
+The image file decoded as the library (and the CLI) decodes it: uint8 (H, W, 3), RGB. PNG, JPEG,
+BMP, TIFF, WebP, PBM/PGM/PPM; grey and palette images expanded, alpha dropped, EXIF orientation
+not applied (as PIL's Image.open(path).convert('RGB')). Raises ccvpe.Error naming the file when it
+is missing, not an image, too large or corrupt.)");
+}

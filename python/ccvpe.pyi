@@ -1,0 +1,252 @@
+"""CCVPE cross-view pose estimation: where a ground image was taken in an aerial image, and which way it faces.
+
+Conventions:
+  * Images: numpy uint8 arrays in RGB order, (H, W) grey, (H, W, 3) RGB or (H, W, 4) RGBA (alpha dropped), any
+    strides and size (order='bgr' for OpenCV arrays), PIL images, or image file paths. Resizing to the network's
+    input (Pillow-exact bilinear, as the reference) happens inside.
+  * Pixel coordinates (u, v) are in the original aerial image: u right, v down, (0, 0) the top-left corner of the
+    top-left pixel.
+  * Headings are degrees clockwise from aerial-image up, of the ground image's centre, in [0, 360).
+  * Maps are 512 x 512 cells (row down, col right) over the aerial image.
+  * Errors: ccvpe.Error (a RuntimeError) with the library's message; TypeError for a wrong dtype or argument type;
+    ValueError for a wrong shape or option.
+"""
+import os
+from typing import List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Path = Union[str, bytes, os.PathLike]
+# uint8 (H, W), (H, W, 3) or (H, W, 4); a PIL image; or a file.
+ImageLike = Union[npt.NDArray[np.uint8], "PIL.Image.Image", Path]  # noqa: F821
+
+class Error(RuntimeError):
+    """What the library refuses: missing or broken files, bad geo-references, options the model cannot serve."""
+
+class GeoPose:
+    """Where a pixel is on Earth (WGS 84)."""
+    @property
+    def lat(self) -> float: ...
+    @property
+    def lon(self) -> float:
+        """degrees, in [-180, 180)"""
+    @property
+    def utm_zone(self) -> int:
+        """UTM zone of the point (0 = UPS); for a world file, the file's own zone"""
+    @property
+    def northern(self) -> bool: ...
+    @property
+    def easting(self) -> float: ...
+    @property
+    def northing(self) -> float: ...
+    @property
+    def heading_true_deg(self) -> float:
+        """heading clockwise from true north, [0, 360)"""
+    @property
+    def metres_per_pixel(self) -> float:
+        """ground size of an aerial pixel at the point"""
+
+class Uncertainty:
+    """Spread of the probability map around the arg-max cell."""
+    @property
+    def cov_xy_m2(self) -> Tuple[Tuple[float, float], Tuple[float, float]]:
+        """2 x 2 second moments around the cell, m^2, image axes x right, y down"""
+    @property
+    def radius95_m(self) -> float:
+        """radius around the cell holding 95% of the mass, metres"""
+
+class Crop:
+    """The window of the map that served as the aerial image, in map pixels."""
+    @property
+    def x(self) -> int: ...
+    @property
+    def y(self) -> int: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def shifted(self) -> bool:
+        """moved to stay inside the map (the fix is off the crop's centre)"""
+
+class Mode:
+    """One hypothesis: a mode of the probability map (as `ccvpe estimate --top-k`)."""
+    @property
+    def rank(self) -> int:
+        """1 = the arg-max"""
+    @property
+    def row(self) -> int: ...
+    @property
+    def col(self) -> int: ...
+    @property
+    def u(self) -> float:
+        """the cell's centre, aerial pixels"""
+    @property
+    def v(self) -> float: ...
+    @property
+    def probability(self) -> float: ...
+    @property
+    def mass(self) -> float:
+        """probability within nms_radius_m of the cell, each cell counted for one mode"""
+    @property
+    def heading_deg(self) -> float:
+        """clockwise from aerial up, [0, 360)"""
+    @property
+    def native_angle_deg(self) -> float: ...
+    @property
+    def u_refined(self) -> Optional[float]:
+        """sub-cell position with refine=True, else None"""
+    @property
+    def v_refined(self) -> Optional[float]: ...
+    @property
+    def geo(self) -> Optional[GeoPose]: ...
+
+class Estimate:
+    """The result of Model.estimate: the pose, its hypotheses and the maps it was read from."""
+    @property
+    def u(self) -> float:
+        """the arg-max cell's centre in the aerial image, pixels, x right"""
+    @property
+    def v(self) -> float:
+        """... y down"""
+    @property
+    def heading_deg(self) -> float:
+        """heading of the ground image's centre, degrees clockwise from aerial up, [0, 360)"""
+    @property
+    def native_angle_deg(self) -> float:
+        """atan2(sin, cos) of the orientation field at the cell, [0, 360)"""
+    @property
+    def probability(self) -> float:
+        """heatmap value at the cell"""
+    @property
+    def row(self) -> int:
+        """arg-max cell of the 512 x 512 heatmap (first in row-major order on ties)"""
+    @property
+    def col(self) -> int: ...
+    @property
+    def confidence(self) -> float:
+        """probability mass within confidence_radius_m of the cell"""
+    @property
+    def confidence_radius_m(self) -> float: ...
+    @property
+    def metres_per_cell(self) -> float:
+        """from the geo-reference where one is given, else the model family's"""
+    @property
+    def uncertainty(self) -> Optional[Uncertainty]: ...
+    @property
+    def u_refined(self) -> Optional[float]:
+        """sub-cell position of the arg-max with refine=True, else None"""
+    @property
+    def v_refined(self) -> Optional[float]: ...
+    @property
+    def modes(self) -> List[Mode]:
+        """at most top_k, highest first; modes[0] is the arg-max cell"""
+    @property
+    def geo(self) -> Optional[GeoPose]:
+        """pose of (u, v, heading_deg) on Earth with a geo-reference, else None"""
+    @property
+    def geo_reference(self) -> Optional[str]: ...
+    @property
+    def map_u(self) -> Optional[float]:
+        """with map=: the position in the map's pixels"""
+    @property
+    def map_v(self) -> Optional[float]: ...
+    @property
+    def crop(self) -> Optional[Crop]: ...
+    @property
+    def aerial_width(self) -> int:
+        """size of the aerial image (or map crop), pixels"""
+    @property
+    def aerial_height(self) -> int: ...
+    @property
+    def flags(self) -> int:
+        """numerical hazards met (bits; see warnings); 0 on the normal path"""
+    @property
+    def warnings(self) -> List[str]: ...
+    @property
+    def logits(self) -> npt.NDArray[np.float32]:
+        """(512, 512), before softmax"""
+    @property
+    def heatmap(self) -> npt.NDArray[np.float32]:
+        """(512, 512), softmax of the logits (sums to 1)"""
+    @property
+    def orientation(self) -> npt.NDArray[np.float32]:
+        """(512, 512, 2): cos, sin of the native angle"""
+    @property
+    def scores(self) -> List[npt.NDArray[np.float32]]:
+        """with scores=True: the six matching volumes (N, N, R), N = 8 ... 256; else []"""
+
+class AerialEncoding:
+    """An aerial image encoded once (Model.encode_aerial); pass it to Model.estimate as `aerial`."""
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+
+class Model:
+    """A converted CCVPE weight file. Immutable: one Model can serve several threads at once."""
+    def __init__(self, path: Path) -> None:
+        """Loads a .ccvpe file (tools/ccvpe-convert); ccvpe.Error when it is missing or broken."""
+    @property
+    def family(self) -> str:
+        """'vigor', 'kitti' or 'oxford'"""
+    @property
+    def ground_size(self) -> Tuple[int, int]:
+        """(height, width) of the ground network input"""
+    @property
+    def aerial_size(self) -> int: ...
+    @property
+    def orientations(self) -> int: ...
+    @property
+    def circular(self) -> bool: ...
+    @property
+    def metres_per_pixel(self) -> float:
+        """the family's ground size of a 512-grid cell, metres"""
+    def estimate(
+        self,
+        ground: ImageLike,
+        aerial: Union[ImageLike, AerialEncoding, None] = None,
+        *,
+        order: str = "rgb",
+        fov: Optional[float] = None,
+        crop_fov: Optional[float] = None,
+        heading_prior: Optional[float] = None,
+        prior_halfwidth: Optional[float] = None,
+        threads: int = 1,
+        top_k: int = 3,
+        nms_radius_m: float = 5.0,
+        confidence_radius_m: float = 3.0,
+        refine: bool = False,
+        scores: bool = False,
+        geo_tile: Union[str, Sequence[float], None] = None,
+        world_file: Optional[str] = None,
+        utm_zone: Optional[str] = None,
+        map: Optional[ImageLike] = None,
+        gnss: Union[str, Sequence[float], None] = None,
+    ) -> Estimate:
+        """The pose of the ground image in the aerial image, as `ccvpe estimate` computes it.
+
+        ground, aerial: images (see the module's conventions) or file paths; aerial may be an AerialEncoding of
+            this Model. order: 'rgb' or 'bgr' for 3- and 4-channel arrays.
+        fov: VIGOR: the ground image shows only this many degrees (1 .. 360).
+        crop_fov: VIGOR: crop a panorama to its first F degrees (reference evaluation).
+        heading_prior, prior_halfwidth: known heading (clockwise from aerial up) +- half-width (0 .. 180).
+        threads: threads for this estimate (1 .. 256).
+        top_k, nms_radius_m: up to top_k modes at least nms_radius_m apart (Estimate.modes).
+        confidence_radius_m: Estimate.confidence is the mass within this radius of the arg-max.
+        refine: sub-cell positions (u_refined, v_refined).
+        scores: also return the six matching volumes.
+        geo_tile: the aerial image (or map) is a Web-Mercator tile, 'LAT,LON,ZOOM[,SCALE]' or a tuple.
+        world_file, utm_zone: ... a north-up UTM orthophoto with this world file, in this zone ('32N').
+        map, gnss: instead of aerial, cut the aerial image from this geo-referenced map around gnss (lat, lon).
+
+        The GIL is released while it runs. Raises TypeError, ValueError, ccvpe.Error.
+        """
+    def encode_aerial(self, aerial: ImageLike, *, order: str = "rgb", threads: int = 1) -> AerialEncoding:
+        """Runs the aerial encoder once, for estimate(ground, encoding) with many ground images."""
+
+def read_image(path: Path) -> npt.NDArray[np.uint8]:
+    """The file decoded as the library decodes it: uint8 (H, W, 3), RGB; ccvpe.Error naming the file on failure."""

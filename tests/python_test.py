@@ -1,0 +1,463 @@
+"""pytest tests of the Python module ccvpe (python/), run by ctest as
+
+    CCVPE_MODELS=build/models CCVPE_DATA=tests/data CCVPE_CLI=build/ccvpe PYTHONPATH=build/python \
+        /usr/bin/python3 -m pytest tests/python_test.py
+
+The golden cases through Python against the golden tensors (tolerances of
+test_golden.cpp) and against `ccvpe estimate --dump/--json` bit for bit; the
+input layouts (strides, PIL, BGR) against the file path; the exceptions; the
+GIL released while estimating. Each estimate of a seeded model takes ~0.4 s:
+the results are shared between tests through module-scoped fixtures.
+"""
+import gc
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import ccvpe
+
+MODELS = os.environ['CCVPE_MODELS']
+DATA = os.environ['CCVPE_DATA']
+CLI = os.environ.get('CCVPE_CLI')  # unset when the CLI is not built
+GOLDEN = os.path.join(DATA, 'golden')
+CASES = {'vigor-pano': 'vigor', 'kitti': 'kitti', 'oxford': 'oxford'}
+GROUND = os.path.join(GOLDEN, 'vigor-pano', 'ground.png')
+AERIAL = os.path.join(GOLDEN, 'vigor-pano', 'aerial.png')
+# Options of the golden runs (maps unaffected; the CLI comparison covers them).
+GOLDEN_OPTIONS = {'vigor-pano': dict(geo_tile='40.75,-73.99,20', top_k=4, refine=True), 'kitti': {}, 'oxford': {}}
+needs_cli = pytest.mark.skipif(not CLI, reason='the ccvpe CLI is not built (CCVPE_BUILD_CLI=OFF)')
+
+
+def first_difference(got, want):
+    """'' when equal, else the first index that differs and both values."""
+    if got.shape != want.shape or got.dtype != want.dtype:
+        return 'shape/dtype %s %s != %s %s' % (got.shape, got.dtype, want.shape, want.dtype)
+    bad = np.argwhere(got != want)
+    if len(bad) == 0:
+        return ''
+    i = tuple(bad[0])
+    return '%d elements differ, first at %s: %r != %r' % (len(bad), i, got[i], want[i])
+
+
+def assert_same_maps(got, want):
+    for name in ('logits', 'heatmap', 'orientation'):
+        d = first_difference(getattr(got, name), getattr(want, name))
+        assert not d, name + ': ' + d
+    assert (got.row, got.col, got.heading_deg, got.probability) == (want.row, want.col, want.heading_deg,
+                                                                     want.probability)
+
+
+@pytest.fixture(scope='module')
+def models():
+    return {name: ccvpe.Model(os.path.join(MODELS, name + '-s1.ccvpe')) for name in ('vigor', 'kitti', 'oxford')}
+
+
+@pytest.fixture(scope='module')
+def golden(models):
+    """case -> Estimate from the case's PNG paths, threads=2, with the matching volumes."""
+    out = {}
+    for case, model in CASES.items():
+        folder = os.path.join(GOLDEN, case)
+        out[case] = models[model].estimate(os.path.join(folder, 'ground.png'), os.path.join(folder, 'aerial.png'),
+                                           threads=2, scores=True, **GOLDEN_OPTIONS[case])
+    return out
+
+
+def golden_tensor(case, name):
+    return np.load(os.path.join(GOLDEN, case, name + '.npy'))
+
+
+def run_cli(*args, dump=None):
+    """ccvpe estimate ARGS --json -> (parsed JSON, {dump name: array})."""
+    with tempfile.TemporaryDirectory() as d:
+        cmd = [CLI, 'estimate', *args, '--json', os.path.join(d, 'pose.json')]
+        if dump:
+            cmd += ['--dump', os.path.join(d, 'dump')]
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        assert p.returncode == 0, p.stderr
+        with open(os.path.join(d, 'pose.json')) as f:
+            j = json.load(f)
+        arrays = {}
+        if dump:
+            for name in os.listdir(os.path.join(d, 'dump')):
+                arrays[name[:-4]] = np.load(os.path.join(d, 'dump', name))
+        return j, arrays
+
+
+def assert_matches_cli_json(e, j):
+    """Every number of the CLI's JSON equals the Python estimate's (JSON doubles round-trip exactly)."""
+    assert (e.row, e.col) == (j['map_cell']['row'], j['map_cell']['col'])
+    assert (e.u, e.v) == (j['pixel']['u'], j['pixel']['v'])
+    assert (e.aerial_width, e.aerial_height) == (j['aerial_size']['width'], j['aerial_size']['height'])
+    for name in ('heading_deg', 'native_angle_deg', 'probability', 'metres_per_cell', 'confidence',
+                 'confidence_radius_m'):
+        assert getattr(e, name) == j[name], name
+    assert e.warnings == j['warnings']
+    if j['uncertainty'] is None:
+        assert e.uncertainty is None
+    else:
+        assert [list(r) for r in e.uncertainty.cov_xy_m2] == j['uncertainty']['cov_xy_m2']
+        assert e.uncertainty.radius95_m == j['uncertainty']['radius95_m']
+    if 'pixel_refined' in j:
+        assert (e.u_refined, e.v_refined) == (j['pixel_refined']['u'], j['pixel_refined']['v'])
+    else:
+        assert e.u_refined is None and e.v_refined is None
+    assert len(e.modes) == len(j['modes'])
+    for m, jm in zip(e.modes, j['modes']):
+        assert (m.rank, m.row, m.col) == (jm['rank'], jm['map_cell']['row'], jm['map_cell']['col'])
+        assert (m.u, m.v, m.probability, m.mass, m.heading_deg) == (
+            jm['pixel']['u'], jm['pixel']['v'], jm['probability'], jm['mass'], jm['heading_deg'])
+        if 'pixel_refined' in jm:
+            assert (m.u_refined, m.v_refined) == (jm['pixel_refined']['u'], jm['pixel_refined']['v'])
+        assert_same_geo(m.geo, jm.get('geo'))
+    assert_same_geo(e.geo, j.get('geo'))
+    if 'geo' in j:
+        assert e.geo_reference == j['geo']['reference']
+    if 'crop' in j:
+        c = j['crop']
+        assert (e.crop.x, e.crop.y, e.crop.width, e.crop.height, e.crop.shifted) == (
+            c['x'], c['y'], c['width'], c['height'], c['shifted'])
+        assert (e.map_u, e.map_v) == (j['map_pixel']['u'], j['map_pixel']['v'])
+    else:
+        assert e.crop is None and e.map_u is None
+
+
+def assert_same_geo(g, jg):
+    if jg is None:
+        assert g is None
+        return
+    assert (g.lat, g.lon, g.heading_true_deg, g.metres_per_pixel) == (
+        jg['lat'], jg['lon'], jg['heading_true_deg'], jg['metres_per_pixel'])
+    u = jg['utm']
+    assert (g.utm_zone, g.northern, g.easting, g.northing) == (u['zone'], u['northern'], u['easting'], u['northing'])
+
+
+def assert_same_dumps(e, dumps):
+    """Python's maps equal the CLI's --dump ([1, C, H, W]) bit for bit."""
+    assert not first_difference(e.logits, dumps['logits'][0, 0]), 'logits'
+    assert not first_difference(e.heatmap, dumps['heatmap'][0, 0]), 'heatmap'
+    assert not first_difference(e.orientation, dumps['orientation'][0].transpose(1, 2, 0)), 'orientation'
+    if e.scores:
+        for k, s in enumerate(e.scores, 1):
+            d = first_difference(s, dumps['scores%d' % k][0].transpose(1, 2, 0))
+            assert not d, 'scores%d: %s' % (k, d)
+
+
+# ---- golden cases ----------------------------------------------------------
+
+@pytest.mark.parametrize('case', list(CASES))
+def test_golden_case_matches_the_reference(golden, case):
+    e = golden[case]
+    want_logits = golden_tensor(case, 'logits')[0, 0]
+    assert e.logits.shape == (512, 512) and e.logits.dtype == np.float32
+    diff = np.abs(e.logits.astype(np.float64) - want_logits)
+    assert diff.max() <= 1e-3, 'logits: max |diff| %g at %s' % (diff.max(), np.unravel_index(diff.argmax(), diff.shape))
+    # The orientation criterion of test_golden.cpp: 1e-3 except at most 1 pixel in 10^4 (none over 0.25),
+    # 1e-4 at the reference's arg-max cell.
+    want_ori = golden_tensor(case, 'orientation')[0].transpose(1, 2, 0)
+    odiff = np.abs(e.orientation.astype(np.float64) - want_ori).max(axis=2)
+    assert (odiff > 1e-3).sum() * 10000 <= odiff.size, '%d pixels over 1e-3' % (odiff > 1e-3).sum()
+    assert odiff.max() <= 0.25
+    with open(os.path.join(GOLDEN, case, 'case.json')) as f:
+        ref = json.load(f)['reference_decode']
+    assert odiff[ref['row'], ref['col']] <= 1e-4
+    # The arg-max cell, or a near-tie (reference logit within 1e-4 of the reference maximum).
+    if (e.row, e.col) != (ref['row'], ref['col']):
+        assert want_logits[ref['row'], ref['col']] - want_logits[e.row, e.col] <= 1e-4, (e.row, e.col)
+    assert e.probability == pytest.approx(ref['prob'], rel=1e-3)
+    assert e.native_angle_deg == pytest.approx(ref['angle_deg'], abs=0.05)
+    heading = (360 - ref['angle_deg']) % 360 if case == 'vigor-pano' else ref['angle_deg']
+    assert e.heading_deg == pytest.approx(heading, abs=0.05)
+    assert e.u == (e.col + 0.5) * e.aerial_width / 512 and e.v == (e.row + 0.5) * e.aerial_height / 512
+    assert e.heatmap.sum(dtype=np.float64) == pytest.approx(1, abs=1e-4)
+    assert e.modes[0].row == e.row and e.modes[0].col == e.col
+    for k in (1, 6):
+        sdiff = np.abs(e.scores[k - 1].transpose(2, 0, 1) - golden_tensor(case, 'scores%d' % k)[0]).max()
+        assert sdiff <= 1e-4, 'scores%d: max |diff| %g' % (k, sdiff)
+
+
+@needs_cli
+@pytest.mark.parametrize('case', list(CASES))
+def test_golden_case_equals_the_cli_dump(golden, case):
+    folder = os.path.join(GOLDEN, case)
+    args = ['--model', os.path.join(MODELS, CASES[case] + '-s1.ccvpe'), '--ground', os.path.join(folder, 'ground.png'),
+            '--aerial', os.path.join(folder, 'aerial.png'), '--threads', '2']
+    if case == 'vigor-pano':
+        args += ['--geo-tile', '40.75,-73.99,20', '--top-k', '4', '--refine']
+    j, dumps = run_cli(*args, dump=True)
+    assert_same_dumps(golden[case], dumps)
+    assert_matches_cli_json(golden[case], j)
+
+
+@needs_cli
+def test_heading_prior_and_world_file_equal_the_cli(models):
+    with tempfile.TemporaryDirectory() as d:
+        pgw = os.path.join(d, 'aerial.pgw')
+        with open(pgw, 'w') as f:
+            f.write('0.2\n0\n0\n-0.2\n500000.1\n5500000.1\n')
+        e = models['vigor'].estimate(GROUND, AERIAL, threads=2, heading_prior=250, prior_halfwidth=40,
+                                     world_file=pgw, utm_zone='32N', nms_radius_m=2.5, confidence_radius_m=1.5)
+        j, dumps = run_cli('--model', os.path.join(MODELS, 'vigor-s1.ccvpe'), '--ground', GROUND, '--aerial', AERIAL,
+                           '--threads', '2', '--heading-prior', '250', '--prior-halfwidth', '40', '--world-file', pgw,
+                           '--utm-zone', '32N', '--nms-radius-m', '2.5', '--confidence-radius-m', '1.5', dump=True)
+    assert_same_dumps(e, dumps)
+    assert_matches_cli_json(e, j)
+    assert e.geo.utm_zone == 32 and e.geo.northern
+
+
+@needs_cli
+def test_map_crop_around_gnss_equals_the_cli(models):
+    # aerial.png as a zoom-19 tile: VIGOR's 72.5 m are 320 px of it (cli_test.py)
+    e = models['vigor'].estimate(GROUND, map=AERIAL, geo_tile=(40.75, -73.99, 19), gnss=(40.75, -73.99), threads=2)
+    j, dumps = run_cli('--model', os.path.join(MODELS, 'vigor-s1.ccvpe'), '--ground', GROUND, '--map', AERIAL,
+                       '--geo-tile', '40.75,-73.99,19', '--gnss', '40.75,-73.99', '--threads', '2', dump=True)
+    assert_same_dumps(e, dumps)
+    assert_matches_cli_json(e, j)
+    assert (e.crop.width, e.aerial_width) == (320, 320)
+
+
+# ---- input layouts -----------------------------------------------------------
+
+def rgb(path):
+    with Image.open(path) as im:
+        return np.asarray(im.convert('RGB'))
+
+
+def test_read_image_is_rgb_and_equals_pil():
+    a = ccvpe.read_image(GROUND)
+    assert a.dtype == np.uint8 and a.shape == (1024, 2048, 3)
+    assert not first_difference(a, rgb(GROUND))
+    assert not first_difference(ccvpe.read_image(os.fsencode(AERIAL)), rgb(AERIAL))
+
+
+def layouts():
+    """name -> (ground, aerial, order): the golden vigor-pano images in other layouts."""
+    g, a = rgb(GROUND), rgb(AERIAL)
+    # rows padded: a view into a wider buffer (viewed in place)
+    wide = np.zeros((a.shape[0], a.shape[1] + 7, 3), np.uint8)
+    wide[:, 3:3 + a.shape[1]] = a
+    # pixels 4 bytes apart (RGB of an RGBX buffer), Fortran order (packed by the binding)
+    rgbx = np.full(g.shape[:2] + (4,), 255, np.uint8)
+    rgbx[..., :3] = g
+    # 4 channels, BGRA with a random alpha, and a negative channel stride
+    bgra = np.concatenate([g[..., ::-1], np.random.default_rng(1).integers(0, 256, g.shape[:2] + (1,), np.uint8)],
+                          axis=2)
+    return {
+        'pil-images-and-padded-rows': (Image.open(GROUND), wide[:, 3:3 + a.shape[1]], 'rgb'),
+        'pixel-stride-and-fortran': (rgbx[..., :3], np.asfortranarray(a), 'rgb'),
+        'bgra-and-bgr-view': (bgra, a[..., ::-1], 'bgr'),
+    }
+
+
+@pytest.mark.parametrize('name', ['pil-images-and-padded-rows', 'pixel-stride-and-fortran', 'bgra-and-bgr-view'])
+def test_array_layouts_equal_the_file_path(models, golden, name):
+    ground, aerial, order = layouts()[name]
+    e = models['vigor'].estimate(ground, aerial, order=order, threads=2, **GOLDEN_OPTIONS['vigor-pano'])
+    assert_same_maps(e, golden['vigor-pano'])
+
+
+def test_pil_arrays_equal_the_file_path(models, golden):
+    e = models['vigor'].estimate(rgb(GROUND), rgb(AERIAL), threads=2)
+    assert_same_maps(e, golden['vigor-pano'])
+
+
+def test_aerial_encoding_reuse(models, golden):
+    enc = models['vigor'].encode_aerial(rgb(AERIAL), threads=2)
+    assert (enc.width, enc.height) == (640, 640)
+    e = models['vigor'].estimate(GROUND, enc, threads=2, **GOLDEN_OPTIONS['vigor-pano'])
+    assert_same_maps(e, golden['vigor-pano'])
+    assert e.geo.lat == golden['vigor-pano'].geo.lat  # the geo-reference of the encoded image's size
+    with pytest.raises(ValueError, match='another Model'):
+        models['kitti'].estimate(GROUND, enc)
+
+
+# ---- outputs -------------------------------------------------------------------
+
+def test_maps_own_the_library_tensors(golden):
+    e = golden['vigor-pano']
+    for name, shape in (('logits', (512, 512)), ('heatmap', (512, 512)), ('orientation', (512, 512, 2))):
+        a = getattr(e, name)
+        assert a.shape == shape and a.dtype == np.float32 and a.flags.c_contiguous, name
+        assert type(a.base).__name__ == 'PyCapsule', name  # the Tensor handed over, not a copy
+    assert [s.shape for s in e.scores] == [(n, n, 20) for n in (8, 16, 32, 64, 128, 256)]
+    # the arrays outlive the Estimate
+    logits = e.logits
+    copy = logits.copy()
+    del e
+    gc.collect()
+    assert not first_difference(logits, copy)
+
+
+def test_docstrings_and_stub():
+    doc = ccvpe.Model.estimate.__doc__
+    for word in ('clockwise from aerial up', 'heading_prior', 'geo_tile', 'order', 'u right, v down'):
+        assert word in doc, word
+    assert 'RGB' in ccvpe.read_image.__doc__
+    stub = os.path.join(os.path.dirname(ccvpe.__file__), 'ccvpe.pyi')
+    with open(stub) as f:
+        text = f.read()
+    for name in ('class Model', 'def estimate', 'def encode_aerial', 'def read_image', 'class Error(RuntimeError)'):
+        assert name in text, name
+
+
+# ---- errors --------------------------------------------------------------------
+
+def test_bad_dtype_is_a_type_error(models):
+    m = models['vigor']
+    for bad in (np.zeros((64, 64, 3), np.float32), np.zeros((64, 64, 3), np.uint16), np.zeros((64, 64), np.int8),
+                None, 3):
+        with pytest.raises(TypeError, match='uint8'):
+            m.estimate(bad, AERIAL)
+    with pytest.raises(TypeError, match='uint8'):
+        m.encode_aerial(np.zeros((64, 64, 3), np.float64))
+    with pytest.raises(TypeError):
+        m.estimate(GROUND, AERIAL, threads='2')
+    with pytest.raises(TypeError):
+        ccvpe.read_image(5)
+    with pytest.raises(TypeError):
+        ccvpe.Model(5)
+
+
+def test_bad_shape_is_a_value_error(models):
+    m = models['vigor']
+    for shape in ((64, 64, 2), (64, 64, 5), (64,), (2, 64, 64, 3), (0, 64, 3), (64, 0)):
+        with pytest.raises(ValueError, match=r'ground: .*\(' + str(shape[0])):
+            m.estimate(np.zeros(shape, np.uint8), AERIAL)
+    with pytest.raises(ValueError, match='aerial'):
+        m.estimate(GROUND, np.zeros((64, 64, 2), np.uint8))
+
+
+def test_bad_options_are_value_errors(models):
+    m = models['vigor']
+    cases = [dict(order='rgba'), dict(threads=0), dict(fov=90, crop_fov=90), dict(fov=0.5), dict(top_k=0),
+             dict(prior_halfwidth=10), dict(heading_prior=10, prior_halfwidth=200), dict(nms_radius_m=0),
+             dict(world_file='x.pgw'), dict(world_file='x.pgw', utm_zone='32N', geo_tile='1,2,3'),
+             dict(gnss=(40.75, -73.99))]
+    for kw in cases:
+        with pytest.raises(ValueError):
+            m.estimate(GROUND, AERIAL, **kw)
+    with pytest.raises(ValueError, match='gnss'):
+        m.estimate(GROUND, map=AERIAL, geo_tile='40.75,-73.99,19')
+    with pytest.raises(ValueError, match='one of them'):
+        m.estimate(GROUND)
+
+
+def test_library_refusals_are_ccvpe_errors(models):
+    assert issubclass(ccvpe.Error, RuntimeError)
+    m = models['vigor']
+    with pytest.raises(ccvpe.Error, match='VIGOR family only'):
+        models['kitti'].estimate(GROUND, AERIAL, fov=90)
+    with pytest.raises(ccvpe.Error, match='41.75'):  # the fix is off the map
+        m.estimate(GROUND, map=AERIAL, geo_tile='40.75,-73.99,19', gnss='41.75,-73.99')
+    with pytest.raises(ccvpe.Error, match='geo-tile|LAT'):
+        m.estimate(GROUND, AERIAL, geo_tile='north')
+
+
+def test_missing_files_are_ccvpe_errors(models, tmp_path):
+    missing = str(tmp_path / 'missing.png')
+    with pytest.raises(ccvpe.Error, match='missing.png'):
+        models['vigor'].estimate(missing, AERIAL)
+    with pytest.raises(ccvpe.Error, match='missing.png'):
+        models['vigor'].estimate(GROUND, tmp_path / 'missing.png')  # os.PathLike
+    with pytest.raises(ccvpe.Error, match='missing.png'):
+        ccvpe.read_image(missing)
+    not_an_image = tmp_path / 'text.png'
+    not_an_image.write_text('hello')
+    with pytest.raises(ccvpe.Error, match='text.png'):
+        ccvpe.read_image(not_an_image)
+    with pytest.raises(ccvpe.Error, match='missing.ccvpe'):
+        ccvpe.Model(tmp_path / 'missing.ccvpe')
+
+
+def test_broken_model_files_are_ccvpe_errors(tmp_path):
+    with open(os.path.join(MODELS, 'vigor-s1.ccvpe'), 'rb') as f:
+        head = f.read(1 << 16)
+    for name, content in (('truncated.ccvpe', head), ('empty.ccvpe', b''), ('text.ccvpe', b'not a model\n' * 100)):
+        path = tmp_path / name
+        path.write_bytes(content)
+        with pytest.raises(ccvpe.Error, match=name):
+            ccvpe.Model(str(path))
+
+
+def test_closed_and_released_arrays_are_value_errors(models):
+    im = Image.open(GROUND)
+    im.close()
+    with pytest.raises(ValueError, match='closed'):
+        models['vigor'].estimate(im, AERIAL)
+    view = memoryview(bytearray(64 * 64 * 3))
+    view.release()
+    with pytest.raises(ValueError, match='released'):
+        models['vigor'].estimate(view, AERIAL)
+
+
+def test_an_array_deleted_while_estimating_stays_alive(models, golden):
+    # The estimate holds its own reference: deleting the caller's, and
+    # churning memory meanwhile, changes nothing.
+    box = {'ground': rgb(GROUND), 'aerial': rgb(AERIAL)}
+    result = {}
+    started = threading.Event()
+
+    def work(ground, aerial):
+        started.set()
+        result['e'] = models['vigor'].estimate(ground, aerial, threads=2, **GOLDEN_OPTIONS['vigor-pano'])
+
+    t = threading.Thread(target=work, args=(box.pop('ground'), box.pop('aerial')))
+    t.start()
+    started.wait()
+    del box
+    gc.collect()
+    junk = [np.full((1024, 2048, 3), 7, np.uint8) for _ in range(4)]
+    t.join()
+    del junk
+    assert_same_maps(result['e'], golden['vigor-pano'])
+
+
+# ---- the GIL -------------------------------------------------------------------
+
+def test_two_threads_estimate_at_once_and_python_runs_meanwhile(models):
+    # While an estimate runs, a pure-Python ticker must keep ticking: were the
+    # GIL held for the computation, no tick could fall inside it (beyond a
+    # switch interval at either end). Two estimates on one model overlap.
+    m = models['vigor']
+    ground, aerial = rgb(GROUND), rgb(AERIAL)
+    ticks, spans, results = [], {}, {}
+    done = threading.Event()
+    barrier = threading.Barrier(2)
+
+    def ticker():
+        while not done.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    def work(k):
+        barrier.wait()
+        t0 = time.perf_counter()
+        results[k] = m.estimate(ground, aerial, threads=1)
+        spans[k] = (t0, time.perf_counter())
+
+    tick = threading.Thread(target=ticker)
+    tick.start()
+    workers = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    done.set()
+    tick.join()
+    margin = max(0.05, 10 * sys.getswitchinterval())
+    for k, (t0, t1) in spans.items():
+        assert t1 - t0 > 4 * margin, 'estimate %d took only %.3f s' % (k, t1 - t0)
+        inside = sum(t0 + margin < t < t1 - margin for t in ticks)
+        assert inside >= 10, 'estimate %d (%.3f s): %d ticks inside it' % (k, t1 - t0, inside)
+    # and the two spans overlap (with the ticks, not alone: the spans are taken in Python)
+    (a0, a1), (b0, b1) = spans[0], spans[1]
+    assert max(a0, b0) + margin < min(a1, b1) - margin, spans
+    assert not first_difference(results[0].logits, results[1].logits)
