@@ -7,7 +7,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 packages=(cmake g++ ninja-build pkg-config python3 zlib1g-dev libeigen3-dev libopencv-dev
-          libgeographiclib-dev catch2 nlohmann-json3-dev libcli11-dev)
+          libgeographiclib-dev catch2 nlohmann-json3-dev libcli11-dev
+          # the Python module (CCVPE_PYTHON) and its tests; pip, setuptools, wheel, venv: pip install ./python
+          pybind11-dev python3-dev python3-numpy python3-pytest python3-pil
+          python3-pip python3-setuptools python3-wheel python3-venv)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -20,6 +23,8 @@ if [ ${#missing[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
-cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release ${CCVPE_CMAKE_ARGS:-}
+# Debian's python3 (the one the packages above serve) builds and tests the module.
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DCCVPE_PYTHON=ON -DPython3_EXECUTABLE=/usr/bin/python3 \
+  ${CCVPE_CMAKE_ARGS:-}
 cmake --build build -j"$(nproc)"
 cmake --build build --target sample-model
