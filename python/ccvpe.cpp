@@ -308,10 +308,15 @@ Result estimate(const std::shared_ptr<ccvpe::Model>& model, const py::object& gr
                 std::optional<double> crop_fov, std::optional<double> heading_prior,
                 std::optional<double> prior_halfwidth, int threads, int top_k, double nms_radius_m,
                 double confidence_radius_m, bool refine, bool scores, const py::object& geo_tile,
-                std::optional<std::string> world_file, std::optional<std::string> utm_zone,
-                const py::object& map_obj, const py::object& gnss) {
+                const py::object& world_file, std::optional<std::string> utm_zone, const py::object& map_obj,
+                const py::object& gnss) {
+  std::optional<std::string> world_file_path;
+  if (!world_file.is_none()) {
+    if (!is_path(world_file)) throw py::type_error("world_file: expected a path (str, bytes or os.PathLike)");
+    world_file_path = py::module_::import("os").attr("fsdecode")(world_file).cast<std::string>();
+  }
   const Options o = options_of(fov, crop_fov, heading_prior, prior_halfwidth, threads, top_k, nms_radius_m,
-                               confidence_radius_m, refine, scores, geo_tile, std::move(world_file),
+                               confidence_radius_m, refine, scores, geo_tile, std::move(world_file_path),
                                std::move(utm_zone), gnss);
   const ImageView::ChannelOrder ord = order_of(order);
   const bool from_map = !map_obj.is_none();
@@ -412,6 +417,10 @@ PYBIND11_MODULE(ccvpe, m) {
       "model cannot serve); TypeError for a wrong dtype or argument type; ValueError for a wrong shape or option.";
   m.attr("__version__") = "0.1.0";
   py::register_exception<ccvpe::Error>(m, "Error", PyExc_RuntimeError);
+  // Bits of Estimate.flags (ccvpe::EstimateFlag)
+  m.attr("ZERO_NORM_MATCHING") = static_cast<unsigned>(ccvpe::kZeroNormMatching);
+  m.attr("TIED_MAXIMUM") = static_cast<unsigned>(ccvpe::kTiedMaximum);
+  m.attr("SATURATED_HEATMAP") = static_cast<unsigned>(ccvpe::kSaturatedHeatmap);
 
   py::class_<ccvpe::GeoPose>(m, "GeoPose", "Where a pixel is on Earth (WGS 84).")
       .def_readonly("lat", &ccvpe::GeoPose::lat, "latitude, degrees")
@@ -484,7 +493,8 @@ PYBIND11_MODULE(ccvpe, m) {
       .def_readonly("crop", &Result::crop, "with map=: the Crop of the map used as the aerial image, else None")
       .def_readonly("aerial_width", &Result::aerial_width, "size of the aerial image (or map crop), pixels")
       .def_readonly("aerial_height", &Result::aerial_height)
-      .def_readonly("flags", &Result::flags, "numerical hazards met (bits, see warnings); 0 normally")
+      .def_readonly("flags", &Result::flags,
+                    "numerical hazards met: bits ZERO_NORM_MATCHING, TIED_MAXIMUM, SATURATED_HEATMAP; 0 normally")
       .def_readonly("warnings", &Result::warnings, "one line per hazard; empty normally")
       .def_readonly("logits", &Result::logits, "float32 (512, 512): the localisation logits before softmax")
       .def_readonly("heatmap", &Result::heatmap, "float32 (512, 512): softmax of the logits, sums to 1")
@@ -534,12 +544,7 @@ PYBIND11_MODULE(ccvpe, m) {
            py::arg("refine") = false, py::arg("scores") = false, py::arg("geo_tile") = py::none(),
            py::arg("world_file") = py::none(), py::arg("utm_zone") = py::none(), py::arg("map") = py::none(),
            py::arg("gnss") = py::none(),
-           R"(estimate(ground, aerial=None, *, order='rgb', fov=None, crop_fov=None, heading_prior=None,
-         prior_halfwidth=None, threads=1, top_k=3, nms_radius_m=5.0, confidence_radius_m=3.0,
-         refine=False, scores=False, geo_tile=None, world_file=None, utm_zone=None, map=None,
-         gnss=None) -> Estimate
-
-The pose of the ground image in the aerial image, as `ccvpe estimate` computes it.
+           R"(The pose of the ground image in the aerial image, as `ccvpe estimate` computes it.
 
 ground, aerial: uint8 numpy arrays (or PIL images), RGB: (H, W) grey, (H, W, 3) RGB or
     (H, W, 4) RGBA (alpha dropped), any strides and size; or image file paths (str,
@@ -566,15 +571,11 @@ Raises TypeError (dtype, argument types), ValueError (shapes, options), ccvpe.Er
 geo-references, options the model cannot serve). The GIL is released while it runs.)")
       .def("encode_aerial", &encode_aerial, py::arg("aerial"), py::kw_only(), py::arg("order") = "rgb",
            py::arg("threads") = 1,
-           R"(encode_aerial(aerial, *, order='rgb', threads=1) -> AerialEncoding
-
-Runs the aerial encoder once; estimate(ground, encoding) then runs only the ground encoder
+           R"(Runs the aerial encoder once; estimate(ground, encoding) then runs only the ground encoder
 and the decoders, for many ground images against one aerial image. aerial as for estimate.)");
 
   m.def("read_image", &read_image, py::arg("path"),
-        R"(read_image(path) -> numpy.ndarray
-
-The image file decoded as the library (and the CLI) decodes it: uint8 (H, W, 3), RGB. PNG, JPEG,
+        R"(The image file decoded as the library (and the CLI) decodes it: uint8 (H, W, 3), RGB. PNG, JPEG,
 BMP, TIFF, WebP, PBM/PGM/PPM; grey and palette images expanded, alpha dropped, EXIF orientation
 not applied (as PIL's Image.open(path).convert('RGB')). Raises ccvpe.Error naming the file when it
 is missing, not an image, too large or corrupt.)");

@@ -19,6 +19,11 @@ import numpy.typing as npt
 
 __version__: str
 
+# Bits of Estimate.flags: numerical hazards an estimate met (its numbers stay finite).
+ZERO_NORM_MATCHING: int  # a matching window or ground descriptor of zero norm: cosine taken as 0
+TIED_MAXIMUM: int  # several cells share the top logit; the first (row-major) is reported
+SATURATED_HEATMAP: int  # the arg-max cell holds all the mass
+
 Path = Union[str, bytes, os.PathLike]
 # uint8 (H, W), (H, W, 3) or (H, W, 4); a PIL image; or a file.
 ImageLike = Union[npt.NDArray[np.uint8], "PIL.Image.Image", Path]  # noqa: F821
@@ -163,7 +168,7 @@ class Estimate:
     def aerial_height(self) -> int: ...
     @property
     def flags(self) -> int:
-        """numerical hazards met (bits; see warnings); 0 on the normal path"""
+        """numerical hazards met: ZERO_NORM_MATCHING | TIED_MAXIMUM | SATURATED_HEATMAP bits; 0 normally"""
     @property
     def warnings(self) -> List[str]: ...
     @property
@@ -222,7 +227,7 @@ class Model:
         refine: bool = False,
         scores: bool = False,
         geo_tile: Union[str, Sequence[float], None] = None,
-        world_file: Optional[str] = None,
+        world_file: Optional[Path] = None,
         utm_zone: Optional[str] = None,
         map: Optional[ImageLike] = None,
         gnss: Union[str, Sequence[float], None] = None,

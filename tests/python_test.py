@@ -9,9 +9,11 @@ input layouts (strides, PIL, BGR) against the file path; the exceptions; the
 GIL released while estimating. Each estimate of a seeded model takes ~0.4 s:
 the results are shared between tests through module-scoped fixtures.
 """
+import ast
 import gc
 import json
 import os
+import pathlib
 import subprocess
 import sys
 import tempfile
@@ -200,13 +202,12 @@ def test_golden_case_equals_the_cli_dump(golden, case):
 @needs_cli
 def test_heading_prior_and_world_file_equal_the_cli(models):
     with tempfile.TemporaryDirectory() as d:
-        pgw = os.path.join(d, 'aerial.pgw')
-        with open(pgw, 'w') as f:
-            f.write('0.2\n0\n0\n-0.2\n500000.1\n5500000.1\n')
+        pgw = pathlib.Path(d) / 'aerial.pgw'
+        pgw.write_text('0.2\n0\n0\n-0.2\n500000.1\n5500000.1\n')
         e = models['vigor'].estimate(GROUND, AERIAL, threads=2, heading_prior=250, prior_halfwidth=40,
                                      world_file=pgw, utm_zone='32N', nms_radius_m=2.5, confidence_radius_m=1.5)
         j, dumps = run_cli('--model', os.path.join(MODELS, 'vigor-s1.ccvpe'), '--ground', GROUND, '--aerial', AERIAL,
-                           '--threads', '2', '--heading-prior', '250', '--prior-halfwidth', '40', '--world-file', pgw,
+                           '--threads', '2', '--heading-prior', '250', '--prior-halfwidth', '40', '--world-file', str(pgw),
                            '--utm-zone', '32N', '--nms-radius-m', '2.5', '--confidence-radius-m', '1.5', dump=True)
     assert_same_dumps(e, dumps)
     assert_matches_cli_json(e, j)
@@ -301,11 +302,26 @@ def test_docstrings_and_stub():
     for word in ('clockwise from aerial up', 'heading_prior', 'geo_tile', 'order', 'u right, v down'):
         assert word in doc, word
     assert 'RGB' in ccvpe.read_image.__doc__
+    # The stub next to the module names what the module has, class by class, member by member.
     stub = os.path.join(os.path.dirname(ccvpe.__file__), 'ccvpe.pyi')
     with open(stub) as f:
-        text = f.read()
-    for name in ('class Model', 'def estimate', 'def encode_aerial', 'def read_image', 'class Error(RuntimeError)'):
-        assert name in text, name
+        tree = ast.parse(f.read())
+    declared = {}
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef):
+            declared[node.name] = {n.name for n in node.body if isinstance(n, ast.FunctionDef)} - {'__init__'}
+        elif isinstance(node, ast.FunctionDef):
+            declared[node.name] = None
+        elif isinstance(node, ast.AnnAssign):
+            declared[node.target.id] = None
+    public = {n for n in dir(ccvpe) if not n.startswith('_')}
+    assert set(declared) - {'Path', 'ImageLike', '__version__'} == public
+    for name, members in declared.items():
+        if members is not None and name != 'Error':
+            have = {n for n in dir(getattr(ccvpe, name)) if not n.startswith('_')}
+            assert members == have, name
+    assert any(isinstance(b, ast.Name) and b.id == 'RuntimeError' for b in
+               next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == 'Error').bases)
 
 
 # ---- errors --------------------------------------------------------------------
