@@ -37,7 +37,6 @@ bool is_path(const py::handle& obj) {
 // An input image: a numpy array viewed in place (or a packed copy of one
 // whose pixels are not interleaved), or a file decoded by load() without the GIL.
 struct Image {
-  std::string what;     // "ground", "aerial", "map": for messages
   py::object keep;      // the array the view points into (held with the GIL)
   std::string path;     // set for a file
   cv::Mat decoded;      // the file's pixels (BGR)
@@ -66,7 +65,6 @@ std::string shape_text(const py::array& a) {
 // (ndarray, PIL image, memoryview). Held with the GIL.
 Image image_of(const py::handle& obj, const std::string& what, ImageView::ChannelOrder order) {
   Image im;
-  im.what = what;
   if (is_path(obj)) {
     im.path = py::module_::import("os").attr("fsdecode")(obj).cast<std::string>();
     return im;
@@ -82,6 +80,12 @@ Image image_of(const py::handle& obj, const std::string& what, ImageView::Channe
   if (!(grey || (a.ndim() == 3 && (a.shape(2) == 1 || a.shape(2) == 3 || a.shape(2) == 4))))
     throw py::value_error(what + ": expected an image of shape (H, W), (H, W, 3) or (H, W, 4), got " + shape_text(a));
   if (a.shape(0) < 1 || a.shape(1) < 1) throw py::value_error(what + ": empty image of shape " + shape_text(a));
+  if (a.shape(0) > ccvpe::kMaxImageSide || a.shape(1) > ccvpe::kMaxImageSide)
+    throw py::value_error(what + ": image of shape " + shape_text(a) + " has a side over " +
+                          std::to_string(ccvpe::kMaxImageSide));
+  if (a.shape(0) * a.shape(1) > ccvpe::kMaxImagePixels)  // before any packing copy
+    throw py::value_error(what + ": image of shape " + shape_text(a) + " has more than " +
+                          std::to_string(ccvpe::kMaxImagePixels) + " pixels");
   const int channels = grey ? 1 : static_cast<int>(a.shape(2));
   // The library reads interleaved rows: channel stride 1, pixel stride = channels,
   // a positive row stride. Anything else (column steps, Fortran order, flips) is packed.
@@ -90,13 +94,13 @@ Image image_of(const py::handle& obj, const std::string& what, ImageView::Channe
   if (!interleaved) a = np.attr("ascontiguousarray")(a);
   im.keep = a;
   im.view.data = static_cast<const uint8_t*>(a.data());
-  im.view.height = static_cast<int>(std::min<py::ssize_t>(a.shape(0), ccvpe::kMaxImageSide + 1));
-  im.view.width = static_cast<int>(std::min<py::ssize_t>(a.shape(1), ccvpe::kMaxImageSide + 1));
+  im.view.height = static_cast<int>(a.shape(0));
+  im.view.width = static_cast<int>(a.shape(1));
   im.view.row_stride_bytes = a.strides(0);
   im.view.channels = channels;
   im.view.order = order;
   try {
-    ccvpe::validate(im.view);  // sides, pixel count: a shape problem
+    ccvpe::validate(im.view);  // what the library checks besides
   } catch (const ccvpe::Error& e) {
     throw py::value_error(what + ": " + e.what());
   }

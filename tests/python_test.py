@@ -349,6 +349,11 @@ def test_bad_shape_is_a_value_error(models):
             m.estimate(np.zeros(shape, np.uint8), AERIAL)
     with pytest.raises(ValueError, match='aerial'):
         m.estimate(GROUND, np.zeros((64, 64, 2), np.uint8))
+    with pytest.raises(ValueError, match='side over 65536'):
+        m.estimate(np.zeros((1, 70000, 3), np.uint8), AERIAL)
+    huge = np.broadcast_to(np.zeros((1, 1, 3), np.uint8), (20000, 20000, 3))  # strides 0: refused before packing
+    with pytest.raises(ValueError, match='more than 268435456 pixels'):
+        m.estimate(huge, AERIAL)
 
 
 def test_bad_options_are_value_errors(models):
