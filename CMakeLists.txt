@@ -23,6 +23,11 @@ endif()
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
+if(CCVPE_PYTHON)
+  # The static libraries go into the module, a shared object: every target
+  # (whichever libraries the library is split into) compiled with -fPIC.
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+endif()
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
@@ -117,8 +122,6 @@ if(CCVPE_BUILD_CLI)
 endif()
 
 if(CCVPE_PYTHON)
-  # The static library goes into the module, a shared object.
-  set_target_properties(ccvpe PROPERTIES POSITION_INDEPENDENT_CODE ON)
   add_subdirectory(python)
 endif()
 
