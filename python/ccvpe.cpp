@@ -18,6 +18,7 @@
 #include "ccvpe/error.hpp"
 #include "ccvpe/geo.hpp"
 #include "ccvpe/hypotheses.hpp"
+#include "ccvpe/image_io.hpp"
 #include "ccvpe/model.hpp"
 #include "ccvpe/pose.hpp"
 #include "ccvpe/preprocess.hpp"

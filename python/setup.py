@@ -4,8 +4,8 @@ does) and installs it with its stub ccvpe.pyi. Offline, with what Debian gives:
 python3-dev python3-numpy python3-setuptools python3-wheel pybind11-dev and the
 library's own packages (tools/setup.sh).
 
-Environment: CMAKE_ARGS (extra -D options, e.g. -DCCVPE_NATIVE=OFF for a
-module that runs on other CPUs), CMAKE_BUILD_PARALLEL_LEVEL (build jobs).
+Environment: CMAKE_ARGS (extra -D options, e.g. -DCCVPE_NATIVE=ON),
+CMAKE_BUILD_PARALLEL_LEVEL (build jobs; default: every CPU).
 """
 import os
 import subprocess
