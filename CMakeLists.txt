@@ -7,6 +7,7 @@ endif()
 
 option(CCVPE_BUILD_TESTS "Build the test suite" ON)
 option(CCVPE_BUILD_CLI "Build the ccvpe command-line tool" ON)
+option(CCVPE_PYTHON "Build the Python module ccvpe (python/, pybind11) and its tests" OFF)
 # Off: one binary for every CPU of the architecture, the kernels picked at run
 # time (include/ccvpe/isa.hpp). On: the rest of the code is also compiled for
 # this machine's CPU; the installed interface carries no ISA flag either way.
@@ -25,6 +26,11 @@ endif()
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
+if(CCVPE_PYTHON)
+  # The static libraries go into the module, a shared object: every target
+  # (whichever libraries the library is split into) compiled with -fPIC.
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+endif()
 
 if(CCVPE_SANITIZE)
   # Every finding fails: UBSan would otherwise report and carry on. Set before
@@ -159,7 +165,14 @@ target_link_libraries(ccvpe-soak PRIVATE ccvpe)
 
 # build/models/vigor-s1.ccvpe: the seeded VIGOR checkpoint of the golden
 # tests, made and converted here (README's first command).
-find_package(Python3 REQUIRED COMPONENTS Interpreter)
+# With CCVPE_PYTHON the same interpreter builds and tests the module: it needs
+# numpy and pytest (Debian's /usr/bin/python3; pass -DPython3_EXECUTABLE=...
+# where another python3 comes first on PATH).
+if(CCVPE_PYTHON)
+  find_package(Python3 REQUIRED COMPONENTS Interpreter Development.Module)
+else()
+  find_package(Python3 REQUIRED COMPONENTS Interpreter)
+endif()
 add_custom_target(sample-model
   COMMAND ${CMAKE_COMMAND}
     -DGENERATOR=$<TARGET_FILE:ccvpe-seeded-weights>
@@ -177,6 +190,10 @@ if(CCVPE_BUILD_CLI)
   set_target_properties(ccvpe-cli PROPERTIES OUTPUT_NAME ccvpe)
   find_package(CLI11 REQUIRED)
   target_link_libraries(ccvpe-cli PRIVATE ccvpe ccvpe_maps nlohmann_json::nlohmann_json CLI11::CLI11)
+endif()
+
+if(CCVPE_PYTHON)
+  add_subdirectory(python)
 endif()
 
 if(CCVPE_BUILD_TESTS)

@@ -88,3 +88,15 @@ if(CCVPE_BUILD_CLI)
     set_tests_properties(level_${level} PROPERTIES FIXTURES_REQUIRED models TIMEOUT 1200 SKIP_RETURN_CODE 77)
   endforeach()
 endif()
+
+# The Python module (CCVPE_PYTHON=ON): pytest with the interpreter it was built for.
+if(CCVPE_PYTHON)
+  set(python_env "PYTHONPATH=$<TARGET_FILE_DIR:ccvpe_python>" "CCVPE_MODELS=${CCVPE_MODELS_DIR}"
+      "CCVPE_DATA=${CMAKE_CURRENT_SOURCE_DIR}/data" "PYTHONDONTWRITEBYTECODE=1")
+  if(CCVPE_BUILD_CLI)
+    list(APPEND python_env "CCVPE_CLI=$<TARGET_FILE:ccvpe-cli>")
+  endif()
+  add_test(NAME python COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
+    ${CMAKE_CURRENT_SOURCE_DIR}/python_test.py)
+  set_tests_properties(python PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600 ENVIRONMENT "${python_env}")
+endif()
