@@ -85,6 +85,10 @@ target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe nlohmann_json::nlohmann
 # Many estimates from several threads, watching RSS and reproducibility (tests: soak_short).
 add_executable(ccvpe-soak tools/soak.cpp)
 target_link_libraries(ccvpe-soak PRIVATE ccvpe)
+# The tracker on synthetic drives: errors, coverage, status and step time (README "Tracking a traversal").
+add_executable(ccvpe-track-bench tools/track_bench.cpp)
+target_link_libraries(ccvpe-track-bench PRIVATE ccvpe)
+target_include_directories(ccvpe-track-bench PRIVATE tools)
 
 # build/models/vigor-s1.ccvpe: the seeded VIGOR checkpoint of the golden
 # tests, made and converted here (README's first command).

@@ -26,7 +26,34 @@ void check_option(bool ok, const std::string& what) {
   if (!ok) throw Error("tracker options: " + what);
 }
 
+// Systematic sampling of `count` cells of a map by their clean probabilities
+// (total: their sum > 0), in one raster pass: fn(i, cell) for i = 0 .. count-1.
+template <class Fn>
+void systematic_cells(const Tensor& heatmap, double total, std::size_t count, std::mt19937_64& rng, Fn fn) {
+  if (count == 0) return;
+  const double step = total / static_cast<double>(count);
+  double pointer = std::uniform_real_distribution<double>(0.0, 1.0)(rng) * step, acc = 0;
+  std::size_t i = 0;
+  const int64_t n = heatmap.size();
+  for (int64_t cell = 0; cell < n && i < count; ++cell) {
+    acc += clean(heatmap[cell]);
+    while (i < count && pointer < acc) fn(i++, cell), pointer += step;
+  }
+  for (int64_t cell = n - 1; i < count && cell >= 0; --cell)  // rounding left some: the last cell with mass
+    if (clean(heatmap[cell]) > 0)
+      while (i < count) fn(i++, cell);
+}
+
 }  // namespace
+
+const char* status_name(TrackStatus status) {
+  switch (status) {
+    case TrackStatus::Tracking: return "tracking";
+    case TrackStatus::Uncertain: return "uncertain";
+    case TrackStatus::Lost: return "lost";
+  }
+  return "lost";
+}
 
 HeadingConvention heading_convention_of(const ModelConfig& config, double fov_deg) {
   HeadingConvention c;
@@ -56,6 +83,17 @@ PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
   check_option(std::isfinite(o.estimate_radius_m) && o.estimate_radius_m > 0,
                "estimate_radius_m " + std::to_string(o.estimate_radius_m) + " is not positive");
   check_option(o.reset_after >= 0, "reset_after " + std::to_string(o.reset_after) + " is negative");
+  auto unit_open = [](double v) { return v > 0 && v <= 1; };  // (0, 1], NaN fails
+  check_option(unit_open(o.recovery_fast) && unit_open(o.recovery_slow),
+               "recovery_fast and recovery_slow must be in (0, 1]");
+  check_option(o.inject_max >= 0 && o.inject_max <= 1, "inject_max " + std::to_string(o.inject_max) + " is not in [0, 1]");
+  check_option(unit_open(o.inject_weight), "inject_weight " + std::to_string(o.inject_weight) + " is not in (0, 1]");
+  check_option(nonneg(o.inject_speed_std), "inject_speed_std " + std::to_string(o.inject_speed_std) + " is not >= 0");
+  check_option(std::isfinite(o.fix_dof) && o.fix_dof > 0, "fix_dof " + std::to_string(o.fix_dof) + " is not positive");
+  check_option(o.tracking_mass >= 0 && o.tracking_mass <= 1 && o.lost_mass >= 0 && o.lost_mass <= 1,
+               "tracking_mass and lost_mass must be in [0, 1]");
+  check_option(nonneg(o.tracking_std_m) && nonneg(o.lost_std_m), "tracking_std_m and lost_std_m must be >= 0");
+  check_option(o.lost_after >= 1, "lost_after " + std::to_string(o.lost_after) + " is not >= 1");
   particles_.resize(static_cast<std::size_t>(o.particles));
   scratch_.reserve(particles_.size());
 }
@@ -168,8 +206,10 @@ void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const
     scratch_[k] = (1 - floor) * q * h + floor;
   }
   last_evidence_ = evidence;
-  if (options_.reset_after > 0 && evidence < options_.reset_evidence) {
-    if (++low_evidence_run_ >= options_.reset_after) {
+  last_injected_ = 0;
+  if (evidence < options_.reset_evidence) {
+    ++low_evidence_run_;
+    if (options_.reset_after > 0 && low_evidence_run_ >= options_.reset_after) {
       initialize_from(heatmap, orientation, where, conv);
       return;
     }
@@ -180,6 +220,43 @@ void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const
   double total = 0;
   for (std::size_t k = 0; k < particles_.size(); ++k) total += particles_[k].weight * scratch_[k];
   if (!(total > 0) || !std::isfinite(total)) return;  // floor 0 and no particle on the map: keep the prior
+  // Recovery: the share to re-draw from this map, from the fast / slow likelihood averages.
+  double share = 0;
+  if (options_.recovery) {
+    if (slow_likelihood_ > 0) {
+      fast_likelihood_ += options_.recovery_fast * (total - fast_likelihood_);
+      slow_likelihood_ += options_.recovery_slow * (total - slow_likelihood_);
+      share = std::min(options_.inject_max, std::max(0.0, 1.0 - fast_likelihood_ / slow_likelihood_));
+    } else {
+      fast_likelihood_ = slow_likelihood_ = total;
+    }
+    // A map that sees almost none of its mass on the cloud, whatever the averages say
+    // (right after a wrong first map, or once a long miss has dragged the slow average down).
+    if (evidence < options_.reset_evidence) share = options_.inject_max;
+  }
+  reweight(total);
+  if (share * static_cast<double>(particles_.size()) >= 1) inject(heatmap, orientation, where, conv, total_p, share);
+}
+
+void PoseTracker::update_fix(double x, double y, double sigma) {
+  if (!std::isfinite(x) || !std::isfinite(y))
+    throw Error("tracker fix: position (" + std::to_string(x) + ", " + std::to_string(y) + ") is not finite");
+  if (!std::isfinite(sigma) || sigma < 0)
+    throw Error("tracker fix: sigma " + std::to_string(sigma) + " m is not finite and >= 0");
+  if (!initialized_ || sigma == 0) return;  // no track yet, or an unknown accuracy
+  const double nu = options_.fix_dof, scale = 1.0 / (nu * sigma * sigma), power = -(nu + 2) / 2;
+  scratch_.resize(particles_.size());
+  double total = 0;
+  for (std::size_t k = 0; k < particles_.size(); ++k) {
+    const Particle& p = particles_[k];
+    const double d2 = (p.x - x) * (p.x - x) + (p.y - y) * (p.y - y);
+    scratch_[k] = std::pow(1 + d2 * scale, power);
+    total += p.weight * scratch_[k];
+  }
+  if (total > 0 && std::isfinite(total)) reweight(total);  // underflow only beyond ~1e70 sigmas: keep the prior
+}
+
+void PoseTracker::reweight(double total) {
   double sum_sq = 0;
   for (std::size_t k = 0; k < particles_.size(); ++k) {
     Particle& p = particles_[k];
@@ -190,20 +267,49 @@ void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const
   if (last_ess_ < options_.resample_fraction * static_cast<double>(particles_.size())) resample();
 }
 
+void PoseTracker::inject(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
+                         const HeadingConvention& conv, double total_p, double share) {
+  resample();  // equal weights, so that the replaced particles are a fair sample of the cloud
+  const std::size_t n = particles_.size();
+  const std::size_t count = std::min(n, static_cast<std::size_t>(share * static_cast<double>(n)));
+  const int64_t cols = heatmap.dim(1);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const double stride = static_cast<double>(n) / static_cast<double>(count), offset = unit(rng_) * stride;
+  const double w = options_.inject_weight / static_cast<double>(n);
+  systematic_cells(heatmap, total_p, count, rng_, [&](std::size_t i, int64_t cell) {
+    Particle& p = particles_[std::min(n - 1, static_cast<std::size_t>(offset + static_cast<double>(i) * stride))];
+    const double speed = options_.motion == TrackerOptions::Motion::RandomWalk
+                             ? 0.0
+                             : std::hypot(p.vx, p.vy) + options_.inject_speed_std * n01(rng_);
+    const int64_t r = cell / cols, c = cell % cols;
+    p.x = where.x0 + (static_cast<double>(c) + unit(rng_)) * where.cell_m;
+    p.y = where.y0 + (static_cast<double>(r) + unit(rng_)) * where.cell_m;
+    const double field =
+        conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) / kDeg + conv.offset_deg;
+    p.heading_deg = wrap360(field + options_.heading_sigma_deg * n01(rng_));
+    const double a = p.heading_deg * kDeg;
+    p.vx = speed * std::sin(a);
+    p.vy = -speed * std::cos(a);
+    p.yaw_rate_dps += options_.init_yaw_rate_std_deg * n01(rng_);
+    p.weight = w;
+  });
+  double sum = 0;
+  for (const Particle& p : particles_) sum += p.weight;
+  for (Particle& p : particles_) p.weight /= sum;
+  last_injected_ = static_cast<double>(count) / static_cast<double>(n);
+}
+
 void PoseTracker::initialize_from(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
                                   const HeadingConvention& conv) {
-  const int64_t cols = heatmap.dim(1), n = heatmap.size();
-  // Cumulative probabilities of the cells (N * M doubles, for this call only).
-  scratch_.resize(static_cast<std::size_t>(n));
-  double acc = 0;
-  for (int64_t i = 0; i < n; ++i) scratch_[static_cast<std::size_t>(i)] = acc += clean(heatmap[i]);
+  const int64_t cols = heatmap.dim(1);
+  double total_p = 0;
+  for (int64_t i = 0; i < heatmap.size(); ++i) total_p += clean(heatmap[i]);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   std::normal_distribution<double> n01(0.0, 1.0);
   const double w = 1.0 / static_cast<double>(particles_.size());
-  for (Particle& p : particles_) {
-    const double target = unit(rng_) * acc;
-    const int64_t cell = std::min<int64_t>(
-        n - 1, std::upper_bound(scratch_.begin(), scratch_.end(), target) - scratch_.begin());
+  systematic_cells(heatmap, total_p, particles_.size(), rng_, [&](std::size_t i, int64_t cell) {
+    Particle& p = particles_[i];
     const int64_t r = cell / cols, c = cell % cols;
     p.x = where.x0 + (static_cast<double>(c) + unit(rng_)) * where.cell_m;
     p.y = where.y0 + (static_cast<double>(r) + unit(rng_)) * where.cell_m;
@@ -214,15 +320,14 @@ void PoseTracker::initialize_from(const Tensor& heatmap, const Tensor& orientati
     p.vy = options_.init_speed_std * n01(rng_);
     p.yaw_rate_dps = options_.init_yaw_rate_std_deg * n01(rng_);
     p.weight = w;
-  }
-  scratch_.clear();
-  scratch_.shrink_to_fit();
-  scratch_.reserve(particles_.size());
+  });
   initialized_ = true;
   last_reinit_ = true;
   last_ess_ = static_cast<double>(particles_.size());
   last_evidence_ = 1;
+  last_injected_ = 0;
   low_evidence_run_ = 0;
+  fast_likelihood_ = slow_likelihood_ = 0;
 }
 
 void PoseTracker::resample() {
@@ -305,6 +410,14 @@ TrackState PoseTracker::state() const {
   s.effective_particles = last_ess_;
   s.evidence = last_evidence_;
   s.reinitialized = last_reinit_;
+  s.injected = last_injected_;
+  const bool disagreed = low_evidence_run_ >= 1;
+  if (s.mass < options_.lost_mass || s.std_m > options_.lost_std_m || low_evidence_run_ >= options_.lost_after)
+    s.status = TrackStatus::Lost;
+  else if (s.mass < options_.tracking_mass || s.std_m > options_.tracking_std_m || disagreed)
+    s.status = TrackStatus::Uncertain;
+  else
+    s.status = TrackStatus::Tracking;
   return s;
 }
 

@@ -7,6 +7,8 @@ set(CCVPE_MODELS_DIR ${CMAKE_BINARY_DIR}/models)
 file(GLOB CCVPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 add_executable(ccvpe_tests main.cpp ${CCVPE_TEST_SOURCES})
 target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe nlohmann_json::nlohmann_json ZLIB::ZLIB)
+# tools/synthetic_drive.hpp: the synthetic drives of ccvpe-track-bench (test_tracking_recovery.cpp)
+target_include_directories(ccvpe_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_compile_definitions(ccvpe_tests PRIVATE
   CCVPE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
   CCVPE_TEST_MODELS="${CCVPE_MODELS_DIR}"

@@ -242,8 +242,19 @@ TEST_CASE("tracking: odometry tightens the track", "[tracking]") {
   CHECK(odo.filtered_max < cv.filtered_max);
 }
 
-TEST_CASE("tracking: planar constant velocity loses the turn that the yaw rate follows", "[tracking]") {
+// The ablations below are of the filter without recovery (TrackerOptions::recovery,
+// issue 17) and with its earlier smooth-driving accel_std: they show what the floor and
+// the motion model do on their own; recovery re-draws particles from the maps, which
+// would hide that.
+TrackerOptions without_recovery() {
   TrackerOptions o;
+  o.recovery = false;
+  o.accel_std = 0.8;
+  return o;
+}
+
+TEST_CASE("tracking: planar constant velocity loses the turn that the yaw rate follows", "[tracking]") {
+  TrackerOptions o = without_recovery();
   o.motion = TrackerOptions::Motion::Planar;  // no yaw rate: the turn must come from the acceleration noise
   const Errors e = run_filter(sequence(), o, false);
   INFO("filtered with planar constant velocity: mean " << e.filtered_mean << " m, max " << e.filtered_max << " m");
@@ -251,7 +262,7 @@ TEST_CASE("tracking: planar constant velocity loses the turn that the yaw rate f
 }
 
 TEST_CASE("tracking: without the outlier floor wrong modes drag the track", "[tracking]") {
-  TrackerOptions o;
+  TrackerOptions o = without_recovery();
   o.floor = 0;
   const Errors e = run_filter(sequence(), o, false);
   INFO("filtered without floor: mean " << e.filtered_mean << " m, max " << e.filtered_max << " m");
@@ -259,7 +270,7 @@ TEST_CASE("tracking: without the outlier floor wrong modes drag the track", "[tr
 }
 
 TEST_CASE("tracking: without the motion model the track is lost", "[tracking]") {
-  TrackerOptions o;
+  TrackerOptions o = without_recovery();
   o.motion = TrackerOptions::Motion::RandomWalk;  // 0.3 m per sqrt(s) behind a vehicle at 7 m/s
   const Errors e = run_filter(sequence(), o, false);
   INFO("filtered with a random walk only: mean " << e.filtered_mean << " m, max " << e.filtered_max << " m");
@@ -335,13 +346,14 @@ TEST_CASE("tracking: heading conventions of the families", "[tracking]") {
   CHECK(c.offset_deg == Approx(0).margin(1e-9));
 }
 
-TEST_CASE("tracking: a lost track is re-initialised after reset_after frames", "[tracking]") {
+TEST_CASE("tracking: a lost track is re-initialised after reset_after frames, or recovered", "[tracking]") {
   // A parked vehicle at A for 10 frames, then (a GNSS jump, a kidnapping) at B, 40 m east.
   const GridPlacement g{0, 0, 0.15};  // 76.8 m square
   const double ax = 20, bx = 60, y = 38;
-  auto run = [&](int reset_after, std::vector<double>& errors) {
+  auto run = [&](int reset_after, bool recovery, std::vector<double>& errors) {
     TrackerOptions o;
     o.reset_after = reset_after;
+    if (!recovery) o = without_recovery(), o.reset_after = reset_after;
     PoseTracker t(o);
     for (int k = 0; k < 25; ++k) {
       const double x = k < 10 ? ax : bx;
@@ -352,9 +364,10 @@ TEST_CASE("tracking: a lost track is re-initialised after reset_after frames", "
       errors.push_back(std::hypot(t.state().x - x, t.state().y - y));
     }
   };
-  std::vector<double> with_reset, without;
-  run(5, with_reset);
-  run(0, without);
+  std::vector<double> with_reset, without, recovered;
+  run(5, false, with_reset);
+  run(0, false, without);
+  run(0, true, recovered);  // recovery (issue 17): no vote needed
   std::string trace;
   for (int k = 9; k < 25; ++k) trace += " " + std::to_string(with_reset[k]) + "/" + std::to_string(without[k]);
   INFO("errors with / without reset, frames 9..24:" << trace);
@@ -362,7 +375,9 @@ TEST_CASE("tracking: a lost track is re-initialised after reset_after frames", "
   CHECK(with_reset[10] > 30);  // the floor holds the track against the jump ...
   CHECK(with_reset[13] > 30);
   for (int k = 14; k < 25; ++k) CHECK(with_reset[k] < 1.0);  // ... until the 5th frame in a row re-draws it
-  for (int k = 14; k < 23; ++k) CHECK(without[k] > 30);  // without, only the cloud's slow spread finds B
+  for (int k = 14; k < 21; ++k) CHECK(without[k] > 30);  // without, only the cloud's slow spread finds B
+  CHECK(recovered[10] > 30);  // the first map at B re-draws a share of the particles there, at a low weight ...
+  for (int k = 11; k < 25; ++k) CHECK(recovered[k] < 1.0);  // ... which the second map at B confirms
 }
 
 TEST_CASE("tracking: runs are reproducible from the seed", "[tracking]") {

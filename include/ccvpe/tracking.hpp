@@ -18,10 +18,10 @@
 // times the cells for, and the heatmaps are sharp (a blob of a metre or two
 // on 0.14 m cells), which a coarse grid would blur. Memory is O(particles),
 // fixed at construction: nothing grows with the number of frames (no
-// history is kept; each update reads the heatmap at the particles only):
-// 48 bytes a particle twice (the set and resampling's buffer) plus 8 bytes
-// of likelihood, 0.4 MiB at the default 4096, and N * M doubles (2 MiB for
-// 512 x 512) only while (re-)initialising.
+// history is kept; each update reads the heatmap at the particles and, to
+// draw particles from it, once in raster order): 56 bytes a particle twice
+// (the set and resampling's buffer) plus 8 bytes of likelihood, 0.45 MiB at
+// the default 4096; nothing of the map's size is allocated.
 // Random draws come from one std::mt19937_64 seeded by TrackerOptions::seed,
 // so a run is reproducible.
 //
@@ -70,14 +70,64 @@
 // ignored (the weights stay as they were).
 //
 // Initialisation: the first update samples the particles from that frame's
-// heatmap (a cell with its probability, a uniform point inside it), the
+// heatmap (cells by systematic sampling of their probabilities, a uniform
+// point inside each), the
 // heading from the field there plus N(0, heading_sigma), the velocity from
 // N(0, init_speed_std) per axis, the yaw rate from N(0, init_yaw_rate_std_deg).
 // Re-initialisation (lost track): when the evidence, the weighted mean of q
 // over the particles (how much of the map's mass the prediction sees; 1 for a
 // uniform map), stays under reset_evidence for reset_after updates in a
 // row, the last of them re-draws the particles from its heatmap.
-// reset_after = 0 never re-initialises.
+// reset_after = 0 never re-initialises. Recovery (below) makes this the rare
+// fallback.
+//
+// Recovery (TrackerOptions::recovery): sensor resetting, augmented MCL
+// (Thrun, Burgard, Fox, Probabilistic Robotics, 8.3.5). Why: the floor keeps
+// one wrong map from dragging the track, but once a wrong or ambiguous map has
+// pulled the cloud off, the next good maps fall outside it, weigh every
+// particle at about `floor`, and the cloud coasts on a wrong velocity until the
+// reset vote (5 frames in a row, broken by any frame in between) re-draws it:
+// excursions of 40-70 m. A multi-hypothesis track would need its own data
+// association and track management; sensor resetting keeps the one particle
+// set and costs one pass over the map. Each update averages the map's
+// likelihood of the prediction, l = sum w L, fast and slow
+// (w_f += recovery_fast (l - w_f), w_s += recovery_slow (l - w_s)); a map
+// that sees much less of the cloud than usual (w_f << w_s) has the update
+// re-draw a share min(inject_max, 1 - w_f / w_s) of the particles, and one
+// whose evidence is under reset_evidence inject_max of them (evenly
+// spread over the resampled set) from the map: the cell by systematic sampling
+// of its probability, a uniform point in it, the heading from the field +
+// N(0, heading_sigma), the speed the replaced particle's +
+// N(0, inject_speed_std) along that heading, its yaw rate +
+// N(0, init_yaw_rate_std). An injected particle weighs inject_weight times a
+// resampled one: the map that placed it has not weighed it (so one wrong map
+// only holds a minority: the estimate stays on the cloud), and the next map
+// that agrees with it multiplies its weight by q H (hundreds) against the
+// stale cloud's `floor`: back on the maps one or two frames after they agree
+// again, no vote needed.
+//
+// GNSS fix (update_fix): the coarse fix (x, y) with its standard deviation
+// sigma per axis, in the filter's frame, as a weak measurement with a heavy
+// tail: a 2-D Student t of fix_dof degrees of freedom and scale sigma,
+//     L = (1 + d^2 / (fix_dof sigma^2))^(-(fix_dof + 2) / 2),  d = |p - fix|.
+// Near the fix it is a Gaussian of sigma; far off its log falls only as
+// (fix_dof + 2) ln d, so a fix 50 m off (a jump, multipath) weighs a cloud of
+// a few metres almost uniformly (ratio 0.8 across 2 m at 50 m, sigma 6,
+// fix_dof 4) and does not drag it, while it keeps particles re-drawn from a
+// wrong map far from the fix at a disadvantage. sigma = 0 means "unknown":
+// the fix is ignored. Before the first map it does nothing.
+//
+// Status (TrackState::status), from the state after the last update:
+//   lost       the main mode holds less than lost_mass of the weight, or the
+//              particles' RMS distance from it (std_m) exceeds lost_std_m, or
+//              the last lost_after maps in a row had evidence under
+//              reset_evidence (they saw almost none of their mass on the cloud);
+//   uncertain  not lost, and mass < tracking_mass, or std_m > tracking_std_m,
+//              or the last map had evidence under reset_evidence;
+//   tracking   otherwise.
+// std_m counts every particle, injected ones included, so it grows when the
+// maps disagree with the track: in the benchmark's runs the truth lies
+// within 2 std_m of the estimate in at least 95 % of frames.
 #pragma once
 
 #include <cstdint>
@@ -100,7 +150,7 @@ struct TrackerOptions {
   // motion without odometry
   enum class Motion { Heading, Planar, RandomWalk };
   Motion motion = Motion::Heading;
-  double accel_std = 0.8;            // m/s^2 (smooth driving; raise it for stop-and-go)
+  double accel_std = 1.5;            // m/s^2 (stop-and-go at 2 m/s^2; 0.8 suits smooth driving)
   double position_noise_m = 0.3;     // per sqrt(second)
   double init_speed_std = 6.0;       // m/s, per axis, at initialisation
   double heading_rate_std_deg = 15;  // per second (Planar, RandomWalk)
@@ -116,7 +166,22 @@ struct TrackerOptions {
   // lost track
   double reset_evidence = 0.01;
   int reset_after = 5;
+  // recovery (sensor resetting, see Recovery)
+  bool recovery = true;
+  double recovery_fast = 0.5, recovery_slow = 0.05;  // (0, 1]: averaging rates of the map likelihood
+  double inject_max = 0.5;        // [0, 1]: most of the particles one map re-draws
+  double inject_weight = 0.05;     // (0, 1]: an injected particle's weight / a resampled one's
+  double inject_speed_std = 2.0;  // m/s
+  // GNSS fix (update_fix)
+  double fix_dof = 4;             // > 0: degrees of freedom of the Student t
+  // status (see Status)
+  double tracking_mass = 0.8, tracking_std_m = 3.0;
+  double lost_mass = 0.4, lost_std_m = 15.0;
+  int lost_after = 2;
 };
+
+enum class TrackStatus { Tracking, Uncertain, Lost };
+const char* status_name(TrackStatus status);  // "tracking", "uncertain", "lost"
 
 // Where the measurement grid lies in the metric frame: the top-left corner
 // of cell (0, 0) at (x0, y0), square cells of cell_m metres, rows along +y,
@@ -165,6 +230,8 @@ struct TrackState {
   double effective_particles = 0;  // 1 / sum w^2 before any resampling of the last update
   double evidence = 0;             // weighted mean of q at the particles in the last update (1 = uniform map)
   bool reinitialized = false;      // the last update (re-)drew the particles from its heatmap
+  double injected = 0;             // share of the particles the last update re-drew from its map (recovery)
+  TrackStatus status = TrackStatus::Lost;  // see Status; Lost before the first map
 };
 
 // Thread-compatible: one tracker per sequence; no global state.
@@ -179,6 +246,11 @@ class PoseTracker {
   // shapes throw ccvpe::Error.
   void update(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
               const HeadingConvention& convention);
+  // The GNSS fix in the filter's frame, sigma_m its standard deviation per
+  // axis (see GNSS fix): x_m, y_m finite and sigma_m finite and >= 0, else
+  // ccvpe::Error; sigma_m = 0 (unknown) is ignored, as is any fix before the
+  // first map.
+  void update_fix(double x_m, double y_m, double sigma_m);
 
   bool initialized() const { return initialized_; }
   TrackState state() const;
@@ -189,6 +261,9 @@ class PoseTracker {
   void initialize_from(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
                        const HeadingConvention& convention);
   void resample();
+  void reweight(double total);  // w *= scratch_ / total, then resample if the ESS is low
+  void inject(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
+              const HeadingConvention& convention, double total_p, double share);
 
   TrackerOptions options_;
   std::mt19937_64 rng_;
@@ -198,6 +273,8 @@ class PoseTracker {
   double last_ess_ = 0, last_evidence_ = 0;
   bool last_reinit_ = false;
   int low_evidence_run_ = 0;
+  double fast_likelihood_ = 0, slow_likelihood_ = 0;  // recovery's averages (0: none yet)
+  double last_injected_ = 0;
 };
 
 }  // namespace ccvpe

@@ -1,0 +1,211 @@
+// PoseTracker's recovery (sensor resetting), GNSS fix measurement and status
+// (issue 17), on scripted scenes and on short synthetic drives of
+// tools/synthetic_drive.hpp (the generator of ccvpe-track-bench). Each
+// figure is also checked with the filter before issue 17 (recovery off,
+// accel_std 0.8, no fixes), which misses it, so the bounds are known to be
+// able to fail.
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "ccvpe/error.hpp"
+#include "ccvpe/tracking.hpp"
+#include "synthetic_drive.hpp"
+
+using namespace ccvpe;
+using Catch::Matchers::Contains;
+
+namespace {
+
+constexpr int kCells = 256;
+constexpr double kCropM = 72.5, kCellM = kCropM / kCells;
+
+GridPlacement crop_at(double x, double y) { return GridPlacement{x - kCropM / 2, y - kCropM / 2, kCellM}; }
+
+// One frame of a scripted scene: the truth, and the blobs of its map (a crop centred on the truth).
+struct Scene {
+  double x, y, heading_deg;
+  std::vector<sim::Blob> blobs;
+};
+
+// Errors of the estimate per frame (1 s apart), with fixes at the truth + fix_offset when fix_sigma > 0.
+std::vector<double> run(const std::vector<Scene>& scenes, const TrackerOptions& o, std::vector<TrackStatus>* status = nullptr,
+                        double fix_sigma = 0, const std::vector<double>& fix_offset_x = {}) {
+  PoseTracker t(o);
+  std::vector<double> errors;
+  Tensor h, ori;
+  for (std::size_t k = 0; k < scenes.size(); ++k) {
+    const Scene& s = scenes[k];
+    const GridPlacement g = crop_at(s.x, s.y);
+    sim::draw_blobs(s.blobs, g, kCells, h, ori);
+    if (k > 0) t.predict(1.0);
+    t.update(h, ori, g, sim::kConvention);
+    if (fix_sigma > 0) t.update_fix(s.x + (k < fix_offset_x.size() ? fix_offset_x[k] : 0.0), s.y, fix_sigma);
+    const TrackState st = t.state();
+    errors.push_back(std::hypot(st.x - s.x, st.y - s.y));
+    if (status) status->push_back(st.status);
+  }
+  return errors;
+}
+
+// East at 10 m/s for frames 0-11 (good maps); frames 12-14 wrong maps (a blob 20 m north of the truth,
+// heading random) while the vehicle brakes at 3.3 m/s^2 to a stop; from frame 15 parked, with good maps
+// and, every third frame, an ambiguous one (a second blob 14 m ahead of the truth, as the cloud coasts).
+std::vector<Scene> braking_behind_wrong_maps() {
+  std::vector<Scene> out;
+  double x = 100, v = 10;
+  for (int k = 0; k < 30; ++k) {
+    if (k > 0) {
+      const double a = k >= 12 && k <= 15 ? -10.0 / 3 : 0;
+      const double v1 = std::max(0.0, v + a);
+      x += 0.5 * (v + v1);
+      v = v1;
+    }
+    Scene s{x, 50, 90, {}};
+    const sim::Blob truth{x, 50, 1.0, 90};
+    if (k >= 12 && k <= 14)
+      s.blobs = {sim::Blob{x, 30, 1.0, 200}};
+    else if (k >= 15 && k % 3 == 0)
+      s.blobs = {truth, sim::Blob{x + 14, 50, 1.0, 90}};
+    else
+      s.blobs = {truth};
+    out.push_back(s);
+  }
+  return out;
+}
+
+TrackerOptions before_issue_17() {
+  TrackerOptions o;
+  o.recovery = false;
+  o.accel_std = 0.8;
+  return o;
+}
+
+}  // namespace
+
+TEST_CASE("tracking recovery: back on the maps within two good frames after a run of wrong maps", "[tracking]") {
+  const std::vector<Scene> scenes = braking_behind_wrong_maps();
+  const std::vector<double> with = run(scenes, TrackerOptions{}), without = run(scenes, before_issue_17());
+  std::string trace;
+  for (int k = 10; k < 30; ++k) trace += " " + std::to_string(k) + ": " + std::to_string(with[k]) + "/" + std::to_string(without[k]);
+  INFO("errors with / without recovery:" << trace);
+  for (int k = 2; k < 12; ++k) CHECK(with[k] < 1.0);
+  // The cloud coasts on at 10 m/s through the wrong maps: some metres off at the first good map (15).
+  CHECK(without[15] > 5.0);
+  // With recovery the track is back by the second good map after the run, and stays.
+  for (int k = 17; k < 30; ++k) CHECK(with[k] < 1.5);
+  // Without, the ambiguous frames keep resetting the vote: still far off frames later.
+  CHECK(*std::max_element(without.begin() + 17, without.end()) > 5.0);
+}
+
+TEST_CASE("tracking recovery: a 50 m GNSS jump does not drag the track", "[tracking]") {
+  // Parked at (100, 50) with good maps; fixes at the truth, except frames 10-14, 50 m east.
+  std::vector<Scene> scenes(20, Scene{100, 50, 90, {sim::Blob{100, 50, 1.0, 90}}});
+  std::vector<double> offset(20, 0.0);
+  for (int k = 10; k < 15; ++k) offset[k] = 50;
+  TrackerOptions o;
+  o.motion = TrackerOptions::Motion::RandomWalk;
+  std::vector<TrackStatus> status;
+  const std::vector<double> heavy = run(scenes, o, &status, 6.0, offset);
+  for (int k = 10; k < 15; ++k) CHECK(heavy[k] < 0.5);
+  for (int k = 15; k < 20; ++k) CHECK(status[k] == TrackStatus::Tracking);
+  // The same fix with a near-Gaussian tail (fix_dof 1e6) pulls the estimate towards the jump.
+  o.fix_dof = 1e6;
+  const std::vector<double> gaussian = run(scenes, o, nullptr, 6.0, offset);
+  CHECK(*std::max_element(gaussian.begin() + 10, gaussian.begin() + 15) > 1.0);
+}
+
+TEST_CASE("tracking recovery: status goes tracking, uncertain or lost, and back", "[tracking]") {
+  const std::vector<Scene> scenes = braking_behind_wrong_maps();
+  std::vector<TrackStatus> s;
+  run(scenes, TrackerOptions{}, &s);
+  for (int k = 2; k < 12; ++k) CHECK(status_name(s[k]) == std::string("tracking"));
+  CHECK(s[12] != TrackStatus::Tracking);  // the first wrong map: evidence under reset_evidence
+  CHECK(s[13] == TrackStatus::Lost);       // the second in a row (lost_after = 2)
+  CHECK(s[14] == TrackStatus::Lost);
+  CHECK(s[29] == TrackStatus::Tracking);
+  CHECK(std::string(status_name(TrackStatus::Uncertain)) == "uncertain");
+  PoseTracker t;
+  CHECK(t.state().status == TrackStatus::Lost);  // before the first map
+}
+
+TEST_CASE("tracking recovery: a short drive of issue 17 stays within bounds that the old filter misses",
+          "[tracking]") {
+  // 3 seeds x 80 frames of the benchmark's issue regime (20 % wrong, 15 % ambiguous maps, 6 m GNSS),
+  // on 256-cell maps; the first 10 frames not counted.
+  sim::DriveParams p;
+  p.frames = 80;
+  p.grid = kCells;
+  struct Result {
+    std::vector<double> errors;
+    int covered = 0;
+  };
+  auto drive = [&](const TrackerOptions& options, bool fix) {
+    Result r;
+    Tensor h, ori;
+    for (uint64_t seed : {3u, 4u, 5u}) {
+      const sim::SyntheticDrive d(p, seed);
+      TrackerOptions o = options;
+      o.seed = seed;
+      PoseTracker t(o);
+      for (int k = 0; k < p.frames; ++k) {
+        const sim::DriveFrame& f = d.frames()[static_cast<std::size_t>(k)];
+        d.draw(k, h, ori);
+        if (k > 0) t.predict(p.dt_s);
+        t.update(h, ori, f.grid, sim::kConvention);
+        if (fix) t.update_fix(f.fix_x, f.fix_y, p.gnss_sigma_m);
+        const TrackState s = t.state();
+        if (k < 10) continue;
+        const double e = std::hypot(s.x - f.x, s.y - f.y);
+        r.errors.push_back(e);
+        r.covered += e <= 2 * s.std_m;
+      }
+    }
+    return r;
+  };
+  auto over = [](const Result& r, double m) {
+    return static_cast<double>(std::count_if(r.errors.begin(), r.errors.end(), [m](double e) { return e > m; })) /
+           static_cast<double>(r.errors.size());
+  };
+  const Result now = drive(TrackerOptions{}, true), old = drive(before_issue_17(), false);
+  const double now_max = *std::max_element(now.errors.begin(), now.errors.end());
+  const double old_max = *std::max_element(old.errors.begin(), old.errors.end());
+  INFO("with recovery and fixes: max " << now_max << " m, " << 100 * over(now, 5) << " % over 5 m, truth within 2 std_m "
+                                       << 100.0 * now.covered / now.errors.size() << " %; old filter: max " << old_max
+                                       << " m, " << 100 * over(old, 5) << " % over 5 m");
+  CHECK(now_max < 10.0);
+  CHECK(over(now, 5) <= 0.03);
+  CHECK(now.covered >= 0.95 * now.errors.size());
+  CHECK(old_max > 10.0);
+  CHECK(over(old, 5) > 0.03);
+}
+
+TEST_CASE("tracking recovery: bad fixes are errors, sigma 0 is ignored", "[tracking]") {
+  PoseTracker t;
+  CHECK_THROWS_WITH(t.update_fix(NAN, 0, 5), Contains("tracker fix: position"));
+  CHECK_THROWS_WITH(t.update_fix(0, INFINITY, 5), Contains("not finite"));
+  CHECK_THROWS_WITH(t.update_fix(0, 0, -1), Contains("sigma -1"));
+  CHECK_THROWS_WITH(t.update_fix(0, 0, NAN), Contains("sigma nan"));
+  t.update_fix(0, 0, 5);  // before the first map: nothing to weigh
+  CHECK_FALSE(t.initialized());
+  Tensor h, ori;
+  const GridPlacement g = crop_at(100, 50);
+  sim::draw_blobs({sim::Blob{100, 50, 1.0, 90}}, g, kCells, h, ori);
+  t.update(h, ori, g, sim::kConvention);
+  const std::vector<Particle> before = t.particles();
+  t.update_fix(130, 50, 0);  // sigma 0: accuracy unknown, the fix is ignored
+  for (std::size_t k = 0; k < before.size(); ++k) REQUIRE(t.particles()[k].weight == before[k].weight);
+  t.update_fix(103, 50, 2);  // a fix weighs the particles: those towards it gain
+  double east = 0;
+  for (const Particle& p : t.particles()) east += p.weight * (p.x - 100);
+  CHECK(east > 0.05);
+  TrackerOptions o;
+  o.fix_dof = 0;
+  CHECK_THROWS_WITH(PoseTracker(o), Contains("fix_dof"));
+  o = TrackerOptions{};
+  o.inject_weight = 0;
+  CHECK_THROWS_WITH(PoseTracker(o), Contains("inject_weight"));
+}

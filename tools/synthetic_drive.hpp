@@ -1,0 +1,196 @@
+// Synthetic drives for the tracking benchmark (tools/track_bench.cpp) and
+// tests (tests/test_tracking_recovery.cpp): a vehicle's true path, a noisy
+// GNSS fix per frame, and per frame the probability map and orientation
+// field a network would give on the crop cut around that fix (no CNN: the
+// maps are drawn directly as Gaussian blobs).
+//
+// The path (integrated at 50 ms): cruise at a speed drawn in
+// [min_speed, max_speed], changed every 10-30 s; stops at stop_rate_per_min
+// (brake at accel_mps2 to 0, wait 2-8 s, accelerate at accel_mps2); yaw-rate
+// segments of 3-10 s, 60 % straight, else +-[2, max_turn_dps] deg/s, the yaw
+// rate following its target at 6 deg/s^2 (0 while stopped).
+// A frame every dt_s. Its crop (grid x grid cells, crop_m metres square) is
+// centred on the fix, the truth + N(0, gnss_sigma_m) per axis. Its map is one
+// of (drawn independently per frame):
+//   good       one blob of blob_sigma_m at the truth + N(0, blob_noise_m) per axis;
+//   ambiguous  that blob and an equal one ambiguous_min_m..ambiguous_max_m away,
+//              with the true heading (a parallel road: the heading does not tell);
+//   wrong      one blob anywhere in the crop (3 sigma inside its edges), heading random.
+// Each blob's heading is the truth's (or random) + N(0, heading_noise_deg);
+// the maps are drawn by draw_blobs. Everything is a function of (params, seed) alone: frame k's
+// map is drawn from its own generator, so frames can be drawn in any order.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <random>
+#include <vector>
+
+#include "ccvpe/tensor.hpp"
+#include "ccvpe/tracking.hpp"
+
+namespace ccvpe::sim {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
+const HeadingConvention kConvention{-1, 225};  // VIGOR-like: sign -1, a non-zero offset
+
+struct DriveParams {
+  int frames = 240;
+  double dt_s = 1.0;
+  double min_speed = 4, max_speed = 12;  // m/s
+  double max_turn_dps = 9;
+  double accel_mps2 = 2;        // braking and accelerating
+  double stop_rate_per_min = 1;
+  double gnss_sigma_m = 6;      // per axis
+  double wrong_fraction = 0.20, ambiguous_fraction = 0.15;
+  double blob_sigma_m = 1, blob_noise_m = 0.5, heading_noise_deg = 5;
+  double ambiguous_min_m = 10, ambiguous_max_m = 25;
+  int grid = 512;
+  double crop_m = 72.5;         // VIGOR's training extent
+};
+
+enum class MapKind { Good, Ambiguous, Wrong };
+
+struct Blob {
+  double x = 0, y = 0, sigma_m = 1, heading_deg = 0;  // metres, clockwise from up
+};
+
+// heatmap [n, n, 1] (the blobs' sum, normalised to 1; a cell beyond 5 sigma
+// of every blob is 0) and orientation [n, n, 2] (each cell: the native angle
+// of kConvention for the heading of the blob nearest in its own sigmas) on
+// the grid g. The tensors are reused when they have the shape.
+inline void draw_blobs(const std::vector<Blob>& blobs, const GridPlacement& g, int n, Tensor& heatmap,
+                       Tensor& orientation) {
+  if (heatmap.rank() != 3 || heatmap.dim(0) != n || heatmap.dim(1) != n) heatmap = Tensor({n, n, 1});
+  if (orientation.rank() != 3 || orientation.dim(0) != n || orientation.dim(1) != n) orientation = Tensor({n, n, 2});
+  std::vector<double> c(blobs.size()), sn(blobs.size());
+  for (std::size_t b = 0; b < blobs.size(); ++b) {
+    const double native = (blobs[b].heading_deg - kConvention.offset_deg) / kConvention.sign * kDeg;
+    c[b] = std::cos(native), sn[b] = std::sin(native);
+  }
+  double total = 0;
+  for (int r = 0; r < n; ++r)
+    for (int col = 0; col < n; ++col) {
+      const double x = g.x0 + (col + 0.5) * g.cell_m, y = g.y0 + (r + 0.5) * g.cell_m;
+      double sum = 0, nearest = 1e300;
+      std::size_t which = 0;
+      for (std::size_t b = 0; b < blobs.size(); ++b) {
+        const double z2 = ((x - blobs[b].x) * (x - blobs[b].x) + (y - blobs[b].y) * (y - blobs[b].y)) /
+                          (blobs[b].sigma_m * blobs[b].sigma_m);
+        if (z2 < 25) sum += std::exp(-z2 / 2);
+        if (z2 < nearest) nearest = z2, which = b;
+      }
+      heatmap.at(r, col, 0) = static_cast<float>(sum);
+      total += sum;
+      orientation.at(r, col, 0) = static_cast<float>(blobs.empty() ? 1.0 : c[which]);
+      orientation.at(r, col, 1) = static_cast<float>(blobs.empty() ? 0.0 : sn[which]);
+    }
+  if (total > 0)
+    for (int64_t i = 0; i < heatmap.size(); ++i) heatmap[i] = static_cast<float>(heatmap[i] / total);
+}
+
+struct DriveFrame {
+  double t = 0, x = 0, y = 0, heading_deg = 0;  // truth: metres (x right, y down), clockwise from up
+  double fix_x = 0, fix_y = 0;                  // GNSS fix, metres
+  MapKind kind = MapKind::Good;
+  GridPlacement grid;                           // the crop around the fix
+};
+
+class SyntheticDrive {
+ public:
+  SyntheticDrive(const DriveParams& p, uint64_t seed) : p_(p), seed_(seed) {
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<double> n01(0, 1);
+    std::uniform_real_distribution<double> unit(0, 1);
+    const double h = 0.05;  // integration step, s
+    double x = 0, y = 0, heading = 360 * unit(rng), speed = 0, yaw_rate = 0;
+    double target_speed = p.min_speed + (p.max_speed - p.min_speed) * unit(rng);
+    double speed_change_in = 10 + 20 * unit(rng), stop_wait = -1, target_yaw = 0, yaw_change_in = 0;
+    bool stopping = false;
+    speed = target_speed;
+    double t = 0, next_frame = 0;
+    while (static_cast<int>(frames_.size()) < p.frames) {
+      if (t >= next_frame - 1e-9) {
+        DriveFrame f;
+        f.t = t, f.x = x, f.y = y, f.heading_deg = heading;
+        f.fix_x = x + p.gnss_sigma_m * n01(rng), f.fix_y = y + p.gnss_sigma_m * n01(rng);
+        const double u = unit(rng);
+        f.kind = u < p.wrong_fraction ? MapKind::Wrong
+                 : u < p.wrong_fraction + p.ambiguous_fraction ? MapKind::Ambiguous
+                                                               : MapKind::Good;
+        const double cell = p.crop_m / p.grid;
+        f.grid = GridPlacement{f.fix_x - p.crop_m / 2, f.fix_y - p.crop_m / 2, cell};
+        frames_.push_back(f);
+        next_frame += p.dt_s;
+      }
+      // speed: cruise, or a stop (brake, wait, accelerate back)
+      if (!stopping && unit(rng) < p.stop_rate_per_min / 60 * h) stopping = true, stop_wait = 2 + 6 * unit(rng);
+      if ((speed_change_in -= h) < 0)
+        target_speed = p.min_speed + (p.max_speed - p.min_speed) * unit(rng), speed_change_in = 10 + 20 * unit(rng);
+      double goal = target_speed;
+      if (stopping) {
+        goal = 0;
+        if (speed <= 0 && (stop_wait -= h) < 0) stopping = false;
+      }
+      speed = goal > speed ? std::min(goal, speed + p.accel_mps2 * h) : std::max(goal, speed - p.accel_mps2 * h);
+      // yaw rate: segments, followed at 6 deg/s^2, none while stopped
+      if ((yaw_change_in -= h) < 0) {
+        target_yaw = unit(rng) < 0.6 ? 0.0 : (unit(rng) < 0.5 ? -1 : 1) * (2 + (p.max_turn_dps - 2) * unit(rng));
+        yaw_change_in = 3 + 7 * unit(rng);
+      }
+      const double yaw_goal = speed > 0.5 ? target_yaw : 0.0;
+      yaw_rate = yaw_goal > yaw_rate ? std::min(yaw_goal, yaw_rate + 6 * h) : std::max(yaw_goal, yaw_rate - 6 * h);
+      const double mid = (heading + 0.5 * yaw_rate * h) * kDeg;
+      x += speed * h * std::sin(mid);
+      y -= speed * h * std::cos(mid);
+      heading = std::fmod(heading + yaw_rate * h + 360, 360);
+      t += h;
+    }
+  }
+
+  const DriveParams& params() const { return p_; }
+  const std::vector<DriveFrame>& frames() const { return frames_; }
+
+  // Frame k's heatmap [grid, grid, 1] (sum 1) and orientation [grid, grid, 2].
+  void draw(int k, Tensor& heatmap, Tensor& orientation) const {
+    const DriveFrame& f = frames_.at(static_cast<std::size_t>(k));
+    std::mt19937_64 rng(seed_ * 1000003 + static_cast<uint64_t>(k) + 17);
+    std::normal_distribution<double> n01(0, 1);
+    std::uniform_real_distribution<double> unit(0, 1);
+    const double s = p_.blob_sigma_m;
+    auto heading = [&](double h) { return h + p_.heading_noise_deg * n01(rng); };
+    std::vector<Blob> blobs;
+    const Blob truth{f.x + p_.blob_noise_m * n01(rng), f.y + p_.blob_noise_m * n01(rng), s, heading(f.heading_deg)};
+    if (f.kind != MapKind::Wrong) blobs.push_back(truth);
+    if (f.kind == MapKind::Ambiguous) {
+      const double r = p_.ambiguous_min_m + (p_.ambiguous_max_m - p_.ambiguous_min_m) * unit(rng);
+      const double a = 2 * kPi * unit(rng);
+      blobs.push_back(Blob{truth.x + r * std::cos(a), truth.y + r * std::sin(a), s, heading(f.heading_deg)});
+    }
+    if (f.kind == MapKind::Wrong) {
+      const double m = 3 * s, w = p_.crop_m - 2 * m;
+      blobs.push_back(Blob{f.grid.x0 + m + w * unit(rng), f.grid.y0 + m + w * unit(rng), s, 360 * unit(rng)});
+    }
+    draw_blobs(blobs, f.grid, p_.grid, heatmap, orientation);
+  }
+
+  // The single-frame estimate: the first arg-max cell's centre and the field's heading there.
+  static void arg_max(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& g, double& x, double& y,
+                      double& heading_deg) {
+    const int64_t cols = heatmap.dim(1);
+    const int64_t best = std::max_element(heatmap.data(), heatmap.data() + heatmap.size()) - heatmap.data();
+    x = g.x0 + (static_cast<double>(best % cols) + 0.5) * g.cell_m;
+    y = g.y0 + (static_cast<double>(best / cols) + 0.5) * g.cell_m;
+    heading_deg = kConvention.sign * std::atan2(orientation[best * 2 + 1], orientation[best * 2]) / kDeg +
+                  kConvention.offset_deg;
+  }
+
+ private:
+  DriveParams p_;
+  uint64_t seed_;
+  std::vector<DriveFrame> frames_;
+};
+
+}  // namespace ccvpe::sim

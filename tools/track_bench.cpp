@@ -1,0 +1,209 @@
+// ccvpe-track-bench: ccvpe::PoseTracker on families of synthetic drives
+// (tools/synthetic_drive.hpp), single-frame arg-max against filtered, through
+// the public API only (predict, update, update_fix, state).
+//
+//   ccvpe-track-bench [--regime easy|issue|harsh] [--seeds 20] [--frames F] [--dt S]
+//                     [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R]
+//                     [--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K]
+//                     [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED]
+//                     [--inject-max F] [--inject-weight W] [--accel-std A]
+//                     [--inject-speed-std V] [--fix-dof D]
+//
+// Regimes (then overridden by the options given):
+//   easy   5 % wrong, 5 % ambiguous, 3 m GNSS
+//   issue  20 % wrong, 15 % ambiguous, 6 m GNSS (issue 17's drive)
+//   harsh  30 % wrong, 15 % ambiguous, 10 m GNSS
+// all: 240 frames at 1 s, turns up to 9 deg/s, one stop a minute at 2 m/s^2.
+// --no-recovery: TrackerOptions::recovery off (the filter as before issue 17);
+// --no-fix: update_fix is not called; --fix-sigma: the sigma given to
+// update_fix (default: the regime's GNSS sigma); --trace: print every
+// frame of that seed's run; --inject-max, --inject-weight, --accel-std,
+// --inject-speed-std, --fix-dof: those TrackerOptions (default: TrackerOptions' defaults).
+// Prints, over all seeds' frames after the first K (--skip, default 10):
+// median, mean, p95, max error and the share of frames over 5 m, for the
+// single-frame arg-max and the filter; the range of p95 and max over seeds;
+// the share of frames whose truth lies within 2 std_m of the estimate; the
+// share of frames per status and their errors; and the median and p99 time
+// of one filter step (predict + update + update_fix + state).
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+#include <vector>
+
+#include "ccvpe/tracking.hpp"
+#include "synthetic_drive.hpp"
+
+namespace {
+
+using namespace ccvpe;
+
+[[noreturn]] void usage(const std::string& why) {
+  std::fprintf(stderr,
+               "ccvpe-track-bench: %s\nusage: ccvpe-track-bench [--regime easy|issue|harsh] [--seeds N] "
+               "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
+               "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D]\n",
+               why.c_str());
+  std::exit(2);
+}
+
+double quantile(std::vector<double> v, double q) {  // linear interpolation (numpy's default)
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const double pos = q * static_cast<double>(v.size() - 1);
+  const std::size_t i = static_cast<std::size_t>(pos);
+  return i + 1 < v.size() ? v[i] + (pos - static_cast<double>(i)) * (v[i + 1] - v[i]) : v[i];
+}
+
+struct Summary {
+  double median = 0, mean = 0, p95 = 0, max = 0, over5 = 0;
+};
+
+Summary summarize(const std::vector<double>& e) {
+  Summary s;
+  if (e.empty()) return s;
+  for (double v : e) s.mean += v, s.max = std::max(s.max, v), s.over5 += v > 5;
+  s.mean /= static_cast<double>(e.size());
+  s.over5 /= static_cast<double>(e.size());
+  s.median = quantile(e, 0.5);
+  s.p95 = quantile(e, 0.95);
+  return s;
+}
+
+void print_row(const char* name, const Summary& s) {
+  std::printf("| %-22s | %7.2f | %7.2f | %7.2f | %7.2f | %6.1f %% |\n", name, s.median, s.mean, s.p95, s.max,
+              100 * s.over5);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  sim::DriveParams p;
+  std::string regime = "issue";
+  int seeds = 20, skip = 10, particles = 4096;
+  bool recovery = true, use_fix = true;
+  double fix_sigma = -1;
+  int trace_seed = 0;
+  TrackerOptions base;
+  // The regime first, so that the other options override it.
+  for (int i = 1; i + 1 < argc; ++i)
+    if (std::string(argv[i]) == "--regime") regime = argv[i + 1];
+  if (regime == "easy") {
+    p.wrong_fraction = 0.05, p.ambiguous_fraction = 0.05, p.gnss_sigma_m = 3;
+  } else if (regime == "harsh") {
+    p.wrong_fraction = 0.30, p.ambiguous_fraction = 0.15, p.gnss_sigma_m = 10;
+  } else if (regime != "issue") {
+    usage("--regime: expected easy, issue or harsh, got " + regime);
+  }
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--no-recovery") { recovery = false; continue; }
+    if (a == "--no-fix") { use_fix = false; continue; }
+    if (i + 1 >= argc) usage("missing value after " + a);
+    const char* v = argv[++i];
+    auto number = [&](double lo, double hi) {
+      char* end = nullptr;
+      const double x = std::strtod(v, &end);
+      if (end == v || *end || !(x >= lo && x <= hi))
+        usage(a + ": expected a number in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + v);
+      return x;
+    };
+    if (a == "--regime") continue;
+    else if (a == "--seeds") seeds = static_cast<int>(number(1, 1e6));
+    else if (a == "--frames") p.frames = static_cast<int>(number(2, 1e6));
+    else if (a == "--dt") p.dt_s = number(0.05, 60);
+    else if (a == "--wrong") p.wrong_fraction = number(0, 1);
+    else if (a == "--ambiguous") p.ambiguous_fraction = number(0, 1);
+    else if (a == "--gnss-sigma") p.gnss_sigma_m = number(0, 30);
+    else if (a == "--stops-per-min") p.stop_rate_per_min = number(0, 60);
+    else if (a == "--max-turn-dps") p.max_turn_dps = number(2, 90);
+    else if (a == "--min-speed") p.min_speed = number(0, 60);
+    else if (a == "--max-speed") p.max_speed = number(0, 60);
+    else if (a == "--particles") particles = static_cast<int>(number(1, 1e7));
+    else if (a == "--skip") skip = static_cast<int>(number(0, 1e6));
+    else if (a == "--fix-sigma") fix_sigma = number(0, 1e3);
+    else if (a == "--inject-max") base.inject_max = number(0, 1);
+    else if (a == "--accel-std") base.accel_std = number(0, 100);
+    else if (a == "--inject-speed-std") base.inject_speed_std = number(0, 100);
+    else if (a == "--fix-dof") base.fix_dof = number(1e-3, 1e6);
+    else if (a == "--inject-weight") base.inject_weight = number(1e-6, 1);
+    else if (a == "--trace") trace_seed = static_cast<int>(number(1, 1e6));
+    else usage("unknown option " + a);
+  }
+  if (p.wrong_fraction + p.ambiguous_fraction > 1) usage("--wrong + --ambiguous exceed 1");
+  if (p.min_speed > p.max_speed) usage("--min-speed exceeds --max-speed");
+  if (fix_sigma < 0) fix_sigma = p.gnss_sigma_m;
+
+  std::printf("regime %s: %d seeds x %d frames at %.2f s, %.0f %% wrong, %.0f %% ambiguous maps, GNSS %.1f m, "
+              "%.0f-%.0f m/s, turns <= %.1f deg/s, %.1f stops/min at %.1f m/s^2; %d particles, recovery %s, fix %s; "
+              "the first %d frames not counted\n",
+              regime.c_str(), seeds, p.frames, p.dt_s, 100 * p.wrong_fraction, 100 * p.ambiguous_fraction,
+              p.gnss_sigma_m, p.min_speed, p.max_speed, p.max_turn_dps, p.stop_rate_per_min, p.accel_mps2, particles, recovery ? "on" : "off",
+              use_fix ? "on" : "off", skip);
+  std::vector<double> single, filtered, step_ms, seed_mean, seed_p95, seed_max, seed_over5;
+  std::vector<double> by_status[3];
+  int covered = 0;
+  Tensor heatmap, orientation;
+  for (int seed = 1; seed <= seeds; ++seed) {
+    const sim::SyntheticDrive drive(p, static_cast<uint64_t>(seed));
+    TrackerOptions o = base;
+    o.particles = particles;
+    o.seed = static_cast<uint64_t>(seed);
+    o.recovery = recovery;
+    PoseTracker tracker(o);
+    std::vector<double> errors;
+    for (int k = 0; k < p.frames; ++k) {
+      const sim::DriveFrame& f = drive.frames()[static_cast<std::size_t>(k)];
+      drive.draw(k, heatmap, orientation);
+      const auto t0 = std::chrono::steady_clock::now();
+      if (k > 0) tracker.predict(f.t - drive.frames()[static_cast<std::size_t>(k) - 1].t);
+      tracker.update(heatmap, orientation, f.grid, sim::kConvention);
+      if (use_fix) tracker.update_fix(f.fix_x, f.fix_y, fix_sigma);
+      const TrackState s = tracker.state();
+      step_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      if (k < skip) continue;
+      double sx, sy, sh;
+      sim::SyntheticDrive::arg_max(heatmap, orientation, f.grid, sx, sy, sh);
+      const double ef = std::hypot(s.x - f.x, s.y - f.y);
+      if (seed == trace_seed)
+        std::printf("frame %3d %-9s error %6.2f m, std %6.2f m, mass %.2f, evidence %8.3g, injected %.2f, %s\n", k,
+                    f.kind == sim::MapKind::Good ? "good" : f.kind == sim::MapKind::Wrong ? "wrong" : "ambiguous", ef,
+                    s.std_m, s.mass, s.evidence, s.injected, status_name(s.status));
+      single.push_back(std::hypot(sx - f.x, sy - f.y));
+      filtered.push_back(ef);
+      errors.push_back(ef);
+      covered += ef <= 2 * s.std_m;
+      by_status[static_cast<int>(s.status)].push_back(ef);
+    }
+    const Summary ss = summarize(errors);
+    seed_mean.push_back(ss.mean);
+    seed_p95.push_back(ss.p95);
+    seed_over5.push_back(100 * ss.over5);
+    seed_max.push_back(ss.max);
+  }
+  std::printf("\n| %-22s | %7s | %7s | %7s | %7s | %8s |\n|---|---:|---:|---:|---:|---:|\n", "error (m)", "median",
+              "mean", "p95", "max", "> 5 m");
+  print_row("single-frame arg-max", summarize(single));
+  print_row("filtered", summarize(filtered));
+  auto range = [](const char* name, const std::vector<double>& v, const char* unit) {
+    std::printf(" %s %.2f .. %.2f%s", name, *std::min_element(v.begin(), v.end()), *std::max_element(v.begin(), v.end()),
+                unit);
+  };
+  std::printf("\nfiltered, per seed:");
+  range("mean", seed_mean, " m,");
+  range("p95", seed_p95, " m,");
+  range("max", seed_max, " m,");
+  range("> 5 m", seed_over5, " %\n");
+  std::printf("truth within 2 std_m: %.1f %% of %zu frames\n", 100.0 * covered / filtered.size(), filtered.size());
+  const char* names[3] = {"tracking", "uncertain", "lost"};
+  for (int i = 0; i < 3; ++i) {
+    const Summary s = summarize(by_status[i]);
+    std::printf("status %-9s: %5.1f %% of frames, error median %.2f m, p95 %.2f m, max %.2f m\n", names[i],
+                100.0 * by_status[i].size() / filtered.size(), s.median, s.p95, s.max);
+  }
+  std::printf("filter step (predict + update + update_fix + state), %d particles: median %.3f ms, p99 %.3f ms\n",
+              particles, quantile(step_ms, 0.5), quantile(step_ms, 0.99));
+  return 0;
+}
