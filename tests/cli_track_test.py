@@ -117,6 +117,7 @@ class Track(unittest.TestCase):
                 self.assertTrue(math.isfinite(s[k]), k)
             for k in ('lat', 'lon', 'map_u', 'map_v', 'heading_true_deg', 'std_m', 'heading_std_deg', 'mass'):
                 self.assertTrue(math.isfinite(f[k]), k)
+            self.assertIn(f['status'], ('tracking', 'uncertain', 'lost'))
             c = j['crop']
             self.assertTrue(c['x'] <= s['map_u'] <= c['x'] + c['width'])
             self.assertTrue(c['y'] <= s['map_v'] <= c['y'] + c['height'])
@@ -160,7 +161,7 @@ class Track(unittest.TestCase):
         self.assertAlmostEqual(first['single']['confidence'], e['confidence'], places=9)
 
     def test_progress_bar_on_a_terminal(self):
-        frames = self.write_frames(['%s,0,%s' % (self.ground_rel, self.fix(300, 320))] * 2,
+        frames = self.write_frames(['%s,%d,%s' % (self.ground_rel, t, self.fix(300, 320)) for t in (0, 1)],
                                    header='ground,timestamp,lat,lon')
         master, slave = pty.openpty()
         p = subprocess.Popen([CCVPE, 'track', '--model', VIGOR, '--map', MAP, '--world-file', self.world,
@@ -211,6 +212,49 @@ class Track(unittest.TestCase):
         self.assertEqual(rc, 1)
         self.assertIn('frames.csv:2', stderr)
         self.assertIn('missing.png', stderr)
+
+    def test_fix_measurement(self):
+        # Fixes weighed with 0.05 m sigma (fix_sigma_m) hold the filtered track within a few metres
+        # of them, whatever the seeded model's maps say; --no-fix-measurement does not weigh them.
+        g = self.ground_rel
+        rows = ['%s,%d,%s,0.05' % (g, t, self.fix(300 + 2 * t, 320)) for t in range(4)]
+        frames = self.write_frames(rows, header='ground,timestamp,lat,lon,fix_sigma_m')
+        rc, _, stderr = self.track(frames)
+        self.assertEqual(rc, 0, stderr)
+        with open(self.out) as f:
+            lines = [json.loads(line) for line in f]
+        for t, j in enumerate(lines[1:], 1):
+            d = math.hypot(j['filtered']['map_u'] - (300 + 2 * t), j['filtered']['map_v'] - 320) * PX
+            self.assertLess(d, 3.0, 'frame %d' % t)
+        rc, _, stderr = self.track(frames, '--no-fix-measurement')
+        self.assertEqual(rc, 0, stderr)
+        # an empty cell takes --fix-sigma-m, 0 is "unknown" (not weighed)
+        frames = self.write_frames(['%s,0,%s,' % (g, self.fix(300, 320)), '%s,1,%s,0' % (g, self.fix(301, 320))],
+                                   header='ground,timestamp,lat,lon,fix_sigma_m')
+        rc, _, stderr = self.track(frames, '--fix-sigma-m', '8')
+        self.assertEqual(rc, 0, stderr)
+        rc, _, stderr = self.track(frames, '--fix-sigma-m', '-1')
+        self.assertEqual(rc, 2)
+
+    def test_bad_fix_names_the_row(self):
+        g = self.ground_rel
+        for cell, want in (('nan', "column 'fix_sigma_m': 'nan' is not a finite number"),
+                           ('-2', "column 'fix_sigma_m': -2 is negative")):
+            frames = self.write_frames(['%s,0,%s,3' % (g, self.fix(300, 320)), '%s,1,%s,%s' % (g, self.fix(301, 320), cell)],
+                                       header='ground,timestamp,lat,lon,fix_sigma_m')
+            rc, _, stderr = self.track(frames)
+            self.assertEqual(rc, 1, cell)
+            self.assertIn('frames.csv:3', stderr)
+            self.assertIn(want, stderr)
+            self.assertFalse(os.path.exists(self.out))
+        frames = self.write_frames(['%s,0,%s' % (g, self.fix(300, 320)), '%s,0,%s' % (g, self.fix(301, 320))],
+                                   header='ground,timestamp,lat,lon')
+        rc, _, stderr = self.track(frames)
+        self.assertEqual(rc, 1)
+        self.assertIn('frames.csv:3', stderr)
+        self.assertIn("column 'timestamp': 0 repeats the previous frame's", stderr)
+        rc, _, stderr = self.track(frames, '--no-fix-measurement')  # the crops alone: repeats allowed
+        self.assertEqual(rc, 0, stderr)
 
     def test_failure_mid_sequence_leaves_no_output(self):
         # Frame 2 is off the map: frames 0 and 1 are estimated first, then the run fails.

@@ -4,8 +4,12 @@
 //
 // FRAMES.csv (ccvpe::read_csv; one row per frame, in time order):
 //   ground              ground image, relative to the CSV's folder (or absolute)
-//   timestamp           seconds, non-decreasing
-//   lat, lon            coarse GNSS fix, degrees WGS 84: the aerial crop is cut around it
+//   timestamp           seconds, increasing (non-decreasing with --no-fix-measurement)
+//   lat, lon            coarse GNSS fix, degrees WGS 84: the aerial crop is cut around it,
+//                       and the filter weighs it (PoseTracker::update_fix) unless
+//                       --no-fix-measurement
+//   fix_sigma_m         optional: the fix's standard deviation per axis, metres, >= 0
+//                       (0: unknown, not weighed); empty: --fix-sigma-m
 //   heading_prior_deg   optional: known heading, clockwise from TRUE north
 //   prior_halfwidth_deg optional (needs heading_prior_deg; default 0): +- degrees
 //   odom_forward_m, odom_right_m, odom_yaw_deg
@@ -24,7 +28,8 @@
 //   single {lat, lon, map_u, map_v, heading_true_deg, heading_image_deg,
 //           probability, confidence}: Model::estimate's arg-max pose,
 //   filtered {lat, lon, map_u, map_v, heading_true_deg, heading_image_deg,
-//             std_m, heading_std_deg, mass, reinitialized}: PoseTracker's state,
+//             std_m, heading_std_deg, mass, reinitialized, status}: PoseTracker's
+//             state, status "tracking", "uncertain" or "lost" (tracking.hpp),
 //   error {single_m, filtered_m[, single_heading_deg, filtered_heading_deg]}
 //           with ground truth: distances in metres, heading differences in
 //           degrees [0, 180].
@@ -59,7 +64,8 @@ namespace {
 
 struct TrackArgs {
   std::string model, map, geo_tile, world_file, utm_zone, frames, out, motion = "heading";
-  bool odometry = false;
+  bool odometry = false, no_fix_measurement = false;
+  double fix_sigma_m = 5;
   int threads = 1, particles = 4096;
   uint64_t seed = 1;
   double floor = TrackerOptions{}.floor, recrop_m = 0, confidence_radius_m = 3;
@@ -73,11 +79,13 @@ struct FrameRow {
   std::optional<double> prior_deg;
   double halfwidth_deg = 0;
   std::optional<Odometry> odometry;
+  double fix_sigma_m = 0;
   std::optional<double> gt_lat, gt_lon, gt_heading_deg;
 };
 
 // Every row is checked before the first (slow) estimate runs.
-std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry) {
+// fix_sigma_m < 0: the fixes are not weighed (--no-fix-measurement), else the default sigma.
+std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry, double fix_sigma_m) {
   const CsvTable t = read_csv(path);
   t.require_columns({"ground", "timestamp", "lat", "lon"});
   if (want_odometry) t.require_columns({"odom_forward_m", "odom_right_m", "odom_yaw_deg"});
@@ -98,6 +106,14 @@ std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry) {
     if (!rows.empty() && f.timestamp < rows.back().timestamp)
       throw Error(f.where + ": column 'timestamp': " + t.text(r, "timestamp") +
                   " is before the previous frame's (frames must be in time order)");
+    if (fix_sigma_m >= 0 && !rows.empty() && f.timestamp == rows.back().timestamp)
+      throw Error(f.where + ": column 'timestamp': " + t.text(r, "timestamp") +
+                  " repeats the previous frame's (a fix is weighed once per time; --no-fix-measurement allows it)");
+    if (fix_sigma_m >= 0) {
+      f.fix_sigma_m = t.optional_number(r, "fix_sigma_m").value_or(fix_sigma_m);
+      if (f.fix_sigma_m < 0)
+        throw Error(f.where + ": column 'fix_sigma_m': " + t.text(r, "fix_sigma_m") + " is negative");
+    }
     f.lat = t.number(r, "lat");
     f.lon = t.number(r, "lon");
     if (std::fabs(f.lat) > 90) throw Error(f.where + ": column 'lat': " + t.text(r, "lat") + " is not in [-90, 90]");
@@ -134,7 +150,7 @@ int run_track(const TrackArgs& a) {
                 : a.motion == "random-walk" ? TrackerOptions::Motion::RandomWalk
                                             : TrackerOptions::Motion::Heading;
   PoseTracker tracker(topt);
-  const std::vector<FrameRow> frames = read_frames(a.frames, a.odometry);
+  const std::vector<FrameRow> frames = read_frames(a.frames, a.odometry, a.no_fix_measurement ? -1.0 : a.fix_sigma_m);
 
   const Model model = Model::load(a.model);
   const ModelConfig& cfg = model.config();
@@ -208,6 +224,7 @@ int run_track(const TrackArgs& a) {
       }
       tracker.update(e.heatmap, e.orientation, GridPlacement{crop->roi.x * mpp, crop->roi.y * mpp, cell_px * mpp},
                      convention);
+      if (!a.no_fix_measurement) tracker.update_fix(fix.first * mpp, fix.second * mpp, f.fix_sigma_m);
       const TrackState s = tracker.state();
 
       const MapPose single = map_pose_from_crop(*crop, geo, e.u, e.v, e.heading_deg);
@@ -242,7 +259,8 @@ int run_track(const TrackArgs& a) {
                  {"std_m", s.std_m},
                  {"heading_std_deg", s.heading_std_deg},
                  {"mass", s.mass},
-                 {"reinitialized", s.reinitialized}}}};
+                 {"reinitialized", s.reinitialized},
+                 {"status", status_name(s.status)}}}};
       if (f.gt_lat) {
         const auto [gu, gv] = geo.pixel_of(*f.gt_lat, *f.gt_lon);
         const double gm = geo.metres_per_pixel_at(gu, gv);
@@ -293,6 +311,12 @@ void add_track_command(CLI::App& app, Commands& commands) {
   s->add_option("--frames", a->frames, "FRAMES.csv: ground,timestamp,lat,lon[,heading_prior_deg,...] (see README)")
       ->required();
   s->add_flag("--odometry", a->odometry, "use the odom_forward_m, odom_right_m, odom_yaw_deg columns");
+  s->add_option("--fix-sigma-m", a->fix_sigma_m,
+                "standard deviation of the GNSS fixes per axis, metres, where FRAMES.csv has no fix_sigma_m (0: "
+                "unknown, not weighed)")
+      ->check(CLI::NonNegativeNumber);
+  s->add_flag("--no-fix-measurement", a->no_fix_measurement,
+              "use the fixes only to cut the crops, not as a measurement of the filter");
   s->add_option("--out", a->out, "POSES.jsonl: one JSON object per frame")->required();
   s->add_option("--threads", a->threads, "threads for one estimate")->check(CLI::Range(1, 256));
   s->add_option("--particles", a->particles, "particles of the filter")->check(CLI::Range(1, 10'000'000));
