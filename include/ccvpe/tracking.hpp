@@ -112,9 +112,12 @@
 //     L = (1 + d^2 / (fix_dof sigma^2))^(-(fix_dof + 2) / 2),  d = |p - fix|.
 // Near the fix it is a Gaussian of sigma; far off its log falls only as
 // (fix_dof + 2) ln d, so a fix 50 m off (a jump, multipath) weighs a cloud of
-// a few metres almost uniformly (ratio 0.8 across 2 m at 50 m, sigma 6,
-// fix_dof 4) and does not drag it, while it keeps particles re-drawn from a
-// wrong map far from the fix at a disadvantage. sigma = 0 means "unknown":
+// a few metres almost uniformly (ratio 0.62 across 2 m at 50 m with sigma 6
+// and fix_dof 12, where a Gaussian gives 0.06) and the maps hold the track,
+// while it keeps particles re-drawn from a wrong map far from the fix at a
+// disadvantage. fix_dof 12 and inject_max 0.3 were picked on
+// ccvpe-track-bench (issue regime: max error 12.4 m against 15.3 m with 4
+// and 0.5). sigma = 0 means "unknown":
 // the fix is ignored. Before the first map it does nothing.
 //
 // Status (TrackState::status), from the state after the last update:
@@ -169,11 +172,11 @@ struct TrackerOptions {
   // recovery (sensor resetting, see Recovery)
   bool recovery = true;
   double recovery_fast = 0.5, recovery_slow = 0.05;  // (0, 1]: averaging rates of the map likelihood
-  double inject_max = 0.5;        // [0, 1]: most of the particles one map re-draws
+  double inject_max = 0.3;        // [0, 1]: most of the particles one map re-draws
   double inject_weight = 0.05;     // (0, 1]: an injected particle's weight / a resampled one's
   double inject_speed_std = 2.0;  // m/s
   // GNSS fix (update_fix)
-  double fix_dof = 4;             // > 0: degrees of freedom of the Student t
+  double fix_dof = 12;            // > 0: degrees of freedom of the Student t
   // status (see Status)
   double tracking_mass = 0.8, tracking_std_m = 3.0;
   double lost_mass = 0.4, lost_std_m = 15.0;
