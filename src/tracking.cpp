@@ -267,12 +267,23 @@ void PoseTracker::reweight(double total) {
   if (last_ess_ < options_.resample_fraction * static_cast<double>(particles_.size())) resample();
 }
 
+void PoseTracker::place_in_cell(Particle& p, int64_t cell, const Tensor& orientation, const GridPlacement& where,
+                                const HeadingConvention& conv) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const int64_t cols = orientation.dim(1), r = cell / cols, c = cell % cols;
+  p.x = where.x0 + (static_cast<double>(c) + unit(rng_)) * where.cell_m;
+  p.y = where.y0 + (static_cast<double>(r) + unit(rng_)) * where.cell_m;
+  const double field =
+      conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) / kDeg + conv.offset_deg;
+  p.heading_deg = wrap360(field + options_.heading_sigma_deg * n01(rng_));
+}
+
 void PoseTracker::inject(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
                          const HeadingConvention& conv, double total_p, double share) {
   resample();  // equal weights, so that the replaced particles are a fair sample of the cloud
   const std::size_t n = particles_.size();
   const std::size_t count = std::min(n, static_cast<std::size_t>(share * static_cast<double>(n)));
-  const int64_t cols = heatmap.dim(1);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   std::normal_distribution<double> n01(0.0, 1.0);
   const double stride = static_cast<double>(n) / static_cast<double>(count), offset = unit(rng_) * stride;
@@ -282,12 +293,7 @@ void PoseTracker::inject(const Tensor& heatmap, const Tensor& orientation, const
     const double speed = options_.motion == TrackerOptions::Motion::RandomWalk
                              ? 0.0
                              : std::hypot(p.vx, p.vy) + options_.inject_speed_std * n01(rng_);
-    const int64_t r = cell / cols, c = cell % cols;
-    p.x = where.x0 + (static_cast<double>(c) + unit(rng_)) * where.cell_m;
-    p.y = where.y0 + (static_cast<double>(r) + unit(rng_)) * where.cell_m;
-    const double field =
-        conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) / kDeg + conv.offset_deg;
-    p.heading_deg = wrap360(field + options_.heading_sigma_deg * n01(rng_));
+    place_in_cell(p, cell, orientation, where, conv);
     const double a = p.heading_deg * kDeg;
     p.vx = speed * std::sin(a);
     p.vy = -speed * std::cos(a);
@@ -302,20 +308,13 @@ void PoseTracker::inject(const Tensor& heatmap, const Tensor& orientation, const
 
 void PoseTracker::initialize_from(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
                                   const HeadingConvention& conv) {
-  const int64_t cols = heatmap.dim(1);
   double total_p = 0;
   for (int64_t i = 0; i < heatmap.size(); ++i) total_p += clean(heatmap[i]);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
   std::normal_distribution<double> n01(0.0, 1.0);
   const double w = 1.0 / static_cast<double>(particles_.size());
   systematic_cells(heatmap, total_p, particles_.size(), rng_, [&](std::size_t i, int64_t cell) {
     Particle& p = particles_[i];
-    const int64_t r = cell / cols, c = cell % cols;
-    p.x = where.x0 + (static_cast<double>(c) + unit(rng_)) * where.cell_m;
-    p.y = where.y0 + (static_cast<double>(r) + unit(rng_)) * where.cell_m;
-    const double field =
-        conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) / kDeg + conv.offset_deg;
-    p.heading_deg = wrap360(field + options_.heading_sigma_deg * n01(rng_));
+    place_in_cell(p, cell, orientation, where, conv);
     p.vx = options_.init_speed_std * n01(rng_);
     p.vy = options_.init_speed_std * n01(rng_);
     p.yaw_rate_dps = options_.init_yaw_rate_std_deg * n01(rng_);

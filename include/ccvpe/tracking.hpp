@@ -265,6 +265,9 @@ class PoseTracker {
                        const HeadingConvention& convention);
   void resample();
   void reweight(double total);  // w *= scratch_ / total, then resample if the ESS is low
+  // A uniform point in `cell` of the grid, the field's heading there + N(0, heading_sigma).
+  void place_in_cell(Particle& p, int64_t cell, const Tensor& orientation, const GridPlacement& where,
+                     const HeadingConvention& convention);
   void inject(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
               const HeadingConvention& convention, double total_p, double share);
 
