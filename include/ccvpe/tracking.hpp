@@ -20,7 +20,7 @@
 // fixed at construction: nothing grows with the number of frames (no
 // history is kept; each update reads the heatmap at the particles and, to
 // draw particles from it, once in raster order): 56 bytes a particle twice
-// (the set and resampling's buffer) plus 8 bytes of likelihood, 0.45 MiB at
+// (the set and resampling's buffer) plus 8 bytes of likelihood, 0.47 MiB at
 // the default 4096; nothing of the map's size is allocated.
 // Random draws come from one std::mt19937_64 seeded by TrackerOptions::seed,
 // so a run is reproducible.
