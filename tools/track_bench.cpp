@@ -5,7 +5,7 @@
 //   ccvpe-track-bench [--regime easy|issue|harsh] [--seeds 20] [--frames F] [--dt S]
 //                     [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R]
 //                     [--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K]
-//                     [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED]
+//                     [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K]
 //                     [--inject-max F] [--inject-weight W] [--accel-std A]
 //                     [--inject-speed-std V] [--fix-dof D]
 //
@@ -16,7 +16,8 @@
 // all: 240 frames at 1 s, turns up to 9 deg/s, one stop a minute at 2 m/s^2.
 // --no-recovery: TrackerOptions::recovery off (the filter as before issue 17);
 // --no-fix: update_fix is not called; --fix-sigma: the sigma given to
-// update_fix (default: the regime's GNSS sigma); --trace: print every
+// update_fix (default: the regime's GNSS sigma); --seed-offset K: run seeds
+// K+1 .. K+N (a check on seeds no option was picked on); --trace: print every
 // frame of that seed's run; --inject-max, --inject-weight, --accel-std,
 // --inject-speed-std, --fix-dof: those TrackerOptions (default: TrackerOptions' defaults).
 // Prints, over all seeds' frames after the first K (--skip, default 10):
@@ -44,7 +45,7 @@ using namespace ccvpe;
   std::fprintf(stderr,
                "ccvpe-track-bench: %s\nusage: ccvpe-track-bench [--regime easy|issue|harsh] [--seeds N] "
                "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
-               "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D]\n",
+               "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D]\n",
                why.c_str());
   std::exit(2);
 }
@@ -85,7 +86,7 @@ int main(int argc, char** argv) {
   int seeds = 20, skip = 10, particles = 4096;
   bool recovery = true, use_fix = true;
   double fix_sigma = -1;
-  int trace_seed = 0;
+  int trace_seed = 0, seed_offset = 0;
   TrackerOptions base;
   // The regime first, so that the other options override it.
   for (int i = 1; i + 1 < argc; ++i)
@@ -130,6 +131,7 @@ int main(int argc, char** argv) {
     else if (a == "--fix-dof") base.fix_dof = number(1e-3, 1e6);
     else if (a == "--inject-weight") base.inject_weight = number(1e-6, 1);
     else if (a == "--trace") trace_seed = static_cast<int>(number(1, 1e6));
+    else if (a == "--seed-offset") seed_offset = static_cast<int>(number(0, 1e6));
     else usage("unknown option " + a);
   }
   if (p.wrong_fraction + p.ambiguous_fraction > 1) usage("--wrong + --ambiguous exceed 1");
@@ -146,7 +148,7 @@ int main(int argc, char** argv) {
   std::vector<double> by_status[3];
   int covered = 0;
   Tensor heatmap, orientation;
-  for (int seed = 1; seed <= seeds; ++seed) {
+  for (int seed = seed_offset + 1; seed <= seed_offset + seeds; ++seed) {
     const sim::SyntheticDrive drive(p, static_cast<uint64_t>(seed));
     TrackerOptions o = base;
     o.particles = particles;
@@ -168,9 +170,15 @@ int main(int argc, char** argv) {
       sim::SyntheticDrive::arg_max(heatmap, orientation, f.grid, sx, sy, sh);
       const double ef = std::hypot(s.x - f.x, s.y - f.y);
       if (seed == trace_seed)
-        std::printf("frame %3d %-9s error %6.2f m, std %6.2f m, mass %.2f, evidence %8.3g, injected %.2f, %s\n", k,
+        std::printf("frame %3d %-9s error %6.2f m, std %6.2f m, mass %.2f, evidence %8.3g, injected %.2f, %s, "
+                    "speed %.1f m/s (true %.1f), fix off %.1f m\n", k,
                     f.kind == sim::MapKind::Good ? "good" : f.kind == sim::MapKind::Wrong ? "wrong" : "ambiguous", ef,
-                    s.std_m, s.mass, s.evidence, s.injected, status_name(s.status));
+                    s.std_m, s.mass, s.evidence, s.injected, status_name(s.status), std::hypot(s.vx, s.vy),
+                    k > 0 ? std::hypot(f.x - drive.frames()[static_cast<std::size_t>(k) - 1].x,
+                                       f.y - drive.frames()[static_cast<std::size_t>(k) - 1].y) /
+                                (f.t - drive.frames()[static_cast<std::size_t>(k) - 1].t)
+                          : 0.0,
+                    std::hypot(f.fix_x - f.x, f.fix_y - f.y));
       single.push_back(std::hypot(sx - f.x, sy - f.y));
       filtered.push_back(ef);
       errors.push_back(ef);
@@ -194,7 +202,8 @@ int main(int argc, char** argv) {
   std::printf("\nfiltered, per seed:");
   range("mean", seed_mean, " m,");
   range("p95", seed_p95, " m,");
-  range("max", seed_max, " m,");
+  range("max", seed_max, " m");
+  std::printf(" (seed %d),", seed_offset + 1 + static_cast<int>(std::max_element(seed_max.begin(), seed_max.end()) - seed_max.begin()));
   range("> 5 m", seed_over5, " %\n");
   std::printf("truth within 2 std_m: %.1f %% of %zu frames\n", 100.0 * covered / filtered.size(), filtered.size());
   const char* names[3] = {"tracking", "uncertain", "lost"};
