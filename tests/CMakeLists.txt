@@ -10,6 +10,8 @@ add_executable(ccvpe_tests main.cpp ${CCVPE_TEST_SOURCES})
 target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe ccvpe::maps GDAL::GDAL PROJ::proj nlohmann_json::nlohmann_json ZLIB::ZLIB
   ${GeographicLib_LIBRARIES})
 target_include_directories(ccvpe_tests PRIVATE ${GeographicLib_INCLUDE_DIRS})
+# tools/synthetic_drive.hpp: the synthetic drives of ccvpe-track-bench (test_tracking_recovery.cpp)
+target_include_directories(ccvpe_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_compile_definitions(ccvpe_tests PRIVATE
   CCVPE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
   CCVPE_TEST_MODELS="${CCVPE_MODELS_DIR}"
