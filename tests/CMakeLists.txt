@@ -80,8 +80,8 @@ if(CCVPE_BUILD_CLI AND NOT CCVPE_SANITIZE)
 endif()
 
 # The runtime layer tests and the goldens once per lower kernel level (the
-# suite above runs the CPU's best): CCVPE_ISA forced, skipped where the CPU
-# lacks the level.
+# suite above runs the CPU's best): CCVPE_ISA forced; skipped where the CPU
+# lacks the level, and for the level the suite already runs at.
 if(CCVPE_BUILD_CLI)
   foreach(level ${CCVPE_KERNEL_LEVELS})
     add_test(NAME level_${level} COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/run_at_level.py

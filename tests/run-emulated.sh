@@ -35,13 +35,15 @@ PY
 status=0
 for pair in Haswell:avx2 Nehalem:baseline; do
   cpu=${pair%%:*} level=${pair##*:}
-  CCVPE_ISA=$level "$build/ccvpe" estimate --model "$model" --ground "$ground" --aerial "$aerial" --json "$work/native-$level.json" >/dev/null
+  CCVPE_ISA=$level "$build/ccvpe" estimate --model "$model" --ground "$ground" --aerial "$aerial" --threads 2 \
+    --json "$work/native-$level.json" >/dev/null
   emulate "$cpu" "$build/ccvpe" info > "$work/info-$cpu.json"
   grep -q "\"isa\": \"$level\"" "$work/info-$cpu.json" || { echo "-cpu $cpu: expected the $level kernels:"; cat "$work/info-$cpu.json"; status=1; }
   if [ "$cpu" = Haswell ]; then
     emulate "$cpu" "$build/tests/ccvpe_tests" "golden: vigor-pano decoders*" || status=1
   fi
-  emulate "$cpu" "$build/ccvpe" estimate --model "$model" --ground "$ground" --aerial "$aerial" --json "$work/emulated-$level.json" >/dev/null || status=1
+  emulate "$cpu" "$build/ccvpe" estimate --model "$model" --ground "$ground" --aerial "$aerial" --threads 2 \
+    --json "$work/emulated-$level.json" >/dev/null || status=1
   compare "$work/native-$level.json" "$work/emulated-$level.json" "qemu -cpu $cpu ($level)" || status=1
 done
 exit $status

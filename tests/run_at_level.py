@@ -16,6 +16,9 @@ def main():
     if level not in info["isa_available"]:
         print(f"skipped: this CPU runs {info['isa_available']}, not {level}")
         return 77
+    if level == info["isa"]:
+        print(f"skipped: {level} is the level the rest of the suite runs at")
+        return 77
     env = dict(os.environ, CCVPE_ISA=level)
     return subprocess.run(command, env=env).returncode
 
