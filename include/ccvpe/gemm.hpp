@@ -10,6 +10,9 @@
 // splitting a product into row blocks, or into column blocks of more than 4
 // columns, does not change its results (a PackedMatrix fixes its layout by
 // its own width, so any of its column blocks keeps them).
+// The network's only products outside this interface: none. (The 6 x 6
+// double least-squares solve of --refine, hypotheses.cpp, stays on Eigen's LU:
+// it is not a network layer and runs once per estimate.)
 #pragma once
 
 #include <cstdint>
