@@ -318,20 +318,25 @@ Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const
   // Whole encoders side by side waste less than each layer split over two
   // threads.
   const int ground_threads = threads / 2;
-  Context ground_ctx = ctx.beside([ground_threads] { return ground_threads; });
-  auto ground_encoding = [&] {
+  GroundEncoding g;
+  AerialEncoding a;
+  {  // the encoders' contexts, and so their scratch, end before the decoders start (peak RSS)
+    Context ground_ctx = ctx.beside([ground_threads] { return ground_threads; });
+    auto ground_encoding = [&] {
+      const auto t0 = Clock::now();
+      GroundEncoding e = encode_ground(ground_input(ground, o), ground_ctx);
+      ground_ctx.add_time("ground_encoder", seconds_since(t0));
+      return e;
+    };
+    std::future<GroundEncoding> ground_future;
+    if (threads >= 2) ground_future = std::async(std::launch::async, ground_encoding);
+    Context aerial_ctx = ctx.beside(all_once_done(ground_future, threads, threads - ground_threads));
     const auto t0 = Clock::now();
-    GroundEncoding g = encode_ground(ground_input(ground, o), ground_ctx);
-    ground_ctx.add_time("ground_encoder", seconds_since(t0));
-    return g;
-  };
-  std::future<GroundEncoding> g;
-  if (threads >= 2) g = std::async(std::launch::async, ground_encoding);
-  Context aerial_ctx = ctx.beside(all_once_done(g, threads, threads - ground_threads));
-  const auto t0 = Clock::now();
-  const AerialEncoding a = encode_aerial(aerial_input(aerial), aerial_ctx);
-  ctx.add_time("aerial_encoder", seconds_since(t0));
-  return finish(g.valid() ? g.get() : ground_encoding(), a, aerial.width, aerial.height, o, ctx);
+    a = encode_aerial(aerial_input(aerial), aerial_ctx);
+    ctx.add_time("aerial_encoder", seconds_since(t0));
+    g = ground_future.valid() ? ground_future.get() : ground_encoding();
+  }
+  return finish(g, a, aerial.width, aerial.height, o, ctx);
 }
 
 Estimate Model::estimate(const ImageView& ground, const AerialEncoding& a, int aerial_width, int aerial_height,
