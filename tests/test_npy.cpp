@@ -412,3 +412,47 @@ TEST_CASE("npy: npz rejects corrupt archives, naming the file", "[npy][npz]") {
   expect_error("f8.npz", f8, "'<f8' is not supported");
   REQUIRE_THROWS_WITH(ccvpe::read_npz(dir.file("missing.npz")), Contains(dir.file("missing.npz")));
 }
+
+// ARM hosts differ from x86 in char signedness and tolerate unaligned loads
+// less; the reader must not care. Bytes >= 0x80 in the header length field
+// (a signed char would read 0xB6 as -74) and in the float payload, and images
+// at every offset modulo 8 of a buffer, read the same values bit for bit.
+TEST_CASE("npy: bytes >= 0x80 and unaligned images read the same on every host", "[npy][portable]") {
+  // Payload bit patterns with high bytes (little-endian on disk, assembled by hand).
+  const uint32_t bits[2] = {0xBF8000FFu, 0x80FF7F81u};
+  std::string payload;
+  for (uint32_t b : bits)
+    for (int i = 0; i < 4; ++i) payload += static_cast<char>((b >> (8 * i)) & 0xFF);
+  // Header lengths 182 = 0xB6 (v1) and 436 = 0x01B4 (v2): a low byte >= 0x80.
+  const std::string dict = std::string("{'descr': '<f4', 'fortran_order': False, 'shape': (2,), }") +
+                           std::string(80, ' ');
+  for (int major : {1, 2}) {
+    std::string image = make_npy(major == 1 ? dict : dict + std::string(256, ' '), payload, major);
+    REQUIRE(static_cast<unsigned char>(image[8]) == (major == 1 ? 0xB6 : 0xB4));
+    for (std::size_t offset = 0; offset < 8; ++offset) {
+      INFO("version " << major << ", image at buffer offset " << offset);
+      std::vector<char> buffer(offset + image.size());
+      std::memcpy(buffer.data() + offset, image.data(), image.size());
+      const ccvpe::NpyArray a = ccvpe::parse_npy(buffer.data() + offset, image.size(), "buffer");
+      REQUIRE(a.shape == ccvpe::Shape{2});
+      for (int i = 0; i < 2; ++i) {
+        uint32_t got = 0;
+        std::memcpy(&got, &a.data[i], 4);
+        CHECK(got == bits[i]);
+      }
+    }
+  }
+}
+
+TEST_CASE("npy: npz member names with bytes >= 0x80 round trip", "[npy][npz][portable]") {
+  const std::string name = "gewicht_\xc3\xa4_\xe2\x82\xac_\xff";  // UTF-8 and a lone 0xFF
+  const float values[3] = {-0.0f, -1.5f, 3.0e38f};
+  const std::string path = (std::filesystem::temp_directory_path() /
+                            ("ccvpe-npy-portable-" + std::to_string(getpid()) + ".npz")).string();
+  ccvpe::write_npz(path, std::vector<ccvpe::NpzMember>{{name, {3}, ccvpe::NpyDtype::Float32, values}});
+  const auto members = ccvpe::read_npz(path);
+  std::filesystem::remove(path);
+  REQUIRE(members.size() == 1);
+  REQUIRE(members.begin()->first == name);
+  CHECK(std::memcmp(members.begin()->second.data.data(), values, sizeof values) == 0);
+}

@@ -1061,3 +1061,29 @@ TEST_CASE("weights: truncations and random header corruption are refused cleanly
   }
   CHECK(bad == 0);
 }
+
+// char is unsigned on ARM Linux and signed on x86: strings with bytes >= 0x80
+// in metadata keys, values and tensor names must load (or be refused) the same,
+// and tensor data with high bytes must read back bit for bit.
+TEST_CASE("weights: bytes >= 0x80 in metadata and names read the same on every host", "[weights][portable]") {
+  const std::string source = "caf\xc3\xa9/\xff\x80.npz";
+  RawFile f = zero_file(Family::Kitti);
+  f.find_meta("source") = meta_str("source", source);
+  f.meta.push_back(meta_str("\xe2\x82\xac-comment", "\xfe\xfd"));  // unknown key: ignored
+  f.put_float("deconv1.bias", 3, -1.5f);                           // bytes 00 00 c0 bf
+  f.put_float("deconv1.bias", 5, -0.0f);                           // bytes 00 00 00 80
+  ScopedFile file("high-bytes.ccvpe");
+  f.write(file.path);
+  const WeightFile w = WeightFile::load(file.path);
+  CHECK(w.config().source == source);
+  CHECK(w.config().family == Family::Kitti);
+  const float* p = w.get("deconv1.bias", {16});
+  CHECK(p[3] == -1.5f);
+  CHECK(std::signbit(p[5]));
+  CHECK(p[4] == 0.0f);
+
+  RawFile g = zero_file(Family::Kitti);
+  g.tensors.back().name = "deconv1.b\xc3\xaf" "as";
+  // Named with its bytes >= 0x80 escaped, as \xNN, whatever char's signedness.
+  CHECK_HAS(rejected(g), "extra (not used by the model): 'deconv1.b\\xc3\\xafas'");
+}
