@@ -38,14 +38,16 @@ add_test(NAME soak_short COMMAND ccvpe-soak --model ${CCVPE_MODELS_DIR}/vigor-s1
 set_tests_properties(soak_short PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 
 add_test(NAME converter COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_convert.py)
+add_test(NAME lists COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_lists.py)
 
+# The command line's tests (CCVPE_BUILD_CLI).
+if(CCVPE_BUILD_CLI)
 add_test(NAME cli COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 add_test(NAME cli_eval COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_eval_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_eval PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
-add_test(NAME lists COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_lists.py)
 
 add_test(NAME cli_track COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_track_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
@@ -55,6 +57,7 @@ set_tests_properties(cli_track PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 add_test(NAME cli_maps COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_maps_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_maps PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+endif()
 
 # The ODR trap (src/runtime/kernels/kernels.hpp): kernel objects define
 # globals only in their own ISA namespace; no AVX outside them.
