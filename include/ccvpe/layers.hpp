@@ -87,6 +87,8 @@ class Conv2d {
   Tensor forward_implicit(const Tensor& x, Context& ctx) const;
   Tensor forward_shifted(const Tensor& x, Context& ctx) const;
   bool depthwise() const { return groups_ > 1 && groups_ == cin_ && groups_ == cout_; }
+  // Output rows (axis 0) or columns (axis 1) for input x; throws when x is smaller than the kernel.
+  int64_t output_extent(const Tensor& x, int axis) const;
   static constexpr int64_t kImplicitMinWidth = 64;  // output columns
 
   int cin_ = 0, cout_ = 0, kh_ = 0, kw_ = 0, stride_ = 1, groups_ = 1;

@@ -89,6 +89,13 @@ void Conv2d::use_winograd() {
   winograd_ = true;
 }
 
+int64_t Conv2d::output_extent(const Tensor& x, int axis) const {
+  const int64_t n = axis == 0 ? conv_output_size(x.dim(0), kh_, stride_, pad_.top, pad_.bottom)
+                              : conv_output_size(x.dim(1), kw_, stride_, pad_.left, pad_.right);
+  if (n <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
+  return n;
+}
+
 Tensor Conv2d::forward(const Tensor& x, Context& ctx) const {
   detail::require_hwc(x, cin_, "Conv2d");
   if (winograd_) return forward_winograd(x, ctx);

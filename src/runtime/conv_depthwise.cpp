@@ -7,9 +7,7 @@ namespace ccvpe {
 Tensor Conv2d::forward_depthwise(const Tensor& x, Context& ctx) const {
   LayerTimer timer(ctx, "conv.depthwise");
   const int64_t h = x.dim(0), w = x.dim(1), c = cin_;
-  const int64_t ho = conv_output_size(h, kh_, stride_, pad_.top, pad_.bottom);
-  const int64_t wo = conv_output_size(w, kw_, stride_, pad_.left, pad_.right);
-  if (ho <= 0 || wo <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
+  const int64_t ho = output_extent(x, 0), wo = output_extent(x, 1);
   Tensor out = Tensor::uninitialized({ho, wo, c});
   ctx.count_flops(2 * ho * wo * c * kh_ * kw_);
   const kernels::DepthwiseParams p{x.data(), depthwise_.data(), bias_.data(), out.data(), h, w, c, ho, wo,

@@ -8,9 +8,7 @@ namespace ccvpe {
 
 Tensor Conv2d::forward_gemm(const Tensor& x, Context& ctx) const {
   const int64_t h = x.dim(0), w = x.dim(1);
-  const int64_t ho = conv_output_size(h, kh_, stride_, pad_.top, pad_.bottom);
-  const int64_t wo = conv_output_size(w, kw_, stride_, pad_.left, pad_.right);
-  if (ho <= 0 || wo <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
+  const int64_t ho = output_extent(x, 0), wo = output_extent(x, 1);
   const int64_t cin_g = cin_ / groups_, cout_g = cout_ / groups_;
   const int64_t k = static_cast<int64_t>(kh_) * kw_ * cin_g;
   const bool pointwise = kh_ == 1 && kw_ == 1 && stride_ == 1 && groups_ == 1 && pad_.top == 0 &&

@@ -15,9 +15,7 @@ namespace ccvpe {
 Tensor Conv2d::forward_implicit(const Tensor& x, Context& ctx) const {
   LayerTimer timer(ctx, "conv.implicit");
   const int64_t h = x.dim(0), w = x.dim(1), ci = cin_, co = cout_;
-  const int64_t ho = conv_output_size(h, kh_, 1, pad_.top, pad_.bottom);
-  const int64_t wo = conv_output_size(w, kw_, 1, pad_.left, pad_.right);
-  if (ho <= 0 || wo <= 0) throw Error("Conv2d: input " + shape_string(x.shape()) + " is smaller than the kernel");
+  const int64_t ho = output_extent(x, 0), wo = output_extent(x, 1);
   Tensor out = Tensor::uninitialized({ho, wo, co});
   ctx.count_flops(2 * ho * wo * co * kh_ * kw_ * ci);
   const PackedMatrix& wt = packed_[0];  // rows (ky, kx, ci)
