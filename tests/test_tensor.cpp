@@ -71,7 +71,7 @@ TEST_CASE("tensor storage keeps every live tensor's contents through a random mi
       if (v.t[k] != pattern(v.id, k)) FAIL("tensor " << v.id << " changed at element " << k);
 }
 
-TEST_CASE("tensor storage: repeating a pass of mixed sizes reuses its memory") {
+TEST_CASE("tensor storage: repeating a pass of mixed sizes reuses its memory", "[rss]") {
   // One "pass": up to four large tensors live at once, sizes that differ
   // from pass to pass, as ground and aerial images of different sizes give.
   auto pass = [](int p) {
