@@ -1,6 +1,8 @@
 // Geo-referencing (see include/ccvpe/geo.hpp for the conventions).
 #include "ccvpe/geo.hpp"
 
+#include "ccvpe/pose.hpp"
+
 #include <algorithm>
 #include <cctype>
 #include <charconv>
@@ -31,12 +33,6 @@ std::string fmt(double value) {
   return buffer;
 }
 
-double wrap360(double deg) {
-  double r = std::fmod(deg, 360.0);
-  if (r < 0) r += 360.0;
-  if (r >= 360.0) r = 0.0;
-  return r;
-}
 
 double wrap180(double lon) {
   if (lon >= -180.0 && lon < 180.0) return lon;

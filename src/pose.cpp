@@ -6,13 +6,11 @@
 #include "ccvpe/error.hpp"
 
 namespace ccvpe {
-namespace {
 double wrap360(double deg) {
   double r = std::fmod(deg, 360.0);
   if (r < 0) r += 360.0;
   return r >= 360.0 ? 0.0 : r;
 }
-}  // namespace
 
 double native_angle_deg(double c, double s) { return wrap360(std::atan2(s, c) * 180.0 / M_PI); }
 

@@ -13,12 +13,6 @@ namespace {
 
 constexpr double kDeg = M_PI / 180.0;
 
-double wrap360(double deg) {
-  double r = std::fmod(deg, 360.0);
-  if (r < 0) r += 360.0;
-  return r >= 360.0 ? 0.0 : r;
-}
-
 // A probability cell as the filter reads it: NaN, inf and negatives are 0.
 double clean(float p) { return std::isfinite(p) && p > 0 ? static_cast<double>(p) : 0.0; }
 

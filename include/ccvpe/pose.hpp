@@ -35,4 +35,7 @@ int orientation_channel(const ModelConfig& config, double channel_heading_deg);
 std::vector<int> prior_channels(const ModelConfig& config, double heading_deg, double halfwidth_deg,
                                 double fov_deg = 360.0);
 
+// deg wrapped into [0, 360).
+double wrap360(double deg);
+
 }  // namespace ccvpe

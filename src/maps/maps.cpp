@@ -18,6 +18,7 @@
 #include <GeographicLib/UTMUPS.hpp>
 
 #include "ccvpe/error.hpp"
+#include "ccvpe/pose.hpp"
 
 namespace ccvpe {
 namespace maps_detail {
@@ -57,12 +58,6 @@ std::string fmt(double v) {
   char b[40];
   std::snprintf(b, sizeof b, "%.10g", v);
   return b;
-}
-
-double wrap360(double deg) {
-  double r = std::fmod(deg, 360.0);
-  if (r < 0) r += 360.0;
-  return r >= 360.0 ? 0.0 : r;
 }
 
 // GDAL's own messages go to CPLGetLastErrorMsg, not to stderr, while one lives.
