@@ -44,9 +44,8 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(ZLIB REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
-# Debian ships GeographicLib's CMake support as a find module only.
-list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
-find_package(GeographicLib REQUIRED)
+# GeographicLib::GeographicLib (Debian ships a find module only).
+include(cmake/ccvpeGeographicLib.cmake)
 
 # ---- runtime: tensors, execution context, GEMM, layers and their per-ISA
 # kernels; no OpenCV, GeographicLib or CLI code.
@@ -103,44 +102,77 @@ target_include_directories(ccvpe_runtime PUBLIC
 target_link_libraries(ccvpe_runtime PRIVATE OpenMP::OpenMP_CXX)
 target_compile_options(ccvpe_runtime PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
 
-# ---- the model, its I/O, geodesy and applications
-add_library(ccvpe
-  src/atomic_file.cpp
-  src/efficientnet.cpp
-  src/model.cpp
-  src/pose.cpp
-  src/matching.cpp
-  src/geo.cpp
-  src/enu.cpp
-  src/hypotheses.cpp
-  src/viz.cpp
-  src/weights.cpp
-  src/preprocess.cpp
-  src/image_io.cpp
-  src/npy.cpp
-  src/csv.cpp
-  src/tracking.cpp
-  src/evaluation.cpp
+# ---- the layers above the runtime (README "Layout"): io -> model -> geo ->
+# apps, each its own target; ccvpe::ccvpe links them all.
+set(CCVPE_WARNINGS $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
+
+# io: the weight file container, .npy/.npz, images, CSV, atomic files.
+add_library(ccvpe_io
+  src/io/atomic_file.cpp
+  src/io/csv.cpp
+  src/io/file_mapping.cpp
+  src/io/half.cpp
+  src/io/image_io.cpp
+  src/io/npy.cpp
+  src/io/preprocess.cpp
+  src/io/weight_file.cpp
+  src/io/weight_writer.cpp
 )
+target_link_libraries(ccvpe_io PUBLIC ccvpe_runtime ${OpenCV_LIBS} PRIVATE ZLIB::ZLIB)
+
+# model: the family table (src/model/families.json, compiled in), the
+# encoders, matching, decoders and reading a pose.
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/src/model/families.json CCVPE_FAMILIES_JSON)
+configure_file(src/model/families_json.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/families_json.cpp @ONLY)
+add_library(ccvpe_model
+  src/model/family.cpp
+  ${CMAKE_CURRENT_BINARY_DIR}/families_json.cpp
+  src/model/efficientnet.cpp
+  src/model/matching.cpp
+  src/model/model.cpp
+  src/model/pose.cpp
+)
+target_link_libraries(ccvpe_model PUBLIC ccvpe_io ccvpe_runtime PRIVATE nlohmann_json::nlohmann_json)
+
+# geo: geo references, crops and local frames (GeographicLib).
+add_library(ccvpe_geo src/geo/geo.cpp src/geo/enu.cpp)
+target_link_libraries(ccvpe_geo PUBLIC ccvpe_model PRIVATE GeographicLib::GeographicLib)
+
+# apps: what users do with estimates: hypotheses, tracking, evaluation, pictures.
+add_library(ccvpe_apps
+  src/apps/hypotheses.cpp
+  src/apps/tracking.cpp
+  src/apps/evaluation.cpp
+  src/apps/viz.cpp
+)
+target_link_libraries(ccvpe_apps PUBLIC ccvpe_geo ccvpe_model PRIVATE Eigen3::Eigen)
+target_compile_definitions(ccvpe_apps PRIVATE EIGEN_DONT_PARALLELIZE)
+
+set(CCVPE_LAYERS ccvpe_io ccvpe_model ccvpe_geo ccvpe_apps)
+foreach(t ${CCVPE_LAYERS})
+  string(REPLACE "ccvpe_" "" name ${t})
+  add_library(ccvpe::${name} ALIAS ${t})
+  set_target_properties(${t} PROPERTIES EXPORT_NAME ${name})
+  target_include_directories(${t} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<INSTALL_INTERFACE:include>)
+  target_compile_options(${t} PRIVATE ${CCVPE_WARNINGS})
+endforeach()
+
+add_library(ccvpe INTERFACE)
 add_library(ccvpe::ccvpe ALIAS ccvpe)
-target_include_directories(ccvpe PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  $<INSTALL_INTERFACE:include>)
-target_link_libraries(ccvpe
-  PUBLIC ccvpe_runtime ${OpenCV_LIBS}
-  PRIVATE Eigen3::Eigen OpenMP::OpenMP_CXX ZLIB::ZLIB ${GeographicLib_LIBRARIES})
-target_include_directories(ccvpe PRIVATE ${GeographicLib_INCLUDE_DIRS})
-target_compile_definitions(ccvpe PRIVATE EIGEN_DONT_PARALLELIZE)
-target_compile_options(ccvpe PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
+target_link_libraries(ccvpe INTERFACE ccvpe_apps)
 if(CCVPE_NATIVE)
   # PRIVATE: programs that link the library are not forced onto this CPU.
-  target_compile_options(ccvpe_runtime PRIVATE -march=native)
-  target_compile_options(ccvpe PRIVATE -march=native)
+  foreach(t ccvpe_runtime ${CCVPE_LAYERS})
+    target_compile_options(${t} PRIVATE -march=native)
+  endforeach()
 endif()
 if(CCVPE_FUZZ)
   # Coverage feedback from the library's own code for the fuzz targets.
-  target_compile_options(ccvpe PRIVATE -fsanitize=fuzzer-no-link)
-  target_compile_options(ccvpe_runtime PRIVATE -fsanitize=fuzzer-no-link)
+  foreach(t ccvpe_runtime ${CCVPE_LAYERS})
+    target_compile_options(${t} PRIVATE -fsanitize=fuzzer-no-link)
+  endforeach()
   add_subdirectory(fuzz)
 endif()
 
@@ -150,9 +182,11 @@ find_package(GDAL 3 REQUIRED)
 add_library(ccvpe_maps src/maps/maps.cpp)
 add_library(ccvpe::maps ALIAS ccvpe_maps)
 set_target_properties(ccvpe_maps PROPERTIES EXPORT_NAME maps)
-target_link_libraries(ccvpe_maps PUBLIC ccvpe PRIVATE GDAL::GDAL ${GeographicLib_LIBRARIES})
-target_include_directories(ccvpe_maps PRIVATE ${GeographicLib_INCLUDE_DIRS})
-target_compile_options(ccvpe_maps PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
+target_link_libraries(ccvpe_maps PUBLIC ccvpe_geo PRIVATE GDAL::GDAL GeographicLib::GeographicLib)
+target_include_directories(ccvpe_maps PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:include>)
+target_compile_options(ccvpe_maps PRIVATE ${CCVPE_WARNINGS})
 # Crop read time of a tiled GeoTIFF (medians of several runs).
 add_executable(ccvpe-map-bench tools/map_bench.cpp)
 target_link_libraries(ccvpe-map-bench PRIVATE ccvpe_maps GDAL::GDAL)
@@ -207,7 +241,7 @@ endif()
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-install(TARGETS ccvpe ccvpe_runtime ccvpe_maps EXPORT ccvpeTargets
+install(TARGETS ccvpe ccvpe_runtime ${CCVPE_LAYERS} ccvpe_maps EXPORT ccvpeTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY include/ccvpe DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
@@ -215,6 +249,8 @@ if(CCVPE_BUILD_CLI)
   install(TARGETS ccvpe-cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()
 install(PROGRAMS tools/ccvpe-convert DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES src/model/families.json DESTINATION ${CMAKE_INSTALL_DATADIR}/ccvpe)  # read by ccvpe-convert
+install(FILES cmake/ccvpeGeographicLib.cmake DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)
 install(PROGRAMS tools/ccvpe-lists DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(EXPORT ccvpeTargets NAMESPACE ccvpe:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)
 configure_package_config_file(src/ccvpeConfig.cmake.in

@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "ccvpe/error.hpp"
-#include "ccvpe/weights.hpp"
+#include "ccvpe/family.hpp"
 #include "memfd.hpp"
 
 namespace {
@@ -38,7 +38,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   }
   const MemFile file(bytes.data(), bytes.size());
   try {
-    const ccvpe::WeightFile w = ccvpe::WeightFile::load(file.path());
+    const ccvpe::ModelFile m = ccvpe::load_model_file(file.path());
+    const ccvpe::WeightFile& w = m.weights;
     for (const std::string& name : w.names()) {
       const float* p = w.get(name, w.shape_of(name));
       volatile float first = p[0];

@@ -13,7 +13,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "ccvpe/npy.hpp"
-#include "ccvpe/weights.hpp"
+#include "ccvpe/family.hpp"
 
 namespace {
 
@@ -73,10 +73,10 @@ int main(int argc, char** argv) {
   root = argv[1];
 
   const std::vector<float> six = {1, -2, 0.5f, 3, 4.25f, -0.125f};
-  ccvpe::write_weight_file(path("weights/vigor-two.ccvpe"), ccvpe::default_config(ccvpe::Family::Vigor),
+  ccvpe::write_model_file(path("weights/vigor-two.ccvpe"), ccvpe::default_config(ccvpe::Family::Vigor),
                            {{"a", {2, 3}, six.data(), false}, {"b", {4}, six.data(), true}});
-  ccvpe::write_weight_file(path("weights/kitti-none.ccvpe"), ccvpe::default_config(ccvpe::Family::Kitti), {});
-  ccvpe::write_weight_file(path("weights/oxford-one.ccvpe"), ccvpe::default_config(ccvpe::Family::Oxford),
+  ccvpe::write_model_file(path("weights/kitti-none.ccvpe"), ccvpe::default_config(ccvpe::Family::Kitti), {});
+  ccvpe::write_model_file(path("weights/oxford-one.ccvpe"), ccvpe::default_config(ccvpe::Family::Oxford),
                            {{"sat_feature_to_descriptors.1.bias", {6}, six.data(), false}});
 
   ccvpe::write_npy(path("npy/scalar.npy"), six.data(), {});

@@ -8,14 +8,14 @@ set(CCVPE_MODELS_DIR ${CMAKE_BINARY_DIR}/models)
 file(GLOB CCVPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 add_executable(ccvpe_tests main.cpp ${CCVPE_TEST_SOURCES})
 target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe ccvpe::maps GDAL::GDAL PROJ::proj nlohmann_json::nlohmann_json ZLIB::ZLIB
-  ${GeographicLib_LIBRARIES})
-target_include_directories(ccvpe_tests PRIVATE ${GeographicLib_INCLUDE_DIRS})
+  GeographicLib::GeographicLib)
 # tools/synthetic_drive.hpp: the synthetic drives of ccvpe-track-bench (test_tracking_recovery.cpp)
 target_include_directories(ccvpe_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_compile_definitions(ccvpe_tests PRIVATE
   CCVPE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
   CCVPE_TEST_MODELS="${CCVPE_MODELS_DIR}"
   CCVPE_CONVERTER="${PROJECT_SOURCE_DIR}/tools/ccvpe-convert"
+  CCVPE_FAMILIES_JSON="${PROJECT_SOURCE_DIR}/src/model/families.json"
   CCVPE_PYTHON="${Python3_EXECUTABLE}")
 
 # Seeded checkpoints of the three families (the golden cases' weights), made
@@ -68,7 +68,8 @@ if(NOT BUILD_SHARED_LIBS)
     set(no_avx_check ON)  # the instruction check is x86's; ON skips it
   endif()
   add_test(NAME kernel_symbols COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_kernel_symbols.py
-    ${kernel_levels} ${no_avx_check} $<TARGET_FILE:ccvpe_runtime> $<TARGET_FILE:ccvpe>)
+    ${kernel_levels} ${no_avx_check} $<TARGET_FILE:ccvpe_runtime> $<TARGET_FILE:ccvpe_io> $<TARGET_FILE:ccvpe_model>
+    $<TARGET_FILE:ccvpe_geo> $<TARGET_FILE:ccvpe_apps> $<TARGET_FILE:ccvpe_maps>)
 endif()
 
 # The installed package: no ISA flag in its interface; a consumer built with

@@ -24,6 +24,8 @@
 #include <string>
 #include <vector>
 
+#include "ccvpe/family.hpp"
+#include "ccvpe/half.hpp"
 #include "ccvpe/weights.hpp"
 
 #if defined(__unix__) || defined(__APPLE__)
@@ -309,7 +311,7 @@ RawFile zero_file(Family family, uint32_t dtype = 0, const std::optional<ModelCo
 // The message of the Error that loading `path` throws (FAIL if it loads).
 std::string load_error(const std::string& path) {
   try {
-    WeightFile::load(path);
+    load_model_file(path);
   } catch (const Error& e) {
     const std::string msg = e.what();
     if (std::getenv("CCVPE_PRINT_ERRORS")) std::fprintf(stderr, "%s\n", msg.c_str());
@@ -478,8 +480,9 @@ TEST_CASE("weights: a complete zero file of every family loads", "[weights]") {
     INFO("family " << family_name(family));
     ScopedFile file(std::string("zero-") + family_name(family) + ".ccvpe");
     zero_file(family).write(file.path);
-    const WeightFile w = WeightFile::load(file.path);
-    check_config_equal(w.config(), default_config(family));
+    const ModelFile m = load_model_file(file.path);
+    const WeightFile& w = m.weights;
+    check_config_equal(m.config, default_config(family));
     CHECK(w.path() == file.path);
     const auto want = expected_tensors(family);
     REQUIRE(w.size() == want.size());
@@ -502,8 +505,9 @@ TEST_CASE("weights: a VIGOR limited field-of-view config loads", "[weights]") {
   c.ground_feature_width = 10;
   ScopedFile file("vigor-fov.ccvpe");
   zero_file(Family::Vigor, 0, c).write(file.path);
-  const WeightFile w = WeightFile::load(file.path);
-  check_config_equal(w.config(), c);
+  const ModelFile m = load_model_file(file.path);
+  const WeightFile& w = m.weights;
+  check_config_equal(m.config, c);
 
   RawFile f = zero_file(Family::Vigor, 0, c);
   f.find_meta("ground_feature_size") = meta_ints("ground_feature_size", {10, 20});
@@ -513,7 +517,7 @@ TEST_CASE("weights: a VIGOR limited field-of-view config loads", "[weights]") {
 TEST_CASE("weights: get checks the shape and WeightFile moves", "[weights]") {
   ScopedFile file("get.ccvpe");
   zero_file(Family::Kitti).write(file.path);
-  WeightFile w = WeightFile::load(file.path);
+  WeightFile w = load_model_file(file.path).weights;
   CHECK(w.has("conv1.2.bias"));
   CHECK_FALSE(w.has("grd_efficientnet._fc.weight"));
   CHECK(w.dtype_of("conv1.2.bias") == DType::Float32);
@@ -536,7 +540,7 @@ TEST_CASE("weights: get checks the shape and WeightFile moves", "[weights]") {
   WeightFile other = WeightFile::load(file.path);
   other = std::move(moved);
   CHECK(other.get("conv1.2.bias", {1}) == before);
-  CHECK(other.config().family == Family::Kitti);
+  CHECK(load_model_file(file.path).config.family == Family::Kitti);
 }
 
 // ============================================================ round trips
@@ -570,9 +574,10 @@ TEST_CASE("weights: float32 round trip through write_weight_file", "[weights]") 
   for (size_t t = 0; t < values.tensors.size(); ++t)
     out.push_back({values.tensors[t].first, values.tensors[t].second, values.data(t), false});
   ScopedFile file("roundtrip-f32.ccvpe");
-  write_weight_file(file.path, cfg, out);
-  const WeightFile w = WeightFile::load(file.path);
-  check_config_equal(w.config(), cfg);
+  write_model_file(file.path, cfg, out);
+  const ModelFile m = load_model_file(file.path);
+  const WeightFile& w = m.weights;
+  check_config_equal(m.config, cfg);
   CHECK(w.owned_bytes() == 0);  // float32 is read in place from the mapping
   REQUIRE(w.names().size() == values.tensors.size());
   const std::vector<std::string> names = w.names();
@@ -607,10 +612,11 @@ TEST_CASE("weights: float16 round trip through write_weight_file", "[weights]") 
     if (half) owned += (static_cast<size_t>(elements(values.tensors[t].second)) * 4 + 63) / 64 * 64;
   }
   ScopedFile file("roundtrip-f16.ccvpe");
-  write_weight_file(file.path, cfg, out);
+  write_model_file(file.path, cfg, out);
   CHECK(fs::file_size(file.path) < owned / 2 + 200000);
-  const WeightFile w = WeightFile::load(file.path);
-  check_config_equal(w.config(), cfg);
+  const ModelFile m = load_model_file(file.path);
+  const WeightFile& w = m.weights;
+  check_config_equal(m.config, cfg);
   CHECK(w.owned_bytes() == owned);
   CHECK(w.dtype_of(values.tensors[0].first) == DType::Float16);
   CHECK(w.dtype_of(values.tensors[3].first) == DType::Float32);
@@ -659,7 +665,7 @@ TEST_CASE("weights: write_weight_file output equals the independent serializer's
   }
   raw.data_bytes = at;
   ScopedFile a("writer.ccvpe"), b("raw.ccvpe");
-  write_weight_file(a.path, cfg, out);
+  write_model_file(a.path, cfg, out);
   raw.write(b.path);
   auto slurp = [](const std::string& path) {
     std::ifstream in(path, std::ios::binary);
@@ -942,7 +948,7 @@ TEST_CASE("weights: unknown metadata keys are ignored", "[weights]") {
   f.meta.push_back(meta_ints("future_numbers", {1, 2, 3}));
   ScopedFile file("extra-keys.ccvpe");
   f.write(file.path);
-  CHECK(WeightFile::load(file.path).config().family == Family::Oxford);
+  CHECK(load_model_file(file.path).config.family == Family::Oxford);
 }
 
 TEST_CASE("weights: rejects metadata values that do not fit the family", "[weights]") {
@@ -1026,7 +1032,7 @@ TEST_CASE("weights: truncations and random header corruption are refused cleanly
   };
   auto refused = [&]() {
     try {
-      WeightFile::load(file.path);
+      load_model_file(file.path);
     } catch (const Error& e) {
       return std::string(e.what()).rfind(file.path + ": ", 0) == 0;
     }
@@ -1074,9 +1080,10 @@ TEST_CASE("weights: bytes >= 0x80 in metadata and names read the same on every h
   f.put_float("deconv1.bias", 5, -0.0f);                           // bytes 00 00 00 80
   ScopedFile file("high-bytes.ccvpe");
   f.write(file.path);
-  const WeightFile w = WeightFile::load(file.path);
-  CHECK(w.config().source == source);
-  CHECK(w.config().family == Family::Kitti);
+  const ModelFile m = load_model_file(file.path);
+  const WeightFile& w = m.weights;
+  CHECK(m.config.source == source);
+  CHECK(m.config.family == Family::Kitti);
   const float* p = w.get("deconv1.bias", {16});
   CHECK(p[3] == -1.5f);
   CHECK(std::signbit(p[5]));

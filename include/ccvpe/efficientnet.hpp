@@ -15,16 +15,14 @@ class WeightFile;
 
 class EfficientNetB0 {
  public:
-  // Block indices whose outputs the aerial decoder taps (after the residual add).
-  static constexpr int kTapBlocks[5] = {0, 2, 4, 10, 15};
-
   EfficientNetB0() = default;
   // prefix: "grd_efficientnet" or "sat_efficientnet". CircularW wraps the W
   // padding of every conv (360 deg panoramas); H padding stays zero.
   EfficientNetB0(const WeightFile& weights, const std::string& prefix, PadMode mode);
 
   // [H, W, 3] -> head output [H/32-ish, W/32-ish, 1280]. When taps is given it
-  // receives the outputs of kTapBlocks, in that order.
+  // receives the outputs (after the residual add) of the blocks the aerial
+  // decoder taps, efficientnet_b0().skip_blocks, in block order (0, 2, 4, 10, 15).
   Tensor forward(const Tensor& image, Context& ctx, std::vector<Tensor>* taps = nullptr) const;
 
  private:

@@ -2,6 +2,7 @@
 // the file, tensor, shape or argument at fault.
 #pragma once
 
+#include <cstdio>
 #include <stdexcept>
 #include <string>
 
@@ -11,5 +12,21 @@ class Error : public std::runtime_error {
  public:
   explicit Error(const std::string& what) : std::runtime_error(what) {}
 };
+
+// A name from a file, for a message: in single quotes, bytes outside
+// printable ASCII (and the quote and backslash) as \xNN, so a message stays one clean line.
+inline std::string quoted(const std::string& s) {
+  std::string out = "'";
+  for (unsigned char c : s) {
+    if (c >= 0x20 && c < 0x7f && c != '\'' && c != '\\') {
+      out += static_cast<char>(c);
+    } else {
+      char buf[8];
+      std::snprintf(buf, sizeof buf, "\\x%02x", c);
+      out += buf;
+    }
+  }
+  return out + "'";
+}
 
 }  // namespace ccvpe

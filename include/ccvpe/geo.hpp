@@ -45,7 +45,7 @@
 #include <opencv2/core.hpp>
 
 #include "ccvpe/error.hpp"
-#include "ccvpe/weights.hpp"
+#include "ccvpe/family.hpp"
 
 namespace ccvpe {
 
@@ -146,11 +146,6 @@ class GeoReference {
   bool northern_ = true;
 };
 
-// Ground extent, metres, of the aerial images a model family was trained on
-// (spec section 6): VIGOR 640 px * 0.113248 m (New York) = 72.479 m, KITTI
-// 512 px * 156543.03392 * cos(49.015 deg) / 2^18 / 2 = 100.27 m, Oxford
-// 800 px * 0.092404 m = 73.923 m.
-double training_extent_m(Family family);
 
 // A square window of a large geo-referenced orthophoto around a GNSS fix.
 struct MapCrop {

@@ -7,7 +7,7 @@
 
 #include "ccvpe/context.hpp"
 #include "ccvpe/tensor.hpp"
-#include "ccvpe/weights.hpp"
+#include "ccvpe/family.hpp"
 
 namespace ccvpe {
 

@@ -15,7 +15,7 @@
 #include "ccvpe/layers.hpp"
 #include "ccvpe/preprocess.hpp"
 #include "ccvpe/tensor.hpp"
-#include "ccvpe/weights.hpp"
+#include "ccvpe/family.hpp"
 
 namespace ccvpe {
 
@@ -81,7 +81,8 @@ struct DecoderOutput {
 class Model {
  public:
   static Model load(const std::string& path);
-  explicit Model(const WeightFile& weights);
+  // The weights of a checked model file (family.hpp's load_model_file).
+  explicit Model(const ModelFile& file);
 
   const ModelConfig& config() const { return config_; }
 

@@ -8,7 +8,7 @@
 
 #include <vector>
 
-#include "ccvpe/weights.hpp"
+#include "ccvpe/family.hpp"
 
 namespace ccvpe {
 

@@ -138,7 +138,7 @@
 #include <vector>
 
 #include "ccvpe/tensor.hpp"
-#include "ccvpe/weights.hpp"
+#include "ccvpe/family.hpp"
 
 namespace ccvpe {
 
@@ -193,13 +193,8 @@ struct GridPlacement {
   double x0 = 0, y0 = 0, cell_m = 0;
 };
 
-// heading (clockwise from image up) = sign * native angle + offset_deg, the
-// affine map ccvpe::heading_from_native is for every family.
-struct HeadingConvention {
-  double sign = 1;
-  double offset_deg = 0;
-};
-HeadingConvention heading_convention_of(const ModelConfig& config, double fov_deg = 360.0);
+// A map's headings: heading (clockwise from image up) = sign * native angle
+// + offset_deg, HeadingConvention and heading_convention_of in family.hpp.
 
 // Motion since the previous frame, in that frame's vehicle frame.
 struct Odometry {

@@ -1,24 +1,27 @@
-// The ccvpe weight file (format version 1, see weights_format.md): loading
-// with full validation, the expected tensor set of each model family, and a
-// writer.
+// The ccvpe weight file (format version 1, see weights_format.md): a
+// generic, versioned container of typed metadata and named float tensors,
+// loaded with full validation, and its writer. It knows nothing of the model:
+// family.hpp says which metadata and tensors a CCVPE model needs and checks
+// them through the schema hook below.
 //
 // WeightFile::load maps the file read-only and checks every count, length,
 // offset and size against the bytes really there before it allocates or
-// reads anything else, then checks both CRC-32s, the metadata (every
-// required key, its type, and the family's fixed numbers), the tensor set
-// against expected_tensors(family), and finally the values (no NaN / Inf).
-// float32 tensors are used in place from the mapping (blob offsets are
-// 64-byte aligned); float16 tensors are converted into owned, 64-byte aligned
-// float32 buffers. Every error is a ccvpe::Error whose message starts with
-// the file path and names the field or tensor at fault.
+// reads anything else; then the header CRC-32, unique keys and names,
+// non-overlapping blobs and zero padding; then the caller's schema (metadata
+// and tensor table, before any data are read); then the data CRC-32 and
+// finally the values (no NaN / Inf). float32 tensors are used in place from
+// the mapping (blob offsets are 64-byte aligned); float16 tensors are
+// converted into owned, 64-byte aligned float32 buffers. Every error is a
+// ccvpe::Error whose message starts with the file path and names the field or
+// tensor at fault.
 #pragma once
 
-#include <array>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
+#include <map>
 #include <memory>
 #include <string>
-#include <utility>
 #include <vector>
 
 #include "ccvpe/error.hpp"
@@ -26,49 +29,48 @@
 
 namespace ccvpe {
 
-enum class Family { Vigor, Kitti, Oxford };
-enum class MatchingWindow { Front, Centre };
-enum class AngleConvention { CcwPanoCentre, CwCamera };
+enum class DType : uint32_t { Float32 = 0, Float16 = 1 };
 
-const char* family_name(Family family);      // "vigor", "kitti", "oxford"
-const char* window_name(MatchingWindow w);    // "front", "centre"
-const char* angle_convention_name(AngleConvention a);  // "ccw_pano_centre", "cw_camera"
+enum class MetadataType : uint32_t { Int64 = 1, Float64 = 2, String = 3, Int64Array = 4, Float64Array = 5 };
+const char* metadata_type_name(MetadataType type);  // "int64", "float64", "string", "int64[]", "float64[]"
 
-// The file's metadata, validated by WeightFile::load.
-struct ModelConfig {
-  Family family = Family::Vigor;
-  std::string family_name;                  // "vigor" ...
-  int ground_height = 0, ground_width = 0, aerial_size = 0;
-  bool ground_circular = false;             // ground_padding "circular" (else "zero")
-  int orientations = 0;                     // R
-  std::array<int, 6> roll_steps{}, descriptor_channels{};
-  int aerial_descriptor_length = 0;         // D
-  int ground_feature_height = 0, ground_feature_width = 0;  // H', W'
-  MatchingWindow window = MatchingWindow::Front;
-  AngleConvention angle_convention = AngleConvention::CcwPanoCentre;
-  int orientation_channel_sign = 1;         // +1 / -1
-  std::array<float, 3> normalize_mean{}, normalize_std{};
-  double metres_per_pixel = 0.0;
-  std::string converter, source;
+// One metadata value; the field of its type is set.
+struct MetadataValue {
+  MetadataType type = MetadataType::Int64;
+  int64_t i = 0;
+  double f = 0;
+  std::string s;
+  std::vector<int64_t> ints;
+  std::vector<double> floats;
+};
+using Metadata = std::map<std::string, MetadataValue>;
+// A metadata entry to write, in file order.
+struct MetadataEntry {
+  std::string key;
+  MetadataValue value;
+};
+MetadataEntry metadata_int(std::string key, int64_t v);
+MetadataEntry metadata_float(std::string key, double v);
+MetadataEntry metadata_string(std::string key, std::string v);
+MetadataEntry metadata_ints(std::string key, std::vector<int64_t> v);
+MetadataEntry metadata_floats(std::string key, std::vector<double> v);
+
+// A tensor table entry as the file declares it.
+struct TensorInfo {
+  std::string name;
+  DType dtype = DType::Float32;
+  Shape shape;
 };
 
-// The spec section 1 configuration of a published model of this family
-// (VIGOR: full 320 x 640 panorama, circular padding, New York ground sampling
-// 0.113248 * 640 / 512 m/px; KITTI 0.1960 m/px; Oxford 0.092404 * 800 / 512).
-// converter = "ccvpe weights.cpp", source = "".
-ModelConfig default_config(Family family);
-
-// The tensors (name, shape) a file of this family must hold, in state_dict
-// order: the published manifest less *.num_batches_tracked and *._fc.*
-// (716 per family). Built from the architecture (EfficientNet-B0, spec
-// section 2; descriptor and decoder widths from the family's numbers).
-std::vector<std::pair<std::string, Shape>> expected_tensors(Family family);
-
-enum class DType : uint32_t { Float32 = 0, Float16 = 1 };
+// What a reader requires of a file: called by load with the file's path,
+// metadata and tensor table (file order) after the table has been parsed and
+// before any data are read; throws ccvpe::Error to refuse the file.
+using WeightSchema = std::function<void(const std::string& path, const Metadata& metadata,
+                                        const std::vector<TensorInfo>& tensors)>;
 
 class WeightFile {
  public:
-  static WeightFile load(const std::string& path);  // throws ccvpe::Error
+  static WeightFile load(const std::string& path, const WeightSchema& schema = {});  // throws ccvpe::Error
 
   WeightFile(WeightFile&&) noexcept;
   WeightFile& operator=(WeightFile&&) noexcept;
@@ -76,7 +78,7 @@ class WeightFile {
   WeightFile& operator=(const WeightFile&) = delete;
   ~WeightFile();  // unmaps the file
 
-  const ModelConfig& config() const;
+  const Metadata& metadata() const;
   const std::string& path() const;
   bool has(const std::string& name) const;
   const Shape& shape_of(const std::string& name) const;  // throws if missing
@@ -103,25 +105,19 @@ class WeightFile {
   std::unique_ptr<Impl> impl_;
 };
 
-// Writes a file in this format: the required metadata from `cfg` (the family
-// string is cfg.family_name when non-empty, else family_name(cfg.family)),
-// the tensors in the given order, each blob at the next multiple of 64 with
-// zero padding, then both CRCs. Only the layout is checked (unique names,
-// ndim <= 8, dims >= 1, non-null data); the config and values are written as
-// given, so tests can make files the loader must refuse. Throws ccvpe::Error.
+// Writes a file in this format, atomically (AtomicFile): the metadata in the
+// given order, the tensors in the given order, each blob at the next multiple
+// of 64 with zero padding, then both CRCs. Only the layout is checked (unique
+// keys and names, the format's size limits, dims >= 1, non-null data); the
+// values are written as given, so tests can make files a schema must refuse.
+// Throws ccvpe::Error naming the path.
 struct TensorToWrite {
   std::string name;
   Shape shape;
   const float* data;
   bool as_f16 = false;
 };
-void write_weight_file(const std::string& path, const ModelConfig& cfg,
+void write_weight_file(const std::string& path, const std::vector<MetadataEntry>& metadata,
                        const std::vector<TensorToWrite>& tensors);
-
-// IEEE binary16 <-> binary32 by hand: subnormals, +-0, +-Inf and NaN exact;
-// float_to_half rounds to nearest, ties to even, overflowing to Inf, and
-// keeps NaN a (quiet) NaN.
-float half_to_float(uint16_t h);
-uint16_t float_to_half(float f);
 
 }  // namespace ccvpe

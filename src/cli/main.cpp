@@ -309,9 +309,9 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
 int run_info(const std::string& path) {
   json j;
   if (!path.empty()) {
-    const ccvpe::WeightFile w = ccvpe::WeightFile::load(path);
-    j = config_json(w.config());
-    j["tensors"] = w.size();
+    const ccvpe::ModelFile f = ccvpe::load_model_file(path);
+    j = config_json(f.config);
+    j["tensors"] = f.weights.size();
   }
   j["isa"] = ccvpe::isa_name(ccvpe::active_isa());  // the level in use (CCVPE_ISA can lower it)
   j["isa_available"] = json::array();

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "ccvpe/family.hpp"
 #include "ccvpe/weights.hpp"
 
 namespace ccvpe {
@@ -31,21 +32,13 @@ Conv2d conv_bn(const WeightFile& w, const std::string& conv, const std::string& 
   return c;
 }
 
-struct Stage {
-  int repeats, kernel, stride, expand, in, out;
-};
-constexpr Stage kStages[7] = {{1, 3, 1, 1, 32, 16},   {2, 3, 2, 6, 16, 24},   {2, 5, 2, 6, 24, 40},
-                              {3, 3, 2, 6, 40, 80},   {3, 5, 1, 6, 80, 112},  {4, 5, 2, 6, 112, 192},
-                              {1, 3, 1, 6, 192, 320}};
-
 }  // namespace
 
-constexpr int EfficientNetB0::kTapBlocks[5];
-
 EfficientNetB0::EfficientNetB0(const WeightFile& w, const std::string& prefix, PadMode mode) {
-  stem_ = conv_bn(w, prefix + "._conv_stem", prefix + "._bn0", 3, 32, 3, 2, 1, mode, Activation::Swish);
+  const EfficientNetB0Table& b0 = efficientnet_b0();
+  stem_ = conv_bn(w, prefix + "._conv_stem", prefix + "._bn0", 3, b0.stem_channels, 3, 2, 1, mode, Activation::Swish);
   int index = 0;
-  for (const Stage& st : kStages) {
+  for (const B0Stage& st : b0.stages) {
     for (int r = 0; r < st.repeats; ++r, ++index) {
       const int in = r == 0 ? st.in : st.out, stride = r == 0 ? st.stride : 1, c = in * st.expand;
       const std::string b = prefix + "._blocks." + std::to_string(index);
@@ -56,7 +49,7 @@ EfficientNetB0::EfficientNetB0(const WeightFile& w, const std::string& prefix, P
       }
       blk.depthwise =
           conv_bn(w, b + "._depthwise_conv", b + "._bn1", c, c, st.kernel, stride, c, mode, Activation::Swish);
-      const int squeezed = std::max(1, static_cast<int>(in * 0.25));
+      const int squeezed = std::max(1, static_cast<int>(in * b0.se_ratio));
       blk.se = SqueezeExcite(w.get(b + "._se_reduce.weight", {squeezed, c, 1, 1}),
                              w.get(b + "._se_reduce.bias", {squeezed}),
                              w.get(b + "._se_expand.weight", {c, squeezed, 1, 1}),
@@ -66,10 +59,12 @@ EfficientNetB0::EfficientNetB0(const WeightFile& w, const std::string& prefix, P
       blocks_.push_back(std::move(blk));
     }
   }
-  head_ = conv_bn(w, prefix + "._conv_head", prefix + "._bn1", 320, 1280, 1, 1, 1, mode, Activation::Swish);
+  head_ = conv_bn(w, prefix + "._conv_head", prefix + "._bn1", b0.stages.back().out, b0.head_channels, 1, 1, 1, mode,
+                  Activation::Swish);
 }
 
 Tensor EfficientNetB0::forward(const Tensor& image, Context& ctx, std::vector<Tensor>* taps) const {
+  const std::array<int, 5>& tapped = efficientnet_b0().skip_blocks;
   if (taps) taps->clear();
   Tensor x = stem_.forward(image, ctx);
   for (std::size_t i = 0; i < blocks_.size(); ++i) {
@@ -80,8 +75,7 @@ Tensor EfficientNetB0::forward(const Tensor& image, Context& ctx, std::vector<Te
     y = blk.project.forward(y, ctx);
     if (blk.residual) add_inplace(y, x);
     x = std::move(y);
-    if (taps && std::find(std::begin(kTapBlocks), std::end(kTapBlocks), static_cast<int>(i)) != std::end(kTapBlocks))
-      taps->push_back(x);
+    if (taps && std::find(tapped.begin(), tapped.end(), static_cast<int>(i)) != tapped.end()) taps->push_back(x);
   }
   return head_.forward(x, ctx);
 }

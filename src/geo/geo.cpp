@@ -321,18 +321,6 @@ std::string GeoReference::describe() const {
 
 // ---------------------------------------------------------------- crops
 
-double training_extent_m(Family family) {
-  switch (family) {
-    case Family::Vigor:
-      return 640 * 0.113248;  // New York tiles
-    case Family::Kitti:
-      return 512 * 156543.03392 * std::cos(49.015 * kDeg) / std::ldexp(1.0, 18) / 2.0;
-    case Family::Oxford:
-      return 800 * 0.092404;
-  }
-  throw Error("training_extent_m: unknown family");
-}
-
 MapCrop crop_around(const GeoReference& map, int map_width, int map_height, double lat, double lon,
                     double extent_m) {
   if (map_width != map.width() || map_height != map.height())

@@ -49,14 +49,6 @@ const char* status_name(TrackStatus status) {
   return "lost";
 }
 
-HeadingConvention heading_convention_of(const ModelConfig& config, double fov_deg) {
-  HeadingConvention c;
-  c.offset_deg = heading_from_native(config, 0.0, fov_deg);
-  // heading_from_native is h = +-theta + offset: its value at 90 deg tells the sign.
-  c.sign = std::fabs(wrap360(heading_from_native(config, 90.0, fov_deg) - c.offset_deg) - 90.0) < 1e-6 ? 1.0 : -1.0;
-  return c;
-}
-
 PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
   auto nonneg = [](double v) { return std::isfinite(v) && v >= 0; };
   check_option(o.particles >= 1 && o.particles <= 10'000'000,

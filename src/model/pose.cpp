@@ -14,14 +14,16 @@ double wrap360(double deg) {
 
 double native_angle_deg(double c, double s) { return wrap360(std::atan2(s, c) * 180.0 / M_PI); }
 
+// Evaluated as (sign * theta + fov / 2) + offset: the reference's order,
+// -theta + fov / 2 - 180, so the headings keep every bit.
 double heading_from_native(const ModelConfig& cfg, double theta, double fov) {
-  if (cfg.angle_convention == AngleConvention::CwCamera) return wrap360(theta);
-  return wrap360(-theta + fov / 2.0 - 180.0);
+  const AngleConventionSpec& a = angle_convention_spec(cfg.angle_convention);
+  return wrap360(a.sign * theta + (a.offset_half_fov ? fov / 2.0 : 0.0) + a.offset_deg);
 }
 
 double channel_heading(const ModelConfig& cfg, double heading, double fov) {
-  if (cfg.angle_convention == AngleConvention::CwCamera) return wrap360(heading);
-  return wrap360(heading - (fov / 2.0 - 180.0));
+  const AngleConventionSpec& a = angle_convention_spec(cfg.angle_convention);
+  return wrap360(heading - ((a.offset_half_fov ? fov / 2.0 : 0.0) + a.offset_deg));
 }
 
 int orientation_channel(const ModelConfig& cfg, double h) {

@@ -68,9 +68,10 @@ void require_finite(const Tensor& x, const std::string& what) { require_finite(x
 
 }  // namespace
 
-Model Model::load(const std::string& path) { return Model(WeightFile::load(path)); }
+Model Model::load(const std::string& path) { return Model(load_model_file(path)); }
 
-Model::Model(const WeightFile& w) : config_(w.config()) {
+Model::Model(const ModelFile& file) : config_(file.config) {
+  const WeightFile& w = file.weights;
   const PadMode ground_mode = config_.ground_circular ? PadMode::CircularW : PadMode::Zero;
   // release_pages() after each encoder (and conv3x3/deconv after each decoder
   // tensor): the file's pages and the repacked weights are then not resident
