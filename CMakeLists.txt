@@ -111,9 +111,11 @@ add_library(ccvpe_io
   src/io/atomic_file.cpp
   src/io/csv.cpp
   src/io/file_mapping.cpp
+  src/io/files.cpp
   src/io/half.cpp
   src/io/image_io.cpp
   src/io/npy.cpp
+  src/io/zip.cpp
   src/io/preprocess.cpp
   src/io/weight_file.cpp
   src/io/weight_writer.cpp
@@ -173,7 +175,6 @@ if(CCVPE_FUZZ)
   foreach(t ccvpe_runtime ${CCVPE_LAYERS})
     target_compile_options(${t} PRIVATE -fsanitize=fuzzer-no-link)
   endforeach()
-  add_subdirectory(fuzz)
 endif()
 
 # ccvpe::maps: GDAL rasters in any CRS, read by window (maps.hpp). The core
@@ -191,8 +192,6 @@ target_compile_options(ccvpe_maps PRIVATE ${CCVPE_WARNINGS})
 add_executable(ccvpe-map-bench tools/map_bench.cpp)
 target_link_libraries(ccvpe-map-bench PRIVATE ccvpe_maps GDAL::GDAL)
 
-add_executable(ccvpe-seeded-weights tools/seeded_weights.cpp)
-target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe nlohmann_json::nlohmann_json ZLIB::ZLIB)
 # Many estimates from several threads, watching RSS and reproducibility (tests: soak_short).
 add_executable(ccvpe-soak tools/soak.cpp)
 target_link_libraries(ccvpe-soak PRIVATE ccvpe)
@@ -201,16 +200,24 @@ add_executable(ccvpe-track-bench tools/track_bench.cpp)
 target_link_libraries(ccvpe-track-bench PRIVATE ccvpe)
 target_include_directories(ccvpe-track-bench PRIVATE tools)
 
-# build/models/vigor-s1.ccvpe: the seeded VIGOR checkpoint of the golden
-# tests, made and converted here (README's first command).
-# With CCVPE_PYTHON the same interpreter builds and tests the module: it needs
-# numpy and pytest (Debian's /usr/bin/python3; pass -DPython3_EXECUTABLE=...
-# where another python3 comes first on PATH).
+# Test support, only with the tests: writing .npz (tests/support) and the
+# seeded checkpoints, and build/models/vigor-s1.ccvpe, the seeded VIGOR model
+# of the golden tests, made and converted here (README's first command).
+# Python runs the converter there and the tests; with CCVPE_PYTHON the same
+# interpreter builds and tests the module: it needs numpy and pytest
+# (Debian's /usr/bin/python3; pass -DPython3_EXECUTABLE=... where another
+# python3 comes first on PATH).
 if(CCVPE_PYTHON)
   find_package(Python3 REQUIRED COMPONENTS Interpreter Development.Module)
-else()
+elseif(CCVPE_BUILD_TESTS)
   find_package(Python3 REQUIRED COMPONENTS Interpreter)
 endif()
+if(CCVPE_BUILD_TESTS)
+add_library(ccvpe_testsupport STATIC tests/support/npz_writer.cpp)
+target_include_directories(ccvpe_testsupport PUBLIC tests/support)
+target_link_libraries(ccvpe_testsupport PUBLIC ccvpe_io PRIVATE ZLIB::ZLIB)
+add_executable(ccvpe-seeded-weights tools/seeded_weights.cpp)
+target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe ccvpe_testsupport nlohmann_json::nlohmann_json ZLIB::ZLIB)
 add_custom_target(sample-model
   COMMAND ${CMAKE_COMMAND}
     -DGENERATOR=$<TARGET_FILE:ccvpe-seeded-weights>
@@ -222,9 +229,11 @@ add_custom_target(sample-model
     -P ${PROJECT_SOURCE_DIR}/tests/make_models.cmake
   DEPENDS ccvpe-seeded-weights
   COMMENT "Making the seeded sample model")
+endif()
 
 if(CCVPE_BUILD_CLI)
-  add_executable(ccvpe-cli src/cli/main.cpp src/cli/track.cpp src/cli/eval.cpp)
+  add_executable(ccvpe-cli src/cli/main.cpp src/cli/track.cpp src/cli/eval.cpp src/cli/eval_pairs.cpp
+    src/cli/eval_record.cpp src/cli/eval_report.cpp)
   set_target_properties(ccvpe-cli PROPERTIES OUTPUT_NAME ccvpe)
   find_package(CLI11 REQUIRED)
   target_link_libraries(ccvpe-cli PRIVATE ccvpe ccvpe_maps nlohmann_json::nlohmann_json CLI11::CLI11)
@@ -232,6 +241,10 @@ endif()
 
 if(CCVPE_PYTHON)
   add_subdirectory(python)
+endif()
+
+if(CCVPE_FUZZ)
+  add_subdirectory(fuzz)
 endif()
 
 if(CCVPE_BUILD_TESTS)

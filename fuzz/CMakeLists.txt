@@ -13,5 +13,7 @@ add_custom_target(fuzz-all)
 add_dependencies(fuzz-all ${CCVPE_FUZZ_EXES})
 
 # The seed corpus generator (its output is committed in fuzz/corpus).
-add_executable(ccvpe-fuzz-seeds make_seeds.cpp)
-target_link_libraries(ccvpe-fuzz-seeds PRIVATE ccvpe::ccvpe ZLIB::ZLIB)
+if(TARGET ccvpe_testsupport)  # writing .npz seeds needs the test support
+  add_executable(ccvpe-fuzz-seeds make_seeds.cpp)
+  target_link_libraries(ccvpe-fuzz-seeds PRIVATE ccvpe::ccvpe ccvpe_testsupport ZLIB::ZLIB)
+endif()

@@ -13,6 +13,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "ccvpe/npy.hpp"
+#include "npz_writer.hpp"
 #include "ccvpe/family.hpp"
 
 namespace {

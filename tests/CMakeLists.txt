@@ -7,7 +7,7 @@ set(CCVPE_MODELS_DIR ${CMAKE_BINARY_DIR}/models)
 
 file(GLOB CCVPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 add_executable(ccvpe_tests main.cpp ${CCVPE_TEST_SOURCES})
-target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe ccvpe::maps GDAL::GDAL PROJ::proj nlohmann_json::nlohmann_json ZLIB::ZLIB
+target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe ccvpe::maps ccvpe_testsupport GDAL::GDAL PROJ::proj nlohmann_json::nlohmann_json ZLIB::ZLIB
   GeographicLib::GeographicLib)
 # tools/synthetic_drive.hpp: the synthetic drives of ccvpe-track-bench (test_tracking_recovery.cpp)
 target_include_directories(ccvpe_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)

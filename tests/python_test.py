@@ -6,8 +6,8 @@
 The golden cases through Python against the golden tensors (tolerances of
 test_golden.cpp) and against `ccvpe estimate --dump/--json` bit for bit; the
 input layouts (strides, PIL, BGR) against the file path; the exceptions; the
-GIL released while estimating. Each estimate of a seeded model takes ~0.4 s:
-the results are shared between tests through module-scoped fixtures.
+GIL released while estimating. Estimates are the slow part: their results
+are shared between tests through module-scoped fixtures.
 """
 import ast
 import gc

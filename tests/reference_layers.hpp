@@ -78,10 +78,10 @@ inline int64_t floor_div(int64_t a, int64_t b) {
 }
 
 // efficientnet_pytorch's Conv2dStaticSamePadding, built for image_size = 224
-// (spec section 2), dilation 1, applied to H and W alike:
+// (docs/reference.md section 2), dilation 1, applied to H and W alike:
 //   out = ceil(224 / s); total = max((out - 1) * s + k - 224, 0);
 //   before = total // 2; after = total - before.
-// This is the source of the spec's short rule (stride 1: k-1 split evenly;
+// This is the source of docs/reference.md section 2's short rule (stride 1: k-1 split evenly;
 // stride 2: total k-2, (k-2)//2 before); for k = 1, stride 2 it gives 0, 0.
 inline Pad static_same_padding(int k, int s) {
   const int64_t n = 224;

@@ -60,5 +60,5 @@ TEST_CASE("csv: errors name the file, the line and the column") {
   CHECK(number_error(1, "b") == "f.csv:3: column 'b': '1e999' is not a finite number");
   CHECK(number_error(0, "c") == "f.csv: no column 'c' in the header");
   CHECK_THROWS_WITH(t.require_columns({"a", "zz"}), "f.csv: no column 'zz' in the header");
-  CHECK_THROWS_WITH(ccvpe::read_csv("/nonexistent/x.csv"), "/nonexistent/x.csv: cannot open");
+  CHECK_THROWS_WITH(ccvpe::read_csv("/nonexistent/x.csv"), "/nonexistent/x.csv: cannot open: no such file");
 }

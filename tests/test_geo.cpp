@@ -170,7 +170,7 @@ TEST_CASE("geo: web mercator metres per pixel is 156543.03392 cos(lat) over 2^zo
   const GeoReference kitti = GeoReference::web_mercator_tile(49.015, 8.43, 18, 2, 512, 512);
   const double expected = 156543.03392 * std::cos(49.015 * kDeg) / std::pow(2.0, 18) / 2;  // 0.195828...
   CHECK(kitti.metres_per_pixel_at(256, 256) == Approx(expected).epsilon(1e-9));
-  CHECK(kitti.metres_per_pixel_at(256, 256) == Approx(0.19583).epsilon(0).margin(1e-5));  // spec 6 rounds it to 0.1960
+  CHECK(kitti.metres_per_pixel_at(256, 256) == Approx(0.19583).epsilon(0).margin(1e-5));
   CHECK(kitti.pose_at(256, 256, 0).metres_per_pixel == Approx(expected).epsilon(1e-9));
   // at the top row the latitude of that row counts (exact, not the centre's)
   const double lat_top = kitti.pose_at(0, 0, 0).lat;
@@ -508,7 +508,7 @@ TEST_CASE("geo: CLI argument helpers parse and refuse clearly", "[geo]") {
 
 // ------------------------------------------------------------------ map crops
 
-TEST_CASE("geo: training extents per family follow spec section 6", "[geo]") {
+TEST_CASE("geo: training extents per family follow docs/reference.md section 6", "[geo]") {
   CHECK(training_extent_m(Family::Vigor) == Approx(640 * 0.113248).epsilon(1e-12));  // 72.479 m
   CHECK(training_extent_m(Family::Kitti) == Approx(100.264).epsilon(0).margin(1e-3));  // 512 * 0.195828
   CHECK(training_extent_m(Family::Oxford) == Approx(800 * 0.092404).epsilon(1e-12));  // 73.923 m

@@ -449,7 +449,7 @@ TEST_CASE("layers: a deliberately perturbed conv weight is detected") {
 }
 
 // ===========================================================================
-// Padding rule and output size (spec section 2).
+// Padding rule and output size (docs/reference.md section 2).
 
 TEST_CASE("layers: static_same_padding follows the 224-image static same rule") {
   for (int s : {1, 2})
@@ -464,7 +464,7 @@ TEST_CASE("layers: static_same_padding follows the 224-image static same rule") 
       CHECK(got.left == want.left);
       CHECK(got.right == want.right);
     }
-  // The spec's worked values.
+  // The worked values of docs/reference.md section 2.
   CHECK(ccvpe::static_same_padding(3, 1).top == 1);
   CHECK(ccvpe::static_same_padding(3, 1).bottom == 1);
   CHECK(ccvpe::static_same_padding(5, 1).left == 2);
@@ -492,7 +492,7 @@ TEST_CASE("layers: conv_output_size is floor((n + pad_total - k) / stride) + 1")
             }
           }
   CHECK(combos > 0);
-  // The Oxford chain from the spec: 154 x 231 -> 77x115, 38x57, 19x28, 9x14, 4x7 (stride-2 convs, k 3 or 5).
+  // The Oxford chain of docs/reference.md section 2: 154 x 231 -> 77x115, 38x57, 19x28, 9x14, 4x7 (stride-2 convs, k 3 or 5).
   int64_t h = 154, w = 231;
   const int ks[] = {3, 3, 5, 3, 5};
   const int64_t eh[] = {77, 38, 19, 9, 4}, ew[] = {115, 57, 28, 14, 7};
@@ -1122,7 +1122,7 @@ TEST_CASE("layers: pad in both modes, including pads wider than 1") {
             }
           }
         }
-  // Spec: the left pad takes the last columns, the right pad the first ones.
+  // docs/reference.md section 2: the left pad takes the last columns, the right pad the first ones.
   {
     ccvpe::Tensor t = make_hwc(1, 4, 1);
     for (int x = 0; x < 4; ++x) t.at(0, x, 0) = static_cast<float>(x + 1);  // 1 2 3 4

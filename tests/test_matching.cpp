@@ -1,4 +1,4 @@
-// Rolling and matching (spec section 4) against a naive reference on odd
+// Rolling and matching (docs/reference.md section 4) against a naive reference on odd
 // shapes: front and centre windows, rolls that wrap (the modulo quirk), the
 // zero-window guard, and the max over a subset of orientations.
 #include <catch2/catch.hpp>

@@ -14,6 +14,7 @@
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/npy.hpp"
+#include "npz_writer.hpp"
 
 namespace fs = std::filesystem;
 using Catch::Matchers::Contains;

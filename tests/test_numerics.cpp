@@ -102,7 +102,7 @@ TEST_CASE("numerics: a zero ground descriptor makes every window of its level un
   const AerialEncoding a = m.encode_aerial(m.aerial_input(view_of(aerial)), 2);
   std::fill(g.descriptors[5].begin(), g.descriptors[5].end(), 0.0f);
   const DecoderOutput out = m.decode(g, a, {}, 2);
-  // Level 6 matches A_6 [256, 256, C] (spec 5): 256^2 cells x R rolls.
+  // Level 6 matches A_6 [256, 256, C] (docs/reference.md section 5): 256^2 cells x R rolls.
   CHECK(out.zero_windows[5] == int64_t{256} * 256 * m.config().orientations);
   for (int k = 0; k < 5; ++k) CHECK(out.zero_windows[k] == 0);
   CHECK(all_finite(out.logits));

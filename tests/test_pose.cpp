@@ -1,5 +1,5 @@
-// Heading and orientation-prior conventions per family, from the spec's
-// derivation (sections 1, 6, 7), with numbers worked out by hand.
+// Heading and orientation-prior conventions per family, from the derivation
+// in docs/reference.md (sections 1, 6, 7), with numbers worked out by hand.
 #include <catch2/catch.hpp>
 
 #include "ccvpe/pose.hpp"
@@ -41,14 +41,14 @@ TEST_CASE("pose: KITTI and Oxford headings are the native angle", "[pose]") {
 TEST_CASE("pose: orientation channels follow each family's training labels", "[pose]") {
   const ModelConfig vigor = default_config(Family::Vigor), kitti = default_config(Family::Kitti),
                     oxford = default_config(Family::Oxford);
-  // Table of spec section 1.
+  // Table of docs/reference.md section 1.
   CHECK(orientation_channel(vigor, 36) == 2);
   CHECK(orientation_channel(vigor, 350) == 19);  // round(19.44)
   CHECK(orientation_channel(vigor, -18) == 19);
   CHECK(orientation_channel(kitti, 22.5) == 15);  // round(-1) mod 16
   CHECK(orientation_channel(kitti, 45) == 14);
   CHECK(orientation_channel(oxford, 54) == 3);
-  // At bin centres they equal the training label rules of spec section 6:
+  // At bin centres they equal the training label rules of docs/reference.md section 6:
   // VIGOR (20 - int(theta / 18)) mod 20 for the ccw angle theta = -h,
   // KITTI (16 - int(h / 22.5)) mod 16, Oxford int(h / 18).
   for (int b = 0; b < 20; ++b) {

@@ -1,6 +1,6 @@
 // Preprocessing (include/ccvpe/preprocess.hpp): Pillow-exact resize and
 // torchvision normalisation against the golden network inputs and a naive
-// re-implementation of spec section 8.
+// re-implementation of docs/reference.md section 8.
 #include <catch2/catch.hpp>
 
 #include <unistd.h>
@@ -88,7 +88,7 @@ std::string describe(const Diff& d) {
   return s.str();
 }
 
-// ---- naive Pillow bilinear resize, straight from spec section 8 ----------
+// ---- naive Pillow bilinear resize, straight from docs/reference.md section 8 ----------
 
 struct NaiveTaps {
   int lo = 0;
@@ -407,6 +407,6 @@ TEST_CASE("preprocess: resize speed, 2048x1024 -> 640x320", "[.][bench][preproce
     best = std::min(best, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     CHECK(t.size() == 320 * 640 * 3);
   }
-  // Reported, not asserted (shared machines are noisy); the target is well under 20 ms.
+  // Reported, not asserted (shared machines are noisy; README "Speed").
   std::printf("preprocess 2048x1024 -> 640x320: best of 20 %.2f ms\n", best);
 }

@@ -334,7 +334,7 @@ TEST_CASE("tracking: heading conventions of the families", "[tracking]") {
   ModelConfig vigor, kitti;
   vigor.angle_convention = AngleConvention::CcwPanoCentre;
   kitti.angle_convention = AngleConvention::CwCamera;
-  // VIGOR: h = -theta + F/2 - 180 (spec 7); KITTI / Oxford: h = theta.
+  // VIGOR: h = -theta + F/2 - 180 (docs/reference.md section 7); KITTI / Oxford: h = theta.
   HeadingConvention c = heading_convention_of(vigor);
   CHECK(c.sign == -1);
   CHECK(c.offset_deg == Approx(0).margin(1e-9));

@@ -407,7 +407,7 @@ TEST_CASE("weights: expected_tensors matches the published manifests", "[weights
   }
 }
 
-TEST_CASE("weights: default_config carries the spec table", "[weights]") {
+TEST_CASE("weights: default_config carries the family table (docs/reference.md section 1)", "[weights]") {
   const ModelConfig v = default_config(Family::Vigor), k = default_config(Family::Kitti),
                     o = default_config(Family::Oxford);
   CHECK(v.family_name == "vigor");

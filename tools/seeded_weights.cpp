@@ -41,6 +41,7 @@
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/npy.hpp"
+#include "npz_writer.hpp"
 
 namespace {
 
@@ -120,7 +121,7 @@ int run(int argc, char** argv) {
   if (!manifest.is_object() || manifest.empty()) throw Error(manifest_path + ": expected a non-empty JSON object");
 
   // The values depend on names and shapes only; --variant guards against a
-  // mixed-up manifest via the first ground descriptor's width C_1 (spec section 1).
+  // mixed-up manifest via the first ground descriptor's width C_1 (docs/reference.md section 1).
   {
     const int64_t want_c1 = variant == "vigor" ? 64 : variant == "kitti" ? 16 : 32;
     const auto d1 = manifest.find("grd_feature_to_descriptor1.0.weight");

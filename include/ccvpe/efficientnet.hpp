@@ -1,4 +1,4 @@
-// EfficientNet-B0 feature encoder (spec section 2), as the `efficientnet_pytorch`
+// EfficientNet-B0 feature encoder (docs/reference.md section 2), as the `efficientnet_pytorch`
 // package names it, with BatchNorm folded into each conv at load.
 #pragma once
 

@@ -29,4 +29,11 @@ inline std::string quoted(const std::string& s) {
   return out + "'";
 }
 
+// A number for a message: up to 10 significant digits ("%.10g").
+inline std::string number_text(double v) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.10g", v);
+  return buf;
+}
+
 }  // namespace ccvpe

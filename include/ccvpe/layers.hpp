@@ -30,7 +30,7 @@ struct Padding {
   int top = 0, bottom = 0, left = 0, right = 0;
 };
 
-// The reference's "static same" padding (spec section 2): stride 1 splits
+// The reference's "static same" padding (docs/reference.md section 2): stride 1 splits
 // k-1 evenly, stride 2 puts (k-2)//2 before and the rest after.
 Padding static_same_padding(int kernel, int stride);
 

@@ -1,4 +1,4 @@
-// Rolling and matching (spec section 4): cosine similarity of a ground
+// Rolling and matching (docs/reference.md section 4): cosine similarity of a ground
 // descriptor with every rolled window of an aerial descriptor map.
 #pragma once
 

@@ -21,7 +21,7 @@ namespace ccvpe {
 
 struct EstimateOptions {
   // VIGOR family only, at most one of the two (both 0 = the model's full 360 deg input):
-  double fov_deg = 0;       // the ground image shows only this many degrees (spec 7)
+  double fov_deg = 0;       // the ground image shows only this many degrees (docs/reference.md section 7)
   double crop_fov_deg = 0;  // crop a full panorama to its first F degrees, as the reference evaluation does
   // Known heading (clockwise from aerial up, of the ground image's centre) +- half-width.
   std::optional<double> heading_prior_deg;

@@ -1,4 +1,5 @@
-// NumPy .npy / .npz files: the golden tensors and the seeded test weights.
+// NumPy .npy / .npz files: the golden tensors, --dump and the seeded test
+// weights. Writing .npz is test support (tests/support/npz_writer.hpp).
 //
 // Reading is strict. A .npy file must be format version 1.0, 2.0 or 3.0 with a
 // header dictionary holding exactly 'descr', 'fortran_order' and 'shape';
@@ -64,24 +65,13 @@ void write_npy(const std::string& path, const float* data, const Shape& shape);
 // member and the archive.
 std::map<std::string, NpyArray> read_npz(const std::string& path);
 
-// One member to write: `data` points at product(shape) elements of `dtype`
-// (float or int64_t), C order; it is only read during write_npz.
-struct NpzMember {
-  std::string name;  // without ".npy"; non-empty, unique in the archive
-  Shape shape;
-  NpyDtype dtype = NpyDtype::Float32;
-  const void* data = nullptr;
-};
+// The element count of an array of this shape (at most 64 dimensions, none
+// negative, small enough for int64 byte counts); an Error naming `what`
+// otherwise.
+uint64_t npy_element_count(const Shape& shape, const std::string& what);
 
-// Writes an uncompressed .npz (zip method "stored", CRC-32 per member, zip64
-// records where a size, offset or count exceeds the 32/16-bit zip fields),
-// readable by np.load and Python's zipfile. Members are written in the given
-// order, each as a version 1.0 .npy ('<f4' or '<i8', C order). Timestamps are
-// fixed (1980-01-01 00:00) so equal inputs give identical files. Atomic like
-// write_npy.
-void write_npz(const std::string& path, const std::vector<NpzMember>& members);
-
-// Convenience: float32 members, in the map's (sorted) order.
-void write_npz(const std::string& path, const std::map<std::string, NpyArray>& members);
+// The complete version 1.0 .npy header ('<f4' or '<i8', C order), magic to
+// '\n', padded to a multiple of 64 bytes.
+std::string npy_header(NpyDtype dtype, const Shape& shape);
 
 }  // namespace ccvpe

@@ -1,4 +1,4 @@
-// Angle conventions of the three model families (spec sections 1, 6, 7).
+// Angle conventions of the three model families (docs/reference.md sections 1, 6, 7).
 //
 // "Heading" in this library is always degrees clockwise from aerial-image up
 // of the ground image's centre (its camera axis; for a panorama, its centre
@@ -8,6 +8,7 @@
 
 #include <vector>
 
+#include "ccvpe/angles.hpp"
 #include "ccvpe/family.hpp"
 
 namespace ccvpe {
@@ -34,8 +35,5 @@ int orientation_channel(const ModelConfig& config, double channel_heading_deg);
 // Sorted, without duplicates (all R when the window covers the circle).
 std::vector<int> prior_channels(const ModelConfig& config, double heading_deg, double halfwidth_deg,
                                 double fov_deg = 360.0);
-
-// deg wrapped into [0, 360).
-double wrap360(double deg);
 
 }  // namespace ccvpe

@@ -1,5 +1,5 @@
 // Image preprocessing exactly as the reference trains and evaluates
-// (spec section 8): torchvision Resize([H, W]) on a PIL RGB image (Pillow's
+// (docs/reference.md section 8): torchvision Resize([H, W]) on a PIL RGB image (Pillow's
 // antialiased bilinear resampling, bit-exact to Pillow 9.4's ImagingResample),
 // ToTensor (uint8 / 255 in float32) and Normalize ((x - mean) / std in float32).
 //

@@ -53,7 +53,7 @@ class Tensor {
   float& operator[](int64_t i) { return data_[i]; }
   float operator[](int64_t i) const { return data_[i]; }
 
-  // Same element count, new shape; throws std::invalid_argument otherwise.
+  // Same element count, new shape; throws ccvpe::Error otherwise.
   void reshape(Shape shape);
 
   // [H, W, C] element access (rank-3 tensors).
@@ -76,8 +76,8 @@ class Tensor {
 // Storage for packed weights, which live as long as the model: buffers of
 // 4 MiB and more are their own 2 MiB-aligned mappings marked for transparent
 // huge pages, so the ~220 MB of a model take a few hundred page faults at
-// load instead of ~56,000 (each costs microseconds on a VM), and the
-// decoders' weight streams miss the TLB less. Elements are left
+// load instead of ~56,000 of 4 KiB pages, and the decoders' weight streams
+// miss the TLB less. Elements are left
 // uninitialised on resize: the packing loops write every one.
 void* allocate_weight_storage(std::size_t bytes);
 void free_weight_storage(void* p, std::size_t bytes) noexcept;

@@ -8,12 +8,12 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "ccvpe/angles.hpp"
 #include "ccvpe/error.hpp"
 
 namespace ccvpe {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
 
 ErrorStats stats_of(const std::vector<double>& values, const std::array<double, 3>& thresholds) {
   ErrorStats s;

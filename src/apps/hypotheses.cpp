@@ -296,7 +296,7 @@ double orientation_variance(const Tensor& heatmap, const Tensor& orientation, in
   if (orientation.rank() != 3 || orientation.dim(0) != h || orientation.dim(1) != w || orientation.dim(2) != 2)
     throw Error("orientation_variance: orientation must be [" + std::to_string(h) + ", " + std::to_string(w) +
                 ", 2], got " + shape_string(orientation.shape()));
-  constexpr double kUniform = 3.14159265358979323846 * 3.14159265358979323846 / 3;
+  constexpr double kUniform = kPi * kPi / 3;
   const int k = reach(radius_cells);
   double total = 0, sc = 0, ss = 0;
   for (int64_t i = std::max<int64_t>(0, row - k); i <= std::min<int64_t>(h - 1, row + k); ++i)

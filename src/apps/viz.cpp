@@ -16,7 +16,6 @@
 namespace ccvpe {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
 constexpr int kShift = 4;  // sub-pixel bits of OpenCV's drawing calls
 constexpr int kSeparator = 4;
 constexpr int kCaptionHeight = 26;

@@ -92,7 +92,8 @@ struct EstimateArgs {
   int runs = 5;
   bool layers = false;  // bench --layers
   // geo-reference, map crop
-  std::string geo_tile, world_file, utm_zone, map, gnss, map_crs, enu_origin;
+  MapArgs map;  // --map (path), --geo-tile, --world-file, --utm-zone, --map-crs
+  std::string gnss, enu_origin;
   // hypotheses, confidence, pictures
   int top_k = 3;
   double nms_radius_m = 5, confidence_radius_m = 3, min_confidence = 0;
@@ -115,10 +116,10 @@ ccvpe::EstimateOptions options_of(const EstimateArgs& a, CLI::Option* prior_opt)
 // The geo-reference given by --geo-tile or --world-file/--utm-zone for an
 // image of w x h pixels, if any.
 std::optional<ccvpe::GeoReference> geo_reference_of(const EstimateArgs& a, int w, int h) {
-  if (!a.geo_tile.empty()) return ccvpe::parse_geo_tile_arg(a.geo_tile, w, h);
-  if (!a.world_file.empty()) {
-    const ccvpe::UtmZone z = ccvpe::parse_utm_zone_arg(a.utm_zone);
-    return ccvpe::GeoReference::world_file(a.world_file, z.zone, z.northern, w, h);
+  if (!a.map.geo_tile.empty()) return ccvpe::parse_geo_tile_arg(a.map.geo_tile, w, h);
+  if (!a.map.world_file.empty()) {
+    const ccvpe::UtmZone z = ccvpe::parse_utm_zone_arg(a.map.utm_zone);
+    return ccvpe::GeoReference::world_file(a.map.world_file, z.zone, z.northern, w, h);
   }
   return std::nullopt;
 }
@@ -144,19 +145,19 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   std::vector<std::string> warnings;
   const std::optional<ccvpe::EnuOrigin> enu_origin =
       a.enu_origin.empty() ? std::nullopt : std::optional(ccvpe::parse_enu_origin_arg(a.enu_origin));
-  if (!a.map.empty() && a.geo_tile.empty() && a.world_file.empty()) {
+  if (!a.map.path.empty() && a.map.geo_tile.empty() && a.map.world_file.empty()) {
     ccvpe::MapOptions mo;
-    mo.crs = a.map_crs;
+    mo.crs = a.map.crs;
     mo.network_side = static_cast<int>(cfg.aerial_size);
-    const ccvpe::GeoRaster raster = ccvpe::GeoRaster::open(a.map, mo);
+    const ccvpe::GeoRaster raster = ccvpe::GeoRaster::open(a.map.path, mo);
     const auto [lat, lon] = ccvpe::parse_lat_lon_arg(a.gnss);
     raster_crop = raster.crop_around(lat, lon, ccvpe::training_extent_m(cfg.family));
     aerial = raster_crop->image;
     map_description = raster.describe() + "; " + raster_crop->describe;
     map_crs_name = raster.crs_name();
     warnings = raster_crop->warnings;
-  } else if (!a.map.empty()) {
-    const cv::Mat map = ccvpe::read_image(a.map);
+  } else if (!a.map.path.empty()) {
+    const cv::Mat map = ccvpe::read_image(a.map.path);
     map_geo = geo_reference_of(a, map.cols, map.rows);
     const auto [lat, lon] = ccvpe::parse_lat_lon_arg(a.gnss);
     crop = ccvpe::crop_around(*map_geo, map.cols, map.rows, lat, lon, ccvpe::training_extent_m(cfg.family));
@@ -199,7 +200,7 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   json j{{"model", a.model},
          {"family", cfg.family_name},
          {"ground", a.ground},
-         {"aerial", a.map.empty() ? a.aerial : a.map},
+         {"aerial", a.map.path.empty() ? a.aerial : a.map.path},
          {"aerial_size", {{"width", aerial.cols}, {"height", aerial.rows}}},
          {"map_cell", {{"row", e.row}, {"col", e.col}}},
          {"pixel", {{"u", e.u}, {"v", e.v}}},
@@ -435,18 +436,10 @@ int main(int argc, char** argv) {
   CLI::Option* est_prior = add_common(est);
   est->add_option("--json", a.json_out, "write the result as JSON to this file ('-' = stdout)");
   est->add_option("--dump", a.dump_dir, "write logits, heatmap, orientation and scores1..6 as .npy here");
-  auto tile = est->add_option("--geo-tile", a.geo_tile,
-                              "the aerial image is a Web-Mercator tile: LAT,LON,ZOOM[,SCALE] of its centre");
-  auto world = est->add_option("--world-file", a.world_file, "the aerial image (or --map) is a north-up UTM "
-                                                              "orthophoto with this world file (.pgw/.jgw/.tfw)");
-  auto zone = est->add_option("--utm-zone", a.utm_zone, "UTM zone of --world-file, e.g. 32N");
-  world->needs(zone)->excludes(tile);
-  zone->needs(world);
-  auto map = est->add_option("--map", a.map,
+  auto map = est->add_option("--map", a.map.path,
                              "cut the aerial patch from this map around --gnss: with --world-file or --geo-tile an "
                              "image, else any GDAL raster with a geotransform and a CRS (GeoTIFF, VRT, MBTiles...)");
-  auto map_crs = est->add_option("--map-crs", a.map_crs, "the CRS of --map, e.g. EPSG:28992 (a PNG + world file)");
-  map_crs->needs(map)->excludes(world)->excludes(tile);
+  add_geo_reference_options(est, a.map, "the aerial image (or --map)").crs->needs(map);
   est->add_option("--enu-origin", a.enu_origin,
                   "the enu block's frame: a local tangent plane at LAT,LON[,H] (default: the estimate's UTM zone)");
   auto gnss = est->add_option("--gnss", a.gnss, "coarse GNSS fix LAT,LON for --map");
@@ -481,7 +474,7 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;  // --help is 0; every usage error is 2
   }
-  if ((*est || *bench) && a.aerial.empty() == a.map.empty()) {
+  if ((*est || *bench) && a.aerial.empty() == a.map.path.empty()) {
     std::fprintf(stderr, "ccvpe: error: give the aerial image with --aerial%s\n",
                  *est ? ", or a map to cut it from with --map (one of them)" : "");
     return 2;

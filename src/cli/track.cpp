@@ -57,6 +57,7 @@
 #include <vector>
 
 #include "ccvpe/csv.hpp"
+#include "ccvpe/angles.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/evaluation.hpp"
 #include "ccvpe/geo.hpp"
@@ -251,7 +252,7 @@ int run_track(const TrackArgs& a) {
       const EnuPose single_enu =
           enu_pose(single.geo.lat, single.geo.lon, single.geo.heading_true_deg, single.image_up_true_deg, cov_m2,
                    orientation_variance(e.heatmap, e.orientation, e.row, e.col, radius_cells), enu_origin);
-      const double heading_std_rad = s.heading_std_deg * 3.14159265358979323846 / 180;
+      const double heading_std_rad = s.heading_std_deg * ccvpe::kPi / 180;
       const EnuPose filtered_enu =
           enu_pose(filtered.lat, filtered.lon, filtered.heading_true_deg, filtered_point.image_up_true_deg,
                    {s.std_m * s.std_m, 0, 0, s.std_m * s.std_m}, heading_std_rad * heading_std_rad, enu_origin);
@@ -333,14 +334,7 @@ void add_track_command(CLI::App& app, Commands& commands) {
                 "map the aerial crops are cut from: an image with --world-file or --geo-tile, or any GDAL raster "
                 "(GeoTIFF, VRT mosaic, MBTiles...)")
       ->required();
-  auto tile = s->add_option("--geo-tile", a->map.geo_tile, "the map is a Web-Mercator tile: LAT,LON,ZOOM[,SCALE] of its centre");
-  auto world = s->add_option("--world-file", a->map.world_file, "the map is a north-up UTM orthophoto with this world file");
-  auto zone = s->add_option("--utm-zone", a->map.utm_zone, "UTM zone of --world-file, e.g. 30N");
-  world->needs(zone)->excludes(tile);
-  zone->needs(world);
-  s->add_option("--map-crs", a->map.crs, "the CRS of a GDAL --map without one, e.g. EPSG:28992")
-      ->excludes(world)
-      ->excludes(tile);
+  add_geo_reference_options(s, a->map, "the map");
   s->add_option("--enu-origin", a->enu_origin, "the enu blocks' frame: a local tangent plane at LAT,LON[,H] "
                                                "(default: each pose's UTM zone)");
   s->add_option("--frames", a->frames, "FRAMES.csv: ground,timestamp,lat,lon[,heading_prior_deg,...] (see README)")

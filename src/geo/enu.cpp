@@ -10,14 +10,13 @@
 #include <GeographicLib/LocalCartesian.hpp>
 #include <GeographicLib/UTMUPS.hpp>
 
+#include "ccvpe/angles.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/geo.hpp"
 
 namespace ccvpe {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
-constexpr double kDeg = kPi / 180.0;
 
 // (-pi, pi]
 double wrap_pi(double a) {
@@ -58,7 +57,7 @@ double enu_yaw_of_heading(double lat, double lon, double heading_true_deg, const
   if (!origin) {
     // gamma: bearing of grid north clockwise from true north (GeographicLib's sign).
     const double grid_bearing = heading_true_deg - utm_of(lat, lon).gamma_deg;
-    return wrap_pi((90.0 - grid_bearing) * kDeg);
+    return wrap_pi((90.0 - grid_bearing) * kRadPerDeg);
   }
   // The direction of a +-0.5 m geodesic step along the heading, in the plane.
   const GeographicLib::LocalCartesian lc(origin->lat, origin->lon, origin->height);

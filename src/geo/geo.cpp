@@ -1,6 +1,7 @@
 // Geo-referencing (see include/ccvpe/geo.hpp for the conventions).
 #include "ccvpe/geo.hpp"
 
+#include "ccvpe/files.hpp"
 #include "ccvpe/pose.hpp"
 
 #include <algorithm>
@@ -20,18 +21,10 @@
 namespace ccvpe {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
-constexpr double kDeg = kPi / 180.0;
 constexpr double kEarthRadius = 6378137.0;      // EPSG:3857 sphere
 constexpr double kMercatorMaxLat = 85.0511287798066;  // atan(sinh(pi)), degrees
 constexpr double kUtmFalseEasting = 500000.0;
 constexpr double kUtmFalseNorthingSouth = 10000000.0;
-
-std::string fmt(double value) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof buffer, "%.10g", value);
-  return buffer;
-}
 
 
 double wrap180(double lon) {
@@ -101,8 +94,8 @@ double utm_lon0(int zone) { return 6.0 * zone - 183.0; }
 // ---------------------------------------------------------------- world file
 
 WorldFile read_world_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(path + ": cannot open world file");
+  // Six numbers: anything over 64 KiB is not a world file.
+  std::istringstream in(read_file(path, 64 << 10, "world file: "));
   static const char* const names[6] = {"A (x pixel size)", "D (rotation)", "B (rotation)", "E (y pixel size)",
                                        "C (x of the top-left pixel centre)", "F (y of the top-left pixel centre)"};
   double values[6] = {0, 0, 0, 0, 0, 0};
@@ -137,13 +130,13 @@ GeoReference GeoReference::web_mercator_tile(double centre_lat, double centre_lo
   require_finite(centre_lat, "web-mercator tile: centre latitude");
   require_finite(centre_lon, "web-mercator tile: centre longitude");
   if (std::fabs(centre_lat) > kMercatorMaxLat)
-    throw Error("web-mercator tile: centre latitude " + fmt(centre_lat) + " is beyond the Mercator limit +-" +
-                fmt(kMercatorMaxLat) + " deg");
+    throw Error("web-mercator tile: centre latitude " + number_text(centre_lat) + " is beyond the Mercator limit +-" +
+                number_text(kMercatorMaxLat) + " deg");
   if (centre_lon < -180.0 || centre_lon > 180.0)
-    throw Error("web-mercator tile: centre longitude " + fmt(centre_lon) + " is not in [-180, 180]");
+    throw Error("web-mercator tile: centre longitude " + number_text(centre_lon) + " is not in [-180, 180]");
   if (zoom < 0 || zoom > 30) throw Error("web-mercator tile: zoom " + std::to_string(zoom) + " is not in 0..30");
   if (!(scale == 1.0 || scale == 2.0))
-    throw Error("web-mercator tile: scale " + fmt(scale) + " is not 1 or 2");
+    throw Error("web-mercator tile: scale " + number_text(scale) + " is not 1 or 2");
   if (width < 1 || height < 1)
     throw Error("web-mercator tile: image size " + std::to_string(width) + " x " + std::to_string(height) +
                 " is not positive");
@@ -155,7 +148,7 @@ GeoReference GeoReference::web_mercator_tile(double centre_lat, double centre_lo
   r.scale_ = scale;
   r.world_size_ = std::ldexp(256.0 * scale, zoom);
   const double cx = (centre_lon + 180.0) / 360.0 * r.world_size_;
-  const double cy = (0.5 - std::asinh(std::tan(centre_lat * kDeg)) / (2.0 * kPi)) * r.world_size_;
+  const double cy = (0.5 - std::asinh(std::tan(centre_lat * kRadPerDeg)) / (2.0 * kPi)) * r.world_size_;
   r.x0_ = cx - width / 2.0;
   r.y0_ = cy - height / 2.0;
   return r;
@@ -179,17 +172,17 @@ GeoReference GeoReference::world_file(const WorldFile& w, int utm_zone, bool nor
   if (width < 1 || height < 1)
     throw Error("world file: image size " + std::to_string(width) + " x " + std::to_string(height) +
                 " is not positive");
-  if (!(w.a > 0)) throw Error("world file: A (x pixel size) = " + fmt(w.a) + " must be > 0");
+  if (!(w.a > 0)) throw Error("world file: A (x pixel size) = " + number_text(w.a) + " must be > 0");
   if (!(w.e < 0))
-    throw Error("world file: E (y pixel size) = " + fmt(w.e) + " must be < 0 (north-up image, rows going south)");
+    throw Error("world file: E (y pixel size) = " + number_text(w.e) + " must be < 0 (north-up image, rows going south)");
   if (w.a < 1e-3 || w.a > 1e4)
-    throw Error("world file: pixel size A = " + fmt(w.a) +
+    throw Error("world file: pixel size A = " + number_text(w.a) +
                 " m is implausible for UTM metres (1 mm .. 10 km; a world file in degrees?)");
   if (std::fabs(w.b) > 1e-10 * w.a || std::fabs(w.d) > 1e-10 * w.a)
-    throw Error("world file: rotation terms D = " + fmt(w.d) + ", B = " + fmt(w.b) +
+    throw Error("world file: rotation terms D = " + number_text(w.d) + ", B = " + number_text(w.b) +
                 " are not 0: rotated or sheared images are not supported (resample to north-up)");
   if (std::fabs(w.a + w.e) > 1e-6 * w.a)
-    throw Error("world file: pixels are not square (A = " + fmt(w.a) + ", E = " + fmt(w.e) + ")");
+    throw Error("world file: pixels are not square (A = " + number_text(w.a) + ", E = " + number_text(w.e) + ")");
   GeoReference r;
   r.kind_ = Kind::Utm;
   r.width_ = width;
@@ -205,10 +198,10 @@ GeoReference GeoReference::world_file(const WorldFile& w, int utm_zone, bool nor
   const double y_max = r.y0_, y_min = r.y0_ + w.e * height;
   const double n_lo = northern ? -9100e3 : 900e3, n_hi = northern ? 9600e3 : 19600e3;
   if (x_min < 0 || x_max > 1000e3 || y_min < n_lo || y_max > n_hi)
-    throw Error("world file: the image spans easting [" + fmt(x_min) + ", " + fmt(x_max) + "] m, northing [" +
-                fmt(y_min) + ", " + fmt(y_max) + "] m, not UTM zone " + std::to_string(utm_zone) +
-                (northern ? "N" : "S") + " coordinates (easting 0..1000 km, northing " + fmt(n_lo / 1e3) + ".." +
-                fmt(n_hi / 1e3) + " km)");
+    throw Error("world file: the image spans easting [" + number_text(x_min) + ", " + number_text(x_max) + "] m, northing [" +
+                number_text(y_min) + ", " + number_text(y_max) + "] m, not UTM zone " + std::to_string(utm_zone) +
+                (northern ? "N" : "S") + " coordinates (easting 0..1000 km, northing " + number_text(n_lo / 1e3) + ".." +
+                number_text(n_hi / 1e3) + " km)");
   return r;
 }
 
@@ -232,14 +225,14 @@ GeoPose GeoReference::pose_at(double u, double v, double heading_deg_from_image_
   GeoPose p;
   if (kind_ == Kind::WebMercator) {
     p.lon = wrap180(x / world_size_ * 360.0 - 180.0);
-    p.lat = std::atan(std::sinh(kPi * (1.0 - 2.0 * y / world_size_))) / kDeg;
-    p.metres_per_pixel = 2.0 * kPi * kEarthRadius * std::cos(p.lat * kDeg) / world_size_;
+    p.lat = std::atan(std::sinh(kPi * (1.0 - 2.0 * y / world_size_))) / kRadPerDeg;
+    p.metres_per_pixel = 2.0 * kPi * kEarthRadius * std::cos(p.lat * kRadPerDeg) / world_size_;
     p.heading_true_deg = wrap360(heading_deg_from_image_up);
     try {
       double gamma = 0, k = 0;
       GeographicLib::UTMUPS::Forward(p.lat, p.lon, p.utm_zone, p.northern, p.easting, p.northing, gamma, k);
     } catch (const GeographicLib::GeographicErr& e) {
-      throw Error(std::string("geo: UTM of lat ") + fmt(p.lat) + ", lon " + fmt(p.lon) + ": " + e.what());
+      throw Error(std::string("geo: UTM of lat ") + number_text(p.lat) + ", lon " + number_text(p.lon) + ": " + e.what());
     }
   } else {
     double gamma = 0, k = 0;
@@ -279,12 +272,12 @@ std::pair<double, double> GeoReference::pixel_of(double lat, double lon) const {
   if (width_ == 0) throw Error("geo: empty (default-constructed) GeoReference");
   require_finite(lat, "latitude");
   require_finite(lon, "longitude");
-  if (!(std::fabs(lat) < 90.0)) throw Error("geo: latitude " + fmt(lat) + " is not in (-90, 90)");
+  if (!(std::fabs(lat) < 90.0)) throw Error("geo: latitude " + number_text(lat) + " is not in (-90, 90)");
   if (kind_ == Kind::WebMercator) {
     double x = (lon + 180.0) / 360.0 * world_size_;
     const double centre = x0_ + width_ / 2.0;
     x += world_size_ * std::round((centre - x) / world_size_);  // the turn nearest the image
-    const double y = (0.5 - std::asinh(std::tan(lat * kDeg)) / (2.0 * kPi)) * world_size_;
+    const double y = (0.5 - std::asinh(std::tan(lat * kRadPerDeg)) / (2.0 * kPi)) * world_size_;
     return {x - x0_, y - y0_};
   }
   double x = 0, y = 0, gamma = 0, k = 0;
@@ -315,8 +308,8 @@ std::string GeoReference::describe() const {
   const std::string size = std::to_string(width_) + " x " + std::to_string(height_);
   if (width_ == 0) return "empty geo reference";
   if (kind_ == Kind::WebMercator)
-    return "web-mercator zoom " + std::to_string(zoom_) + " scale " + fmt(scale_) + ", " + size;
-  return "utm " + std::to_string(zone_) + (northern_ ? "N" : "S") + ", pixel " + fmt(pixel_x_) + " m, " + size;
+    return "web-mercator zoom " + std::to_string(zoom_) + " scale " + number_text(scale_) + ", " + size;
+  return "utm " + std::to_string(zone_) + (northern_ ? "N" : "S") + ", pixel " + number_text(pixel_x_) + " m, " + size;
 }
 
 // ---------------------------------------------------------------- crops
@@ -335,8 +328,8 @@ MapCrop crop_around(const GeoReference& map, double lat, double lon, double exte
   const std::string map_size = std::to_string(W) + " x " + std::to_string(H);
   if (W == 0) throw Error("crop_around: empty (default-constructed) GeoReference");
   if (!std::isfinite(extent_m) || !(extent_m > 0))
-    throw Error("crop_around: extent " + fmt(extent_m) + " m is not a positive number");
-  const std::string fix = "GNSS fix (" + fmt(lat) + ", " + fmt(lon) + ")";
+    throw Error("crop_around: extent " + number_text(extent_m) + " m is not a positive number");
+  const std::string fix = "GNSS fix (" + number_text(lat) + ", " + number_text(lon) + ")";
   std::pair<double, double> at;
   try {
     at = map.pixel_of(lat, lon);
@@ -345,14 +338,14 @@ MapCrop crop_around(const GeoReference& map, double lat, double lon, double exte
   }
   const double uf = at.first, vf = at.second;
   if (!(uf >= 0 && uf < W && vf >= 0 && vf < H))
-    throw Error("crop_around: " + fix + " is off the map: it falls at pixel (" + fmt(uf) + ", " + fmt(vf) +
+    throw Error("crop_around: " + fix + " is off the map: it falls at pixel (" + number_text(uf) + ", " + number_text(vf) +
                 ") of the " + map_size + " map");
   const double mpp = map.metres_per_pixel_at(uf, vf);
   const long side_l = std::lround(extent_m / mpp);
   if (side_l < 1)
-    throw Error("crop_around: extent " + fmt(extent_m) + " m is under one pixel (" + fmt(mpp) + " m/px)");
+    throw Error("crop_around: extent " + number_text(extent_m) + " m is under one pixel (" + number_text(mpp) + " m/px)");
   if (side_l > W || side_l > H)
-    throw Error("crop_around: a window of " + fmt(extent_m) + " m = " + std::to_string(side_l) + " px (" + fmt(mpp) +
+    throw Error("crop_around: a window of " + number_text(extent_m) + " m = " + std::to_string(side_l) + " px (" + number_text(mpp) +
                 " m/px) does not fit in the " + map_size + " map");
   const int side = static_cast<int>(side_l);
   MapCrop crop;
@@ -413,8 +406,8 @@ std::pair<double, double> parse_lat_lon_arg(const std::string& arg) {
   if (!parse_double(f[0], lat) || !std::isfinite(lat)) throw Error(what + "latitude " + shown(f[0]) + " is not a number");
   if (!parse_double(f[1], lon) || !std::isfinite(lon))
     throw Error(what + "longitude " + shown(f[1]) + " is not a number");
-  if (std::fabs(lat) > 90) throw Error(what + "latitude " + fmt(lat) + " is not in [-90, 90]");
-  if (std::fabs(lon) > 180) throw Error(what + "longitude " + fmt(lon) + " is not in [-180, 180]");
+  if (std::fabs(lat) > 90) throw Error(what + "latitude " + number_text(lat) + " is not in [-90, 90]");
+  if (std::fabs(lon) > 180) throw Error(what + "longitude " + number_text(lon) + " is not in [-180, 180]");
   return {lat, lon};
 }
 

@@ -5,9 +5,9 @@
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
-#include <sys/stat.h>
 
 #include "ccvpe/error.hpp"
+#include "ccvpe/files.hpp"
 
 namespace ccvpe {
 namespace {
@@ -150,19 +150,6 @@ CsvTable parse_csv(const std::string& text, const std::string& path) {
   return t;
 }
 
-CsvTable read_csv(const std::string& path) {
-  struct stat st{};
-  if (stat(path.c_str(), &st) != 0) throw Error(path + ": cannot open");
-  if (!S_ISREG(st.st_mode)) throw Error(path + ": not a regular file");
-  if (static_cast<unsigned long long>(st.st_size) > kMaxCsvBytes)
-    throw Error(path + ": " + std::to_string(st.st_size) + " bytes, more than the limit of " +
-                std::to_string(kMaxCsvBytes));
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(path + ": cannot open");
-  std::ostringstream s;
-  s << in.rdbuf();
-  if (in.bad()) throw Error(path + ": read error");
-  return parse_csv(s.str(), path);
-}
+CsvTable read_csv(const std::string& path) { return parse_csv(read_file(path, kMaxCsvBytes), path); }
 
 }  // namespace ccvpe

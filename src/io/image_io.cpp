@@ -1,7 +1,6 @@
 // Image files: header sniffing, decoding with OpenCV, cv::Mat views.
 #include "ccvpe/image_io.hpp"
 
-#include <sys/stat.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -11,7 +10,9 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "ccvpe/byte_order.hpp"
 #include "ccvpe/error.hpp"
+#include "ccvpe/files.hpp"
 
 namespace ccvpe {
 namespace {
@@ -57,12 +58,6 @@ Tensor preprocess(const cv::Mat& image, int out_h, int out_w, const std::array<f
 
 namespace {
 
-uint32_t be16(const uint8_t* p) { return uint32_t(p[0]) << 8 | p[1]; }
-uint32_t be32(const uint8_t* p) { return be16(p) << 16 | be16(p + 2); }
-uint32_t le16(const uint8_t* p) { return uint32_t(p[1]) << 8 | p[0]; }
-uint32_t le32(const uint8_t* p) { return le16(p + 2) << 16 | le16(p); }
-uint64_t le64(const uint8_t* p) { return uint64_t(le32(p + 4)) << 32 | le32(p); }
-
 // Little- or big-endian reads at byte offsets of a TIFF file, bounds-checked.
 struct TiffBytes {
   const uint8_t* p;
@@ -77,15 +72,15 @@ struct TiffBytes {
   }
   uint64_t u16(uint64_t at) const {
     need(at, 2);
-    return big_endian ? be16(p + at) : le16(p + at);
+    return big_endian ? load_be16(p + at) : load_le16(p + at);
   }
   uint64_t u32(uint64_t at) const {
     need(at, 4);
-    return big_endian ? be32(p + at) : le32(p + at);
+    return big_endian ? load_be32(p + at) : load_le32(p + at);
   }
   uint64_t u64(uint64_t at) const {
     need(at, 8);
-    return big_endian ? uint64_t(be32(p + at)) << 32 | be32(p + at + 4) : le64(p + at);
+    return big_endian ? uint64_t(load_be32(p + at)) << 32 | load_be32(p + at + 4) : load_le64(p + at);
   }
 };
 
@@ -166,13 +161,13 @@ std::size_t jpeg_walk(const uint8_t* p, std::size_t n, int& width, int& height) 
     if (m == 0x01 || (m >= 0xd0 && m <= 0xd8)) continue;  // no length: TEM, RSTn, SOI
     if (m == 0xda) return i - 2;
     if (m == 0xd9 || i + 2 > n) return 0;
-    const std::size_t len = be16(p + i);
+    const std::size_t len = load_be16(p + i);
     if (len < 2) return 0;
     const bool sof = m >= 0xc0 && m <= 0xcf && m != 0xc4 && m != 0xc8 && m != 0xcc;
     if (sof && width < 0) {
       if (len < 8 || i + 7 > n) return 0;
-      height = static_cast<int>(be16(p + i + 3));
-      width = static_cast<int>(be16(p + i + 5));
+      height = static_cast<int>(load_be16(p + i + 3));
+      width = static_cast<int>(load_be16(p + i + 5));
     }
     i += len;
   }
@@ -195,8 +190,8 @@ ImageHeader read_image_header(const void* bytes, std::size_t n, const std::strin
     h.format = "PNG";
     if (n < 24) throw truncated("PNG");
     if (std::memcmp(p + 12, "IHDR", 4) != 0) throw Error(what + ": cannot read image: corrupt PNG (no IHDR chunk first)");
-    w = be32(p + 16);
-    ht = be32(p + 20);
+    w = load_be32(p + 16);
+    ht = load_be32(p + 20);
   } else if (starts("\xff\xd8\xff", 3)) {
     h.format = "JPEG";
     int jw = -1, jh = -1;
@@ -207,12 +202,12 @@ ImageHeader read_image_header(const void* bytes, std::size_t n, const std::strin
   } else if (starts("BM", 2)) {
     h.format = "BMP";
     if (n < 26) throw truncated("BMP");
-    if (le32(p + 14) == 12) {  // OS/2 BITMAPCOREHEADER: 16-bit sides
-      w = le16(p + 18);
-      ht = le16(p + 20);
+    if (load_le32(p + 14) == 12) {  // OS/2 BITMAPCOREHEADER: 16-bit sides
+      w = load_le16(p + 18);
+      ht = load_le16(p + 20);
     } else {
-      w = static_cast<int32_t>(le32(p + 18));
-      ht = static_cast<int32_t>(le32(p + 22));
+      w = static_cast<int32_t>(load_le32(p + 18));
+      ht = static_cast<int32_t>(load_le32(p + 22));
       if (ht < 0) ht = -ht;  // top-down rows
     }
   } else if (starts("II*\0", 4) || starts("MM\0*", 4) || starts("II+\0", 4) || starts("MM\0+", 4)) {
@@ -224,15 +219,15 @@ ImageHeader read_image_header(const void* bytes, std::size_t n, const std::strin
     h.format = "WebP";
     if (n < 30) throw truncated("WebP");
     if (std::memcmp(p + 12, "VP8X", 4) == 0) {
-      w = int64_t(le16(p + 24) | uint32_t(p[26]) << 16) + 1;
-      ht = int64_t(le16(p + 27) | uint32_t(p[29]) << 16) + 1;
+      w = int64_t(load_le16(p + 24) | uint32_t(p[26]) << 16) + 1;
+      ht = int64_t(load_le16(p + 27) | uint32_t(p[29]) << 16) + 1;
     } else if (std::memcmp(p + 12, "VP8L", 4) == 0) {
-      const uint32_t bits = le32(p + 21);
+      const uint32_t bits = load_le32(p + 21);
       w = int64_t(bits & 0x3fff) + 1;
       ht = int64_t(bits >> 14 & 0x3fff) + 1;
     } else if (std::memcmp(p + 12, "VP8 ", 4) == 0) {
-      w = le16(p + 26) & 0x3fff;
-      ht = le16(p + 28) & 0x3fff;
+      w = load_le16(p + 26) & 0x3fff;
+      ht = load_le16(p + 28) & 0x3fff;
     } else {
       throw Error(what + ": cannot read image: corrupt WebP (no VP8, VP8L or VP8X chunk first)");
     }
@@ -291,21 +286,7 @@ cv::Mat decode_image(const void* bytes, std::size_t size, const std::string& wha
 }
 
 cv::Mat read_image(const std::string& path) {
-  struct stat st{};
-  if (::stat(path.c_str(), &st) != 0)
-    throw Error(path + ": cannot read image: " + (errno == ENOENT ? "no such file" : std::strerror(errno)));
-  if (S_ISDIR(st.st_mode)) throw Error(path + ": cannot read image: is a directory");
-  if (!S_ISREG(st.st_mode)) throw Error(path + ": cannot read image: not a regular file");
-  if (st.st_size == 0) throw Error(path + ": cannot read image: empty file");
-  if (static_cast<uint64_t>(st.st_size) > kMaxImageFileBytes)
-    throw Error(path + ": cannot read image: " + std::to_string(st.st_size) + " bytes, more than the limit of " +
-                std::to_string(kMaxImageFileBytes));
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(path + ": cannot read image: cannot open: " + std::strerror(errno));
-  std::vector<char> bytes(static_cast<std::size_t>(st.st_size));
-  in.read(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  if (static_cast<std::size_t>(in.gcount()) != bytes.size())
-    throw Error(path + ": cannot read image: read error (the file shrank while being read?)");
+  const std::string bytes = read_file(path, kMaxImageFileBytes, "cannot read image: ", false);
   return decode_image(bytes.data(), bytes.size(), path);
 }
 

@@ -1,5 +1,5 @@
 // Pillow-exact bilinear resize and torchvision normalisation; see
-// include/ccvpe/preprocess.hpp and spec section 8.
+// include/ccvpe/preprocess.hpp and docs/reference.md section 8.
 #include "ccvpe/preprocess.hpp"
 
 #include <sys/stat.h>

@@ -14,7 +14,7 @@
 #include <unordered_map>
 
 #include "ccvpe/half.hpp"
-#include "ccvpe/little_endian.hpp"
+#include "ccvpe/byte_order.hpp"
 #include "file_mapping.hpp"
 #include "weight_format.hpp"
 

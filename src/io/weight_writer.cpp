@@ -5,7 +5,7 @@
 
 #include "ccvpe/atomic_file.hpp"
 #include "ccvpe/half.hpp"
-#include "ccvpe/little_endian.hpp"
+#include "ccvpe/byte_order.hpp"
 #include "ccvpe/weights.hpp"
 #include "weight_format.hpp"
 

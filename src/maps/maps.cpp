@@ -54,12 +54,6 @@ namespace {
 using maps_detail::Crs;
 using maps_detail::Grid;
 
-std::string fmt(double v) {
-  char b[40];
-  std::snprintf(b, sizeof b, "%.10g", v);
-  return b;
-}
-
 // GDAL's own messages go to CPLGetLastErrorMsg, not to stderr, while one lives.
 struct QuietGdal {
   QuietGdal() {
@@ -119,7 +113,7 @@ std::shared_ptr<const Crs> utm_crs(int zone, bool northern) {
 std::pair<double, double> pixel_in(const Grid& g, double lat, double lon, const std::string& what) {
   double x = lon, y = lat;
   if (!g.crs->from_wgs->Transform(1, &x, &y) || !std::isfinite(x) || !std::isfinite(y))
-    throw Error(what + ": (" + fmt(lat) + ", " + fmt(lon) + ") has no coordinates in " + g.crs->name);
+    throw Error(what + ": (" + number_text(lat) + ", " + number_text(lon) + ") has no coordinates in " + g.crs->name);
   return {g.inv[0] + x * g.inv[1] + y * g.inv[2], g.inv[3] + x * g.inv[4] + y * g.inv[5]};
 }
 
@@ -131,7 +125,7 @@ struct Step {
 Step ground_step(const Grid& g, double u, double v, double du, double dv) {
   double lat1, lon1, lat2, lon2;
   if (!g.lat_lon(u - du / 2, v - dv / 2, lat1, lon1) || !g.lat_lon(u + du / 2, v + dv / 2, lat2, lon2))
-    throw Error("maps: pixel (" + fmt(u) + ", " + fmt(v) + ") has no latitude / longitude in " + g.crs->name);
+    throw Error("maps: pixel (" + number_text(u) + ", " + number_text(v) + ") has no latitude / longitude in " + g.crs->name);
   double s12, azi1, azi2;
   GeographicLib::Geodesic::WGS84().Inverse(lat1, lon1, lat2, lon2, s12, azi1, azi2);
   return {s12, azi1 + std::remainder(azi2 - azi1, 360.0) / 2};
@@ -140,7 +134,7 @@ Step ground_step(const Grid& g, double u, double v, double du, double dv) {
 MapPoint locate_in(const Grid& g, const Grid& map, double u, double v, double heading_image_deg) {
   MapPoint p;
   if (!g.lat_lon(u, v, p.geo.lat, p.geo.lon))
-    throw Error("maps: pixel (" + fmt(u) + ", " + fmt(v) + ") has no latitude / longitude in " + g.crs->name);
+    throw Error("maps: pixel (" + number_text(u) + ", " + number_text(v) + ") has no latitude / longitude in " + g.crs->name);
   // Image up is the step towards smaller v.
   const Step up = ground_step(g, u, v, 0, -1), right = ground_step(g, u, v, 1, 0);
   p.image_up_true_deg = wrap360(up.azimuth_deg);
@@ -208,7 +202,7 @@ std::string GeoRaster::crs_name() const { return grid_->crs->name; }
 
 std::string GeoRaster::describe() const {
   const char* driver = GDALGetDriverShortName(GDALGetDatasetDriver(static_cast<GDALDatasetH>(dataset_.get())));
-  return crs_name() + ", pixel " + fmt(std::hypot(grid_->gt[1], grid_->gt[4])) + ", " + std::to_string(width_) +
+  return crs_name() + ", pixel " + number_text(std::hypot(grid_->gt[1], grid_->gt[4])) + ", " + std::to_string(width_) +
          " x " + std::to_string(height_) + " (" + driver + ")";
 }
 
@@ -233,8 +227,8 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
   QuietGdal quiet;
   GDALDatasetH ds = static_cast<GDALDatasetH>(dataset_.get());
   if (!std::isfinite(extent_m) || !(extent_m > 0))
-    throw Error(path_ + ": crop extent " + fmt(extent_m) + " m is not a positive number");
-  const std::string fix = "GNSS fix (" + fmt(lat) + ", " + fmt(lon) + ")";
+    throw Error(path_ + ": crop extent " + number_text(extent_m) + " m is not a positive number");
+  const std::string fix = "GNSS fix (" + number_text(lat) + ", " + number_text(lon) + ")";
   const std::string map_size = std::to_string(width_) + " x " + std::to_string(height_);
   std::pair<double, double> at;
   try {
@@ -244,18 +238,18 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
   }
   const auto [uf, vf] = at;
   if (!(uf >= 0 && uf < width_ && vf >= 0 && vf < height_))
-    throw Error(fix + " is off the map " + path_ + ": it falls at pixel (" + fmt(uf) + ", " + fmt(vf) + ") of the " +
+    throw Error(fix + " is off the map " + path_ + ": it falls at pixel (" + number_text(uf) + ", " + number_text(vf) + ") of the " +
                 map_size + " raster");
   const Step up = ground_step(*grid_, uf, vf, 0, -1), right = ground_step(*grid_, uf, vf, 1, 0);
   const double mpp = std::sqrt(up.metres * right.metres);
   const long side_l = std::lround(extent_m / mpp);
   const double upsampling = options_.network_side / static_cast<double>(std::max(side_l, 1L));
   if (upsampling > options_.max_upsampling)
-    throw Error(path_ + ": the map's " + fmt(mpp) + " m pixels are too coarse: the " + fmt(extent_m) + " m crop is " +
-                std::to_string(side_l) + " px, upsampled " + fmt(upsampling) + "x to " +
-                std::to_string(options_.network_side) + " (more than " + fmt(options_.max_upsampling) + "x)");
+    throw Error(path_ + ": the map's " + number_text(mpp) + " m pixels are too coarse: the " + number_text(extent_m) + " m crop is " +
+                std::to_string(side_l) + " px, upsampled " + number_text(upsampling) + "x to " +
+                std::to_string(options_.network_side) + " (more than " + number_text(options_.max_upsampling) + "x)");
   if (side_l > kMaxCropSide)
-    throw Error(path_ + ": the map's " + fmt(mpp) + " m pixels are too fine: the " + fmt(extent_m) + " m crop would be " +
+    throw Error(path_ + ": the map's " + number_text(mpp) + " m pixels are too fine: the " + number_text(extent_m) + " m crop would be " +
                 std::to_string(side_l) + " px, over " + std::to_string(kMaxCropSide) +
                 " (resample the map, e.g. gdal_translate -tr)");
   const int side = static_cast<int>(side_l);
@@ -268,7 +262,7 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
   int band_map[3] = {3, 2, 1};  // BGR
   if (conformal_at(lat, lon)) {
     if (side > width_ || side > height_)
-      throw Error(path_ + ": a window of " + fmt(extent_m) + " m = " + std::to_string(side) + " px does not fit in the " +
+      throw Error(path_ + ": a window of " + number_text(extent_m) + " m = " + std::to_string(side) + " px does not fit in the " +
                   map_size + " raster");
     c.roi = square_window_around(uf, vf, side, width_, height_, &c.shifted);
     c.fix_u = uf - c.roi.x, c.fix_v = vf - c.roi.y;
@@ -314,7 +308,7 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
     c.grid = g;
     c.warped = true;
     c.fix_u = c.fix_v = side / 2.0;
-    c.describe = "warped to utm:" + std::to_string(zone) + (northern ? "N" : "S") + ", " + fmt(mpp) + " m";
+    c.describe = "warped to utm:" + std::to_string(zone) + (northern ? "N" : "S") + ", " + number_text(mpp) + " m";
 
     GDALDatasetH mem = GDALCreate(GDALGetDriverByName("MEM"), "", side, side, 4, GDT_Byte, nullptr);
     if (!mem) throw Error(path_ + ": cannot make the warp's in-memory raster: " + gdal_message());
@@ -377,10 +371,10 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
   }
   c.nodata_fraction = count_zeros(valid) / static_cast<double>(valid.size());
   if (c.nodata_fraction > options_.max_nodata_fraction)
-    throw Error(path_ + ": the crop around the " + fix + " is " + fmt(std::round(c.nodata_fraction * 1000) / 10) +
-                "% nodata (more than " + fmt(options_.max_nodata_fraction * 100) + "%)");
+    throw Error(path_ + ": the crop around the " + fix + " is " + number_text(std::round(c.nodata_fraction * 1000) / 10) +
+                "% nodata (more than " + number_text(options_.max_nodata_fraction * 100) + "%)");
   if (c.nodata_fraction > 0)
-    c.warnings.push_back("map crop is " + fmt(std::round(c.nodata_fraction * 1000) / 10) + "% nodata");
+    c.warnings.push_back("map crop is " + number_text(std::round(c.nodata_fraction * 1000) / 10) + "% nodata");
   return c;
 }
 

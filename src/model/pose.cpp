@@ -12,7 +12,7 @@ double wrap360(double deg) {
   return r >= 360.0 ? 0.0 : r;
 }
 
-double native_angle_deg(double c, double s) { return wrap360(std::atan2(s, c) * 180.0 / M_PI); }
+double native_angle_deg(double c, double s) { return wrap360(std::atan2(s, c) * 180.0 / kPi); }
 
 // Evaluated as (sign * theta + fov / 2) + offset: the reference's order,
 // -theta + fov / 2 - 180, so the headings keep every bit.

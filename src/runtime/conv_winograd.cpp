@@ -18,8 +18,8 @@ constexpr double kG[6][3] = {{1.0 / 4, 0, 0},           {-1.0 / 6, -1.0 / 6, -1.
 
 // U = G g G^T for every (ci, co), in double, as 36 packed [Cin, Cout]
 // operands. Made per call rather than kept: U is 4x the 3x3 weights (57 MB
-// more resident for the decoders) and takes about 1 % of the convolution's
-// time to make.
+// more resident for the decoders) and cheap to make next to the
+// convolution itself (README "Speed").
 void Conv2d::winograd_weights(float* u, Context& ctx) const {
   const int64_t ci = cin_, co = cout_, ue = PackedMatrix::floats_for(ci, co);
   const PackedMatrix& g = packed_[0];  // rows (ky, kx, ci), columns co

@@ -8,11 +8,12 @@
 #include <mutex>
 #include <new>
 #include <sstream>
-#include <stdexcept>
 #include <utility>
 #include <vector>
 
 #include <sys/mman.h>
+
+#include "ccvpe/error.hpp"
 
 #if defined(__SANITIZE_ADDRESS__)
 #define CCVPE_ASAN 1
@@ -57,8 +58,8 @@ void unpoison(const void*, std::size_t) {}
 // pieces are moved with mremap (their pages move, nothing is copied or
 // faulted) and fresh pages fill the rest. Resident memory then stays near the
 // largest set of live tensors, whatever the mix of sizes. Large sizes round
-// up to 2 MiB: memory put together from smaller moved pieces was measured to
-// write 5x slower on the VMs this was built on (a page-table effect).
+// up to 2 MiB: memory put together from smaller moved pieces writes slower (a
+// page-table effect; README "Speed").
 class BlockCache {
  public:
   static constexpr std::size_t kMinCached = std::size_t{1} << 16;
@@ -245,9 +246,9 @@ void Tensor::Free::operator()(float* p) const { BlockCache::instance().give(p, b
 static int64_t element_count(const Shape& shape) {
   int64_t n = 1;
   for (int64_t d : shape) {
-    if (d < 0) throw std::invalid_argument("negative tensor dimension in " + shape_string(shape));
+    if (d < 0) throw Error("negative tensor dimension in " + shape_string(shape));
     if (d != 0 && n > std::numeric_limits<int64_t>::max() / 4 / d)
-      throw std::length_error("tensor too large: " + shape_string(shape));
+      throw Error("tensor too large: " + shape_string(shape));
     n *= d;
   }
   return n;
@@ -278,7 +279,7 @@ Tensor& Tensor::operator=(const Tensor& other) {
 
 void Tensor::reshape(Shape shape) {
   if (element_count(shape) != size_)
-    throw std::invalid_argument("cannot reshape " + shape_string(shape_) + " to " + shape_string(shape));
+    throw Error("cannot reshape " + shape_string(shape_) + " to " + shape_string(shape));
   shape_ = std::move(shape);
 }
 
@@ -290,12 +291,12 @@ Tensor from_chw(const float* chw, int64_t c, int64_t h, int64_t w) {
 }
 
 Tensor from_chw(const Tensor& chw) {
-  if (chw.rank() != 3) throw std::invalid_argument("from_chw: expected [C, H, W], got " + shape_string(chw.shape()));
+  if (chw.rank() != 3) throw Error("from_chw: expected [C, H, W], got " + shape_string(chw.shape()));
   return from_chw(chw.data(), chw.dim(0), chw.dim(1), chw.dim(2));
 }
 
 Tensor to_chw(const Tensor& hwc) {
-  if (hwc.rank() != 3) throw std::invalid_argument("to_chw: expected [H, W, C], got " + shape_string(hwc.shape()));
+  if (hwc.rank() != 3) throw Error("to_chw: expected [H, W, C], got " + shape_string(hwc.shape()));
   const int64_t h = hwc.dim(0), w = hwc.dim(1), c = hwc.dim(2);
   Tensor out({c, h, w});
   for (int64_t k = 0; k < c; ++k)

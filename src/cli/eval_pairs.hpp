@@ -1,0 +1,43 @@
+// ccvpe eval's pair list (README "Evaluating on a dataset"): the CSV schema,
+// read and checked whole before the first estimate, and the shards of a job
+// array.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace ccvpe::cli {
+
+struct Shard {
+  int64_t index = 0, count = 1;
+};
+// "I/N" with 0 <= I < N; nullopt for anything else.
+std::optional<Shard> parse_shard(const std::string& s);
+
+// FNV-1a, 64 bits, as 16 hex digits: identifies the pair list a shard was made from.
+std::string fnv1a64_hex(const std::string& bytes);
+
+struct Window {
+  int x = 0, y = 0, size = 0;
+  bool operator==(const Window& o) const { return x == o.x && y == o.y && size == o.size; }
+};
+
+struct PairSpec {
+  int64_t index = 0;
+  std::string location;  // PATH:LINE
+  int line = 0;
+  std::string id, ground, aerial;  // paths as written in the list
+  std::filesystem::path ground_path, aerial_path;  // resolved against the list's folder
+  double gt_u = 0, gt_v = 0, gt_heading = 0, mpp = 0;
+  std::optional<double> prior;
+  double halfwidth = 0;
+  std::optional<Window> window;
+};
+
+// Every row of the list at `path`, checked (ccvpe::Error naming PATH:LINE).
+std::vector<PairSpec> read_pairs(const std::string& path);
+
+}  // namespace ccvpe::cli

@@ -1,0 +1,16 @@
+// ccvpe eval-report (README "Evaluating on a dataset").
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace ccvpe::cli {
+
+struct ReportArgs {
+  std::vector<std::string> inputs;  // results files of ccvpe eval
+  std::string json_out, plot_out;   // "" = none; json "-" = stdout
+};
+// Prints the report (unless the JSON goes to stdout); 0, or throws ccvpe::Error.
+int run_report(const ReportArgs& a);
+
+}  // namespace ccvpe::cli
