@@ -109,6 +109,7 @@ set(CCVPE_WARNINGS $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
 # io: the weight file container, .npy/.npz, images, CSV, atomic files.
 add_library(ccvpe_io
   src/io/atomic_file.cpp
+  src/io/crc32.cpp
   src/io/csv.cpp
   src/io/file_mapping.cpp
   src/io/files.cpp

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdio>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 
@@ -27,6 +28,17 @@ inline std::string quoted(const std::string& s) {
     }
   }
   return out + "'";
+}
+
+// A list of values for a message: "[1, 2, 3]".
+template <class List>
+std::string list_text(const List& values) {
+  std::ostringstream s;
+  s << '[';
+  const char* sep = "";
+  for (const auto& v : values) s << sep << v, sep = ", ";
+  s << ']';
+  return s.str();
 }
 
 // A number for a message: up to 10 significant digits ("%.10g").

@@ -45,7 +45,6 @@
 #include <opencv2/core.hpp>
 
 #include "ccvpe/error.hpp"
-#include "ccvpe/family.hpp"
 
 namespace ccvpe {
 

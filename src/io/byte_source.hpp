@@ -16,6 +16,7 @@
 
 #include <sys/stat.h>
 
+#include "ccvpe/crc32.hpp"
 #include "ccvpe/error.hpp"
 
 namespace ccvpe {
@@ -95,23 +96,15 @@ class FileRangeSource : public ByteSource {
     if (with_crc_) update_crc(dst, n);
   }
   uint64_t remaining() const override { return left_; }
-  uint32_t crc() const { return static_cast<uint32_t>(crc_); }
+  uint32_t crc() const { return crc_; }
 
  private:
-  void update_crc(const void* p, std::size_t n) {
-    const Bytef* b = static_cast<const Bytef*>(p);
-    while (n > 0) {
-      const uInt chunk = static_cast<uInt>(std::min<std::size_t>(n, 1u << 30));
-      crc_ = ::crc32(crc_, b, chunk);
-      b += chunk;
-      n -= chunk;
-    }
-  }
+  void update_crc(const void* p, std::size_t n) { crc_ = crc32(crc_, p, n); }
   std::FILE* f_;
   uint64_t left_;
   std::string what_;
   bool with_crc_;
-  uLong crc_ = ::crc32(0L, Z_NULL, 0);
+  uint32_t crc_ = 0;
 };
 
 // Raw deflate data in bytes [offset, offset + csize) of a file that must
@@ -137,7 +130,7 @@ class InflateSource : public ByteSource {
       const std::size_t produced = inflate_some(out, chunk);
       if (produced == 0 && ended_)
         throw Error(what_ + ": deflate stream ends before the declared size");
-      crc_ = ::crc32(crc_, out, static_cast<uInt>(produced));
+      crc_ = crc32(crc_, out, produced);
       out += produced;
       left -= produced;
     }
@@ -188,7 +181,7 @@ class InflateSource : public ByteSource {
   std::vector<unsigned char> buf_;
   z_stream z_;
   bool ended_ = false;
-  uLong crc_ = ::crc32(0L, Z_NULL, 0);
+  uint32_t crc_ = 0;
 };
 
 }  // namespace ccvpe

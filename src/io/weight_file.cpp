@@ -13,6 +13,7 @@
 #include <thread>
 #include <unordered_map>
 
+#include "ccvpe/crc32.hpp"
 #include "ccvpe/half.hpp"
 #include "ccvpe/byte_order.hpp"
 #include "file_mapping.hpp"
@@ -23,17 +24,6 @@
 #endif
 
 namespace ccvpe {
-
-uint32_t weight_format::crc32_of(const unsigned char* p, uint64_t n, uint32_t crc) {
-  uLong c = crc;
-  while (n > 0) {
-    const uInt chunk = static_cast<uInt>(std::min<uint64_t>(n, 1u << 30));
-    c = ::crc32(c, p, chunk);
-    p += chunk;
-    n -= chunk;
-  }
-  return static_cast<uint32_t>(c);
-}
 
 using namespace weight_format;
 
@@ -76,19 +66,6 @@ MetadataEntry metadata_floats(std::string key, std::vector<double> v) {
 
 namespace {
 
-template <class A>
-std::string list_string(const A& a) {
-  std::ostringstream s;
-  s << '[';
-  bool first = true;
-  for (const auto& v : a) {
-    s << (first ? "" : ", ") << v;
-    first = false;
-  }
-  s << ']';
-  return s.str();
-}
-
 std::string hex32(uint32_t v) {
   char buf[16];
   std::snprintf(buf, sizeof buf, "0x%08x", v);
@@ -99,12 +76,14 @@ std::string hex32(uint32_t v) {
 // crc32_combine: checking a 250 MB file is most of opening it.
 uint32_t crc32_parallel(const unsigned char* p, uint64_t n) {
   const uint64_t parts = std::min<uint64_t>({4, std::max(1u, std::thread::hardware_concurrency()), n / (16u << 20) + 1});
-  if (parts <= 1) return crc32_of(p, n);
+  if (parts <= 1) return crc32(0, p, n);
   const uint64_t step = n / parts, last = n - (parts - 1) * step;  // the last part takes the remainder
   std::vector<std::future<uint32_t>> crcs;
   for (uint64_t i = 1; i < parts; ++i)
-    crcs.push_back(std::async(std::launch::async, crc32_of, p + i * step, i + 1 == parts ? last : step, 0u));
-  uLong crc = crc32_of(p, step);
+    crcs.push_back(std::async(std::launch::async, [p, i, n = i + 1 == parts ? last : step, step] {
+      return crc32(0, p + i * step, n);
+    }));
+  uLong crc = crc32(0, p, step);
   for (uint64_t i = 1; i < parts; ++i)
     crc = crc32_combine(crc, crcs[i - 1].get(), static_cast<z_off_t>(i + 1 == parts ? last : step));
   return static_cast<uint32_t>(crc);
@@ -236,7 +215,7 @@ void WeightFile::Impl::parse_and_check(const WeightSchema& schema) {
          std::to_string(tensor_count) + " need at least " +
          std::to_string(metadata_count * kMinMetaEntry + tensor_count * kMinTensorEntry) + " bytes, only " +
          std::to_string(region) + " lie before data_offset");
-  const uint32_t hcrc = crc32_of(base + kFixedHeader, region);
+  const uint32_t hcrc = crc32(0, base + kFixedHeader, region);
   if (hcrc != header_crc)
     fail("header_crc32 mismatch: stored " + hex32(header_crc) + ", computed " + hex32(hcrc) +
          " over bytes [56, data_offset)");
@@ -298,7 +277,7 @@ void WeightFile::Impl::parse_and_check(const WeightSchema& schema) {
       if (!too_big) product *= dims[d];
     }
     if (too_big)
-      fail(what + ": shape " + list_string(dims) + " needs more bytes than the data section holds (data_size " +
+      fail(what + ": shape " + list_text(dims) + " needs more bytes than the data section holds (data_size " +
            std::to_string(data_size) + ")");
     e.elements = product;
     for (uint64_t d : dims) e.shape.push_back(static_cast<int64_t>(d));

@@ -22,8 +22,5 @@ constexpr uint32_t kMaxNdim = 8;
 constexpr uint64_t kMinMetaEntry = 4 + 4 + 4;            // empty key, string, empty value
 constexpr uint64_t kMinTensorEntry = 4 + 4 + 4 + 8 + 8;  // empty name, ndim 0
 
-// CRC-32 (zlib's) of n bytes, any n.
-uint32_t crc32_of(const unsigned char* p, uint64_t n, uint32_t crc = 0);
-
 }  // namespace weight_format
 }  // namespace ccvpe

@@ -4,6 +4,7 @@
 #include <unordered_map>
 
 #include "ccvpe/atomic_file.hpp"
+#include "ccvpe/crc32.hpp"
 #include "ccvpe/half.hpp"
 #include "ccvpe/byte_order.hpp"
 #include "ccvpe/weights.hpp"
@@ -125,7 +126,7 @@ void write_weight_file(const std::string& path, const std::vector<MetadataEntry>
     }
   };
   uint32_t data_crc = 0;
-  for_each_piece([&](const void* p, size_t n) { data_crc = crc32_of(static_cast<const unsigned char*>(p), n, data_crc); });
+  for_each_piece([&](const void* p, size_t n) { data_crc = crc32(data_crc, p, n); });
 
   std::string fixed(kMagic, kMagic + 8);
   append_le(fixed, kVersion, 4);
@@ -134,7 +135,7 @@ void write_weight_file(const std::string& path, const std::vector<MetadataEntry>
   append_le(fixed, tensors.size(), 8);
   append_le(fixed, data_offset, 8);
   append_le(fixed, data_size, 8);
-  append_le(fixed, crc32_of(reinterpret_cast<const unsigned char*>(h.data()), h.size()), 4);
+  append_le(fixed, crc32(0, h.data(), h.size()), 4);
   append_le(fixed, data_crc, 4);
 
   AtomicFile out(path);

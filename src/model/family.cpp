@@ -150,19 +150,6 @@ std::string family_choices() {
   return s;
 }
 
-template <class A>
-std::string list_string(const A& a) {
-  std::ostringstream s;
-  s << '[';
-  bool first = true;
-  for (const auto& v : a) {
-    s << (first ? "" : ", ") << v;
-    first = false;
-  }
-  s << ']';
-  return s.str();
-}
-
 const MetadataValue& require(const std::string& path, const Metadata& meta, const std::string& key,
                              MetadataType type) {
   auto it = meta.find(key);
@@ -224,7 +211,7 @@ ModelConfig config_from_metadata(const std::string& path, const Metadata& meta) 
   auto exact_array = [&](const char* key, const std::array<int, 6>& want, std::array<int, 6>& out) {
     const std::vector<int64_t> a = int_array(key, 6);
     for (size_t i = 0; i < 6; ++i)
-      if (a[i] != want[i]) bad(key, "is " + list_string(a) + ", but " + model + " has " + list_string(want));
+      if (a[i] != want[i]) bad(key, "is " + list_text(a) + ", but " + model + " has " + list_text(want));
     for (size_t i = 0; i < 6; ++i) out[i] = static_cast<int>(a[i]);
   };
 
@@ -262,7 +249,7 @@ ModelConfig config_from_metadata(const std::string& path, const Metadata& meta) 
   const std::vector<int64_t> gf = int_array("ground_feature_size", 2);
   const int64_t want_w = ground_feature_size(c.ground_width);
   if (gf[0] != n.feature_height || gf[1] != want_w)
-    bad("ground_feature_size", "is " + list_string(gf) + ", but " + model + " with a " +
+    bad("ground_feature_size", "is " + list_text(gf) + ", but " + model + " with a " +
                                    std::to_string(c.ground_height) + " x " + std::to_string(c.ground_width) +
                                    " ground input has [" + std::to_string(n.feature_height) + ", " +
                                    std::to_string(want_w) + "]");
@@ -296,7 +283,7 @@ ModelConfig config_from_metadata(const std::string& path, const Metadata& meta) 
     std::array<float, 3>& out = is_std ? c.normalize_std : c.normalize_mean;
     for (size_t i = 0; i < 3; ++i) {
       if (!std::isfinite(a[i]) || (is_std && !(a[i] > 0)))
-        bad(key, "is " + list_string(a) + ", expected finite values" + (is_std ? " > 0" : ""));
+        bad(key, "is " + list_text(a) + ", expected finite values" + (is_std ? " > 0" : ""));
       out[i] = static_cast<float>(a[i]);
     }
   }

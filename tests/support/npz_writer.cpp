@@ -1,7 +1,5 @@
 #include "npz_writer.hpp"
 
-#include <zlib.h>
-
 #include <algorithm>
 #include <cmath>
 #include <set>
@@ -9,6 +7,7 @@
 #include "ccvpe/atomic_file.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/byte_order.hpp"
+#include "ccvpe/crc32.hpp"
 
 namespace ccvpe {
 namespace {
@@ -22,18 +21,6 @@ constexpr uint32_t kSigEnd64 = 0x06064b50;
 constexpr uint32_t kSigLocator64 = 0x07064b50;
 constexpr uint64_t kDosDate = (0 << 9) | (1 << 5) | 1;  // 1980-01-01
 constexpr uint64_t kDosTime = 0;
-
-uint32_t crc32_of(uint32_t crc, const void* p, uint64_t n) {
-  const Bytef* b = static_cast<const Bytef*>(p);
-  uLong c = crc;
-  while (n > 0) {
-    const uInt chunk = static_cast<uInt>(std::min<uint64_t>(n, 1u << 30));
-    c = ::crc32(c, b, chunk);
-    b += chunk;
-    n -= chunk;
-  }
-  return static_cast<uint32_t>(c);
-}
 
 void put16(std::string& s, uint64_t v) { append_le(s, v, 2); }
 void put32(std::string& s, uint64_t v) { append_le(s, v, 4); }
@@ -70,7 +57,7 @@ void write_npz(const std::string& path, const std::vector<NpzMember>& members) {
     const uint64_t nbytes = headers[i].second;
     const uint64_t size = header.size() + nbytes;
     const uint64_t offset = out.position();
-    const uint32_t crc = crc32_of(crc32_of(0, header.data(), header.size()), m.data, nbytes);
+    const uint32_t crc = crc32(crc32(0, header.data(), header.size()), m.data, nbytes);
     const uint64_t flags = has_non_ascii(name) ? 0x800 : 0;  // UTF-8 name
     const bool big = size > kZip32Limit;
     const bool far = offset > kZip32Limit;
