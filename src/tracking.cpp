@@ -73,6 +73,10 @@ PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
                    nonneg(o.init_yaw_rate_std_deg) && nonneg(o.odom_noise_m) && nonneg(o.odom_noise_fraction) &&
                    nonneg(o.odom_yaw_noise_deg) && nonneg(o.odom_yaw_noise_fraction),
                "noise levels must be finite and >= 0");
+  check_option(o.manoeuvre_share >= 0 && o.manoeuvre_share <= 1 && o.cruise_noise >= 0 && o.cruise_noise <= 1,
+               "manoeuvre_share and cruise_noise must be in [0, 1]");
+  check_option(nonneg(o.manoeuvre_accel) && nonneg(o.manoeuvre_rate),
+               "manoeuvre_accel and manoeuvre_rate must be finite and >= 0");
   check_option(nonneg(o.reset_evidence), "reset_evidence " + std::to_string(o.reset_evidence) + " is not >= 0");
   check_option(std::isfinite(o.estimate_radius_m) && o.estimate_radius_m > 0,
                "estimate_radius_m " + std::to_string(o.estimate_radius_m) + " is not positive");
@@ -89,6 +93,7 @@ PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
   check_option(nonneg(o.tracking_std_m) && nonneg(o.lost_std_m), "tracking_std_m and lost_std_m must be >= 0");
   check_option(o.lost_after >= 1, "lost_after " + std::to_string(o.lost_after) + " is not >= 1");
   particles_.resize(static_cast<std::size_t>(o.particles));
+  fresh_.assign(particles_.size(), 0);
   scratch_.reserve(particles_.size());
 }
 
@@ -99,10 +104,13 @@ void PoseTracker::predict(double dt) {
   const double walk = options_.position_noise_m * std::sqrt(dt);
   const double turn = options_.heading_rate_std_deg * dt;
   const double yaw_noise = options_.yaw_accel_std_deg * dt;
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const double A = options_.manoeuvre_accel, switch_p = 1 - std::exp(-options_.manoeuvre_rate * dt);
   for (Particle& p : particles_) {
     const double h0 = p.heading_deg;
+    const double scale = unit(rng_) < options_.manoeuvre_share ? 1.0 : options_.cruise_noise;
     if (options_.motion == TrackerOptions::Motion::Heading) {
-      p.yaw_rate_dps += yaw_noise * n01(rng_);
+      p.yaw_rate_dps += scale * yaw_noise * n01(rng_);
       p.heading_deg = wrap360(h0 + p.yaw_rate_dps * dt);
     } else {
       p.heading_deg = wrap360(h0 + turn * n01(rng_));
@@ -111,7 +119,12 @@ void PoseTracker::predict(double dt) {
       case TrackerOptions::Motion::Heading: {
         // speed = the velocity's component along the old heading (forward = (sin h, -cos h))
         const double a0 = h0 * kDeg, a1 = p.heading_deg * kDeg;
-        const double speed = p.vx * std::sin(a0) - p.vy * std::cos(a0) + options_.accel_std * dt * n01(rng_);
+        if (unit(rng_) < switch_p) {
+          const double u = unit(rng_);
+          p.accel = u < 1.0 / 3 ? -A : u < 2.0 / 3 ? 0.0 : A;
+        }
+        double speed = p.vx * std::sin(a0) - p.vy * std::cos(a0) + p.accel * dt + scale * options_.accel_std * dt * n01(rng_);
+        if (p.accel < 0 && speed < 0) speed = 0, p.accel = 0;  // braking ends at a standstill
         const double mid = std::atan2(std::sin(a0) + std::sin(a1), std::cos(a0) + std::cos(a1));
         p.x += speed * dt * std::sin(mid);
         p.y -= speed * dt * std::cos(mid);
@@ -174,6 +187,7 @@ void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const
   double total_p = 0;
   for (int64_t i = 0; i < heatmap.size(); ++i) total_p += clean(heatmap[i]);
   last_reinit_ = false;
+  std::fill(fresh_.begin(), fresh_.end(), 0);
   if (!(total_p > 0) || !std::isfinite(total_p)) return;  // no information in this map
   if (!initialized_) {
     initialize_from(heatmap, orientation, where, conv);
@@ -239,15 +253,22 @@ void PoseTracker::update_fix(double x, double y, double sigma) {
     throw Error("tracker fix: sigma " + std::to_string(sigma) + " m is not finite and >= 0");
   if (!initialized_ || sigma == 0) return;  // no track yet, or an unknown accuracy
   const double nu = options_.fix_dof, scale = 1.0 / (nu * sigma * sigma), power = -(nu + 2) / 2;
-  scratch_.resize(particles_.size());
-  double total = 0;
-  for (std::size_t k = 0; k < particles_.size(); ++k) {
+  const std::size_t n = particles_.size();
+  scratch_.resize(n);
+  // The particles the last map re-drew are not weighed by this fix (see GNSS fix): they get the
+  // cloud's mean likelihood, which keeps their weight relative to the cloud.
+  double total = 0, cloud = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    if (fresh_[k]) continue;
     const Particle& p = particles_[k];
     const double d2 = (p.x - x) * (p.x - x) + (p.y - y) * (p.y - y);
     scratch_[k] = std::pow(1 + d2 * scale, power);
-    total += p.weight * scratch_[k];
+    total += p.weight * scratch_[k], cloud += p.weight;
   }
-  if (total > 0 && std::isfinite(total)) reweight(total);  // underflow only beyond ~1e70 sigmas: keep the prior
+  if (!(total > 0) || !std::isfinite(total)) return;  // underflow only beyond ~1e70 sigmas: keep the prior
+  for (std::size_t k = 0; k < n; ++k)
+    if (fresh_[k]) scratch_[k] = total / cloud, fresh_[k] = 0;
+  reweight(total / cloud);
 }
 
 void PoseTracker::reweight(double total) {
@@ -293,6 +314,7 @@ void PoseTracker::inject(const Tensor& heatmap, const Tensor& orientation, const
     p.vy = -speed * std::cos(a);
     p.yaw_rate_dps += options_.init_yaw_rate_std_deg * n01(rng_);
     p.weight = w;
+    fresh_[static_cast<std::size_t>(&p - particles_.data())] = 1;
   });
   double sum = 0;
   for (const Particle& p : particles_) sum += p.weight;
@@ -312,6 +334,7 @@ void PoseTracker::initialize_from(const Tensor& heatmap, const Tensor& orientati
     p.vx = options_.init_speed_std * n01(rng_);
     p.vy = options_.init_speed_std * n01(rng_);
     p.yaw_rate_dps = options_.init_yaw_rate_std_deg * n01(rng_);
+    p.accel = 0;
     p.weight = w;
   });
   initialized_ = true;

@@ -81,6 +81,9 @@ TrackerOptions before_issue_17() {
   TrackerOptions o;
   o.recovery = false;
   o.accel_std = 0.8;
+  o.reset_after = 5;
+  o.manoeuvre_share = o.cruise_noise = 1;  // one white-noise motion model
+  o.manoeuvre_accel = 0;
   return o;
 }
 
@@ -182,6 +185,33 @@ TEST_CASE("tracking recovery: a short drive of issue 17 stays within bounds that
   CHECK(over(now, 5) <= 0.02);
   CHECK(now.covered >= 0.95 * now.errors.size());
   CHECK(old_max > 20.0);
+}
+
+TEST_CASE("tracking recovery: a fix where the crop's false blob lies does not carry the track there", "[tracking]") {
+  // Parked at (100, 50) with good maps and fixes at the truth (sigma 6 m); at frame 10 a wrong map
+  // (a blob 20 m north, heading off) and a GNSS outlier at that blob, as when the crop cut around a
+  // bad fix shows a false blob near its centre. The map re-draws particles there; a fix that weighed
+  // them would multiply them by ~100 against the cloud 20 m away and move the estimate (before:
+  // 20 m off at frame 10).
+  std::vector<Scene> scenes(20, Scene{100, 50, 90, {sim::Blob{100, 50, 1.0, 90}}});
+  scenes[10].blobs = {sim::Blob{100, 30, 1.0, 200}};
+  std::vector<double> offset_y(20, 0.0);
+  offset_y[10] = -20;
+  PoseTracker t;
+  Tensor h, ori;
+  std::vector<double> errors;
+  for (std::size_t k = 0; k < scenes.size(); ++k) {
+    const GridPlacement g = crop_at(scenes[k].x, scenes[k].y);
+    sim::draw_blobs(scenes[k].blobs, g, kCells, h, ori);
+    if (k > 0) t.predict(1.0);
+    t.update(h, ori, g, sim::kConvention);
+    t.update_fix(scenes[k].x, scenes[k].y + offset_y[k], 6.0);
+    errors.push_back(std::hypot(t.state().x - scenes[k].x, t.state().y - scenes[k].y));
+  }
+  std::string trace;
+  for (int k = 8; k < 14; ++k) trace += " " + std::to_string(k) + ": " + std::to_string(errors[k]);
+  INFO("errors:" << trace);
+  for (int k = 2; k < 20; ++k) CHECK(errors[k] < 1.0);
 }
 
 TEST_CASE("tracking recovery: bad fixes are errors, sigma 0 is ignored", "[tracking]") {

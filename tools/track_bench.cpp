@@ -7,7 +7,9 @@
 //                     [--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K]
 //                     [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K]
 //                     [--inject-max F] [--inject-weight W] [--accel-std A]
-//                     [--inject-speed-std V] [--fix-dof D]
+//                     [--inject-speed-std V] [--fix-dof D] [--manoeuvre-share F] [--cruise-noise F]
+//                     [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] [--heading-floor F]
+//                     [--reset-after N]
 //
 // Regimes (then overridden by the options given):
 //   easy   5 % wrong, 5 % ambiguous, 3 m GNSS
@@ -19,7 +21,10 @@
 // update_fix (default: the regime's GNSS sigma); --seed-offset K: run seeds
 // K+1 .. K+N (a check on seeds no option was picked on); --trace: print every
 // frame of that seed's run; --inject-max, --inject-weight, --accel-std,
-// --inject-speed-std, --fix-dof: those TrackerOptions (default: TrackerOptions' defaults).
+// --inject-speed-std, --fix-dof, --manoeuvre-share, --cruise-noise, --manoeuvre-accel,
+// --manoeuvre-rate, --yaw-accel-std, --heading-floor, --reset-after: those TrackerOptions
+// (default: TrackerOptions' defaults; --manoeuvre-share 1 --cruise-noise 1 --manoeuvre-accel 0
+// --reset-after 5 is the motion model and vote before the two-model motion).
 // Prints, over all seeds' frames after the first K (--skip, default 10):
 // median, mean, p95, max error and the share of frames over 5 m, for the
 // single-frame arg-max and the filter; the range of p95 and max over seeds;
@@ -45,7 +50,9 @@ using namespace ccvpe;
   std::fprintf(stderr,
                "ccvpe-track-bench: %s\nusage: ccvpe-track-bench [--regime easy|issue|harsh] [--seeds N] "
                "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
-               "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D]\n",
+               "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D] "
+               "[--manoeuvre-share F] [--cruise-noise F] [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] "
+               "[--heading-floor F] [--reset-after N]\n",
                why.c_str());
   std::exit(2);
 }
@@ -129,6 +136,13 @@ int main(int argc, char** argv) {
     else if (a == "--accel-std") base.accel_std = number(0, 100);
     else if (a == "--inject-speed-std") base.inject_speed_std = number(0, 100);
     else if (a == "--fix-dof") base.fix_dof = number(1e-3, 1e6);
+    else if (a == "--manoeuvre-accel") base.manoeuvre_accel = number(0, 10);
+    else if (a == "--manoeuvre-rate") base.manoeuvre_rate = number(0, 10);
+    else if (a == "--heading-floor") base.heading_floor = number(0, 1);
+    else if (a == "--reset-after") base.reset_after = static_cast<int>(number(0, 1e6));
+    else if (a == "--manoeuvre-share") base.manoeuvre_share = number(0, 1);
+    else if (a == "--cruise-noise") base.cruise_noise = number(0, 1);
+    else if (a == "--yaw-accel-std") base.yaw_accel_std_deg = number(0, 100);
     else if (a == "--inject-weight") base.inject_weight = number(1e-6, 1);
     else if (a == "--trace") trace_seed = static_cast<int>(number(1, 1e6));
     else if (a == "--seed-offset") seed_offset = static_cast<int>(number(0, 1e6));

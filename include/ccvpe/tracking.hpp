@@ -19,9 +19,9 @@
 // on 0.14 m cells), which a coarse grid would blur. Memory is O(particles),
 // fixed at construction: nothing grows with the number of frames (no
 // history is kept; each update reads the heatmap at the particles and, to
-// draw particles from it, once in raster order): 56 bytes a particle twice
-// (the set and resampling's buffer) plus 8 bytes of likelihood, 0.47 MiB at
-// the default 4096; nothing of the map's size is allocated.
+// draw particles from it, once in raster order): 64 bytes a particle twice
+// (the set and resampling's buffer) plus 8 bytes of likelihood and 1 byte of
+// flag, 0.55 MiB at the default 4096; nothing of the map's size is allocated.
 // Random draws come from one std::mt19937_64 seeded by TrackerOptions::seed,
 // so a run is reproducible.
 //
@@ -33,11 +33,23 @@
 //   * without, one of three (TrackerOptions::motion):
 //     - Heading (default): constant speed and yaw rate along the particle's
 //       heading (a vehicle whose camera looks along its travel, as Oxford
-//       RobotCar's and KITTI's do): yaw rate += N(0, (yaw_accel_std_deg dt)^2),
-//       heading += yaw rate * dt, speed += a dt with a ~ N(0, accel_std^2),
-//       the position moves by speed dt along the mean of the old and new
-//       heading. Keeps the cloud narrow on straight roads and follows turns
-//       through frames without information.
+//       RobotCar's and KITTI's do): yaw rate += N(0, (s yaw_accel_std_deg dt)^2),
+//       heading += yaw rate * dt, speed += (accel + s a) dt with
+//       a ~ N(0, accel_std^2), the position moves by speed dt along the mean
+//       of the old and new heading. Keeps the cloud narrow on straight roads
+//       and follows turns through frames without information.
+//       Two models in one cloud (a jump-Markov / multiple-model filter):
+//       a vehicle cruises most of the time and manoeuvres now and then, and a
+//       single Gaussian wide enough for the manoeuvres gives the cruising
+//       cloud tails of metres after a frame or two without a map, where a
+//       wrong map's sharp blob then captures the track (issue 17's worst
+//       frames). So per step a share manoeuvre_share of the particles gets the
+//       full noise (s = 1), the others s = cruise_noise; and each particle
+//       holds an acceleration `accel` of 0 or +-manoeuvre_accel, re-drawn
+//       (equally likely) at manoeuvre_rate per second, so that braking for a
+//       stop or speeding up to a new cruise is a state the cloud keeps through
+//       frames without maps, not a run of unlikely noise draws; braking ends
+//       at a standstill (speed 0).
 //     - Planar: constant velocity in the plane whatever the heading (a camera
 //       at any angle to the travel), x += vx dt + a dt^2 / 2, v += a dt per
 //       axis, the heading random-walks by N(0, (heading_rate_std_deg dt)^2).
@@ -78,8 +90,10 @@
 // over the particles (how much of the map's mass the prediction sees; 1 for a
 // uniform map), stays under reset_evidence for reset_after updates in a
 // row, the last of them re-draws the particles from its heatmap.
-// reset_after = 0 never re-initialises. Recovery (below) makes this the rare
-// fallback.
+// reset_after = 0 (the default) never re-initialises: with recovery (below)
+// the vote is needless, and harmful: five wrong maps in a row (1 in 3000
+// frames at 20 % wrong maps) had it re-draw every particle from the fifth,
+// wrong, map (26 m off on a benchmark seed).
 //
 // Recovery (TrackerOptions::recovery): sensor resetting, augmented MCL
 // (Thrun, Burgard, Fox, Probabilistic Robotics, 8.3.5). Why: the floor keeps
@@ -115,7 +129,14 @@
 // a few metres almost uniformly (ratio 0.62 across 2 m at 50 m with sigma 6
 // and fix_dof 12, where a Gaussian gives 0.06) and the maps hold the track,
 // while it keeps particles re-drawn from a wrong map far from the fix at a
-// disadvantage. fix_dof 12 and inject_max 0.3 were picked on
+// disadvantage. A fix does not weigh the particles that the map of the same
+// update re-drew (recovery): the crop was cut around this same fix, so a
+// wrong map's false blob lies near the fix more often than the truth does
+// when the fix is off (a GNSS outlier of 20 m with a false blob at the crop's
+// centre), and the fix would multiply those particles by ~100 against the
+// cloud and move the estimate there; they keep their weight relative to the
+// cloud until the next map (cut around another fix) weighs them.
+// fix_dof 12 and inject_max 0.3 were picked on
 // ccvpe-track-bench (issue regime: max error 12.4 m against 15.3 m with 4
 // and 0.5). sigma = 0 means "unknown":
 // the fix is ignored. Before the first map it does nothing.
@@ -159,6 +180,13 @@ struct TrackerOptions {
   double heading_rate_std_deg = 15;  // per second (Planar, RandomWalk)
   double yaw_accel_std_deg = 8;      // per second^2 (Heading)
   double init_yaw_rate_std_deg = 5;  // per second (Heading), at initialisation
+  // Heading motion as two models (see Motion model): manoeuvre_share of the particles per step
+  // get the full accel_std and yaw_accel_std_deg, the others cruise_noise times them; and
+  // each particle holds an acceleration of 0 or +-manoeuvre_accel, re-drawn at manoeuvre_rate.
+  double manoeuvre_share = 0.3;      // [0, 1]
+  double cruise_noise = 0.3;         // [0, 1]
+  double manoeuvre_accel = 1.0;      // m/s^2, >= 0 (0: no held acceleration)
+  double manoeuvre_rate = 0.2;       // per second, >= 0
   // motion with odometry
   double odom_noise_m = 0.2;
   double odom_noise_fraction = 0.1;
@@ -168,7 +196,7 @@ struct TrackerOptions {
   double estimate_radius_m = 3.0;  // TrackState: the main mode's window
   // lost track
   double reset_evidence = 0.01;
-  int reset_after = 5;
+  int reset_after = 0;  // 0: never (see Initialisation)
   // recovery (sensor resetting, see Recovery)
   bool recovery = true;
   double recovery_fast = 0.5, recovery_slow = 0.05;  // (0, 1]: averaging rates of the map likelihood
@@ -211,6 +239,7 @@ struct Particle {
   double x = 0, y = 0, vx = 0, vy = 0;
   double heading_deg = 0;  // [0, 360)
   double yaw_rate_dps = 0; // degrees per second, clockwise (Heading motion)
+  double accel = 0;        // m/s^2 along the heading: 0 or +-manoeuvre_accel (Heading motion)
   double weight = 0;       // the weights sum to 1
 };
 
@@ -274,6 +303,7 @@ class PoseTracker {
   TrackerOptions options_;
   std::mt19937_64 rng_;
   std::vector<Particle> particles_, spare_;  // spare_: resampling's output buffer
+  std::vector<char> fresh_;  // per particle: re-drawn by the last map and not yet past a fix (update_fix)
   std::vector<double> scratch_;  // likelihoods (particles), or the cells' cumulative sum while initialising
   bool initialized_ = false;
   double last_ess_ = 0, last_evidence_ = 0;
