@@ -13,7 +13,8 @@
 // well under 1 % over a traversal of kilometres).
 //
 // State. A fixed number of particles (TrackerOptions::particles), each
-// (x, y, vx, vy, heading) with a weight. Why particles rather than a grid
+// (x, y, vx, vy, heading; yaw rate and held acceleration in Heading motion)
+// with a weight. Why particles rather than a grid
 // window: heading is a third dimension that a histogram would need ~36
 // times the cells for, and the heatmaps are sharp (a blob of a metre or two
 // on 0.14 m cells), which a coarse grid would blur. Memory is O(particles),
