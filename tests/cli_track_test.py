@@ -19,6 +19,9 @@ import unittest
 
 from cli_common import AERIAL as MAP, CCVPE, GROUND, VIGOR, run
 
+# Warped maps' tracks agree with the UTM map's to this (metres): see TrackOnWarpedMaps.
+TOLERANCE_M = 1.0
+
 # World file: centre of the top-left pixel at (583000.1, 4507999.9), 0.2 m pixels.
 E0, N0, PX = 583000.0, 4508000.0, 0.2
 
@@ -279,6 +282,127 @@ class Track(unittest.TestCase):
         self.assertIn('--world-file', stderr)
         rc, _, _ = self.track(frames, '--motion', 'teleport')
         self.assertEqual(rc, 2)
+
+
+def gdal(*args):
+    p = subprocess.run(list(args), capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return p
+
+
+class TrackOnWarpedMaps(unittest.TestCase):
+    """One drive on the map as a UTM 18N GeoTIFF (read directly: the filter in map pixels) and
+    warped to EPSG:4326, whole and as a 2 x 2 VRT mosaic of 4326 tiles (crops warped to UTM 18N:
+    the filter in that zone's metres). The warped crops show the same ground, resampled twice, so
+    the tracks must agree to a metre; each warped run is also checked on its own."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = tempfile.TemporaryDirectory()
+        d = cls.d = cls.tmp.name
+        cls.utm = os.path.join(d, 'utm.tif')
+        gdal('gdal_translate', '-q', '-a_srs', 'EPSG:32618', '-a_ullr', str(E0), str(N0), str(E0 + 640 * PX),
+             str(N0 - 640 * PX), MAP, cls.utm)
+        cls.ll = os.path.join(d, 'll.tif')
+        gdal('gdalwarp', '-q', '-t_srs', 'EPSG:4326', '-r', 'bilinear', cls.utm, cls.ll)
+        info = json.loads(gdal('gdalinfo', '-json', cls.ll).stdout)
+        cls.gt, (cls.w, cls.h) = info['geoTransform'], info['size']
+        tiles = []
+        for ty in range(2):
+            for tx in range(2):
+                t = os.path.join(d, 'll%d%d.tif' % (tx, ty))
+                gdal('gdal_translate', '-q', '-srcwin', str(cls.w // 2 * tx), str(cls.h // 2 * ty),
+                     str(cls.w - cls.w // 2 if tx else cls.w // 2), str(cls.h - cls.h // 2 if ty else cls.h // 2),
+                     cls.ll, t)
+                tiles.append(t)
+        cls.vrt = os.path.join(d, 'mosaic.vrt')
+        gdal('gdalbuildvrt', '-q', cls.vrt, *tiles)
+        # Four frames driving east along row 320 across the mosaic's seams; frames 0 and 1 share a fix.
+        cls.fixes = [latlon_of_pixel(u, 320.3) for u in (300.2, 300.2, 315.2, 330.2)]
+        cls.gts = [latlon_of_pixel(u, 320) for u in (302, 304, 316, 329)]
+        cls.frames = os.path.join(d, 'frames.csv')
+        with open(cls.frames, 'w') as f:
+            f.write('ground,timestamp,lat,lon,gt_lat,gt_lon,gt_heading_deg\n')
+            for k, (fix, gt) in enumerate(zip(cls.fixes, cls.gts)):
+                f.write('%s,%d,%.10f,%.10f,%.10f,%.10f,90\n' % (os.path.abspath(GROUND), k, fix[0], fix[1], gt[0], gt[1]))
+        cls.runs = {name: cls.track(path) for name, path in (('utm', cls.utm), ('ll', cls.ll), ('vrt', cls.vrt))}
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.tmp.cleanup()
+
+    @classmethod
+    def track(cls, path):
+        out = os.path.join(cls.d, os.path.basename(path) + '.jsonl')
+        rc, stdout, stderr = run('track', '--model', VIGOR, '--map', path, '--frames', cls.frames, '--out', out,
+                                 '--threads', '2')
+        with open(out) if rc == 0 else open(os.devnull) as f:
+            return rc, stderr, [json.loads(line) for line in f]
+
+    @staticmethod
+    def metres(lat1, lon1, lat2, lon2):
+        """Ground distance on the WGS 84 ellipsoid's local radii of curvature: good to 1e-5 over 100 m."""
+        e2 = F_WGS * (2 - F_WGS)
+        lat = math.radians((lat1 + lat2) / 2)
+        w = 1 - e2 * math.sin(lat) ** 2
+        dn = math.radians(lat1 - lat2) * A_WGS * (1 - e2) / w ** 1.5
+        de = math.radians(lon1 - lon2) * A_WGS / math.sqrt(w) * math.cos(lat)
+        return math.hypot(dn, de)
+
+    def test_runs_on_4326_and_its_mosaic(self):
+        for name in ('utm', 'll', 'vrt'):
+            rc, stderr, lines = self.runs[name]
+            self.assertEqual(rc, 0, name + ': ' + stderr)
+            self.assertEqual(len(lines), 4, name)
+            self.assertEqual([j['aerial_reused'] for j in lines], [False, True, False, False], name)
+
+    def test_each_warped_frame_is_sane(self):
+        # UTM 18N's convergence at the map (lon -74.0, lat 40.7): gamma = atan(tan(lon - lon0) sin(lat)).
+        for name in ('ll', 'vrt'):
+            rc, stderr, lines = self.runs[name]
+            self.assertEqual(rc, 0, stderr)
+            for k, j in enumerate(lines):
+                where = '%s frame %d' % (name, k)
+                s, f = j['single'], j['filtered']
+                self.assertIn(f['status'], ('tracking', 'uncertain', 'lost'), where)
+                for key in ('lat', 'lon', 'map_u', 'map_v', 'heading_true_deg', 'heading_image_deg', 'std_m'):
+                    self.assertTrue(math.isfinite(f[key]), where + ' ' + key)
+                # within the crop's 72.5 m of the fix (the single estimate's area) and near the fix
+                fix = self.fixes[k]
+                self.assertLess(self.metres(s['lat'], s['lon'], *fix), 52, where)
+                self.assertLess(self.metres(f['lat'], f['lon'], *fix), 15, where)
+                # map_u / map_v are the 4326 map's pixels of lat / lon (its geotransform, north-up)
+                for p in (s, f):
+                    self.assertAlmostEqual(p['map_u'], (p['lon'] - self.gt[0]) / self.gt[1], delta=1e-3, msg=where)
+                    self.assertAlmostEqual(p['map_v'], (p['lat'] - self.gt[3]) / self.gt[5], delta=1e-3, msg=where)
+                # image headings (the crops' and the filter's) are from UTM 18N's grid north: true = image + gamma
+                for p in (s, f):
+                    gamma = math.degrees(math.atan(math.tan(math.radians(p['lon'] + 75)) *
+                                                   math.sin(math.radians(p['lat']))))
+                    d = (p['heading_true_deg'] - p['heading_image_deg'] - gamma + 180) % 360 - 180
+                    self.assertLess(abs(d), 0.01, where)
+                # errors against the ground truth are ground distances
+                gt = self.gts[k]
+                self.assertAlmostEqual(j['error']['filtered_m'], self.metres(f['lat'], f['lon'], *gt),
+                                       delta=0.01, msg=where)
+                self.assertAlmostEqual(j['error']['single_m'], self.metres(s['lat'], s['lon'], *gt),
+                                       delta=0.01, msg=where)
+                self.assertEqual(f['enu']['frame'], 'utm:18N', where)
+
+    def test_warped_tracks_agree_with_the_utm_map(self):
+        _, _, utm = self.runs['utm']
+        for name in ('ll', 'vrt'):
+            rc, stderr, lines = self.runs[name]
+            self.assertEqual(rc, 0, stderr)
+            for k, (a, b) in enumerate(zip(lines, utm)):
+                where = '%s frame %d' % (name, k)
+                fa, fb = a['filtered'], b['filtered']
+                self.assertEqual(fa['status'], fb['status'], where)
+                self.assertLess(self.metres(fa['lat'], fa['lon'], fb['lat'], fb['lon']), TOLERANCE_M, where)
+                self.assertLess(abs(fa['enu']['x_m'] - fb['enu']['x_m']), TOLERANCE_M, where)
+                self.assertLess(abs(fa['enu']['y_m'] - fb['enu']['y_m']), TOLERANCE_M, where)
+                self.assertLess(abs(a['error']['filtered_m'] - b['error']['filtered_m']), TOLERANCE_M, where)
+                self.assertLess(abs(fa['std_m'] - fb['std_m']), TOLERANCE_M, where)
 
 
 if __name__ == '__main__':

@@ -76,6 +76,8 @@ class MapSource {
 
   bool is_raster() const { return raster_.has_value(); }
   std::string describe() const { return raster_ ? raster_->describe() : geo_.describe(); }
+  // Whether crops at this fix are read directly (always for a decoded image).
+  bool conformal_at(double lat, double lon) const { return !raster_ || raster_->conformal_at(lat, lon); }
   std::pair<double, double> pixel_of(double lat, double lon) const {
     return raster_ ? raster_->pixel_of(lat, lon) : geo_.pixel_of(lat, lon);
   }

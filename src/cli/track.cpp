@@ -42,8 +42,16 @@
 //
 // --map is an image with --world-file/--utm-zone or --geo-tile, or any GDAL
 // raster read by window (map_source.hpp): a VRT mosaic across tile seams in
-// bounded memory. The filter works in map pixels, so a GDAL map must be
-// conformal north-up at every fix (a crop that would be warped is an error).
+// bounded memory. The filter's metric frame (FilterFrame below):
+// - a map read directly (conformal north-up at the first fix: world-file
+//   images, geo tiles, UTM / RD New GeoTIFFs): map pixels times the metres per
+//   pixel at the first fix; every later crop must be read directly too;
+// - a map whose crops are warped (maps.hpp: EPSG:4326, rotated or non-square
+//   pixels): the first fix's UTM zone, x = easting, y = -northing. Each warped
+//   crop is north-up in its fix's zone with square pixels, so it is placed
+//   exactly; a crop of another zone (a drive across a zone boundary) is an
+//   error naming the frame's row. Image headings (heading_image_deg, the
+//   tracker's) are then from the zone's grid north, the crops' up.
 #include <unistd.h>
 
 #include <array>
@@ -55,6 +63,10 @@
 #include <optional>
 #include <string>
 #include <vector>
+
+#include <GeographicLib/Geodesic.hpp>
+#include <GeographicLib/TransverseMercator.hpp>
+#include <GeographicLib/UTMUPS.hpp>
 
 #include "ccvpe/csv.hpp"
 #include "ccvpe/angles.hpp"
@@ -154,6 +166,122 @@ std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry, d
   return rows;
 }
 
+// The filter's metric frame (x right, y down, metres; tracking.hpp), set at
+// the first fix (see the header comment): map pixels times the metres per
+// pixel there for a map read directly, else the fix's UTM zone (x = easting,
+// y = -northing, from GeographicLib's transverse Mercator of the zone's
+// meridian: continuous across the equator).
+class FilterFrame {
+ public:
+  FilterFrame(const MapSource& geo, double lat, double lon) : geo_(geo) {
+    if (geo.conformal_at(lat, lon)) {
+      const auto [u, v] = geo.pixel_of(lat, lon);
+      mpp_ = geo.locate(u, v, 0).geo.metres_per_pixel;
+      return;
+    }
+    zone_ = GeographicLib::UTMUPS::StandardZone(lat, lon);
+    if (zone_ == GeographicLib::UTMUPS::UPS)
+      throw Error("(" + number_text(lat) + ", " + number_text(lon) +
+                  ") is in a polar region: the map must be conformal north-up there");
+    northern_ = lat >= 0;
+    name_ = "utm:" + std::to_string(zone_) + (northern_ ? "N" : "S");
+  }
+
+  bool utm() const { return zone_ != 0; }
+
+  // Frame (x, y) of a lat / lon.
+  std::pair<double, double> of(double lat, double lon) const {
+    if (!utm()) {
+      const auto [u, v] = geo_.pixel_of(lat, lon);
+      return {u * mpp_, v * mpp_};
+    }
+    double x, y, gamma, k;
+    GeographicLib::TransverseMercator::UTM().Forward(lon0(), lat, lon, x, y, gamma, k);
+    return {x + kFalseEasting, -(y + false_northing())};
+  }
+
+  // Where a crop's pixels lie in the frame: the corner of pixel (0, 0) and
+  // the metres per crop pixel. A crop that is not north-up with square
+  // pixels in the frame is an error (it cannot be placed by a GridPlacement).
+  GridPlacement crop_pixels(const MapSourceCrop& c, const std::string& map) const {
+    if (!utm()) {
+      if (c.warped)
+        throw Error(map + " is not conformal north-up at the fix (" + c.raster_crop->describe +
+                    ") but was at the first fix: the filter works in its pixels (gdalwarp -t_srs the map to UTM)");
+      return {c.roi.x * mpp_, c.roi.y * mpp_, mpp_};
+    }
+    const double side = c.image.cols;
+    auto at = [&](double u, double v) {
+      const MapPoint p = geo_.locate(c, u, v, 0);
+      return of(p.geo.lat, p.geo.lon);
+    };
+    const auto [x0, y0] = at(0, 0);
+    const auto [x1, y1] = at(side, 0);
+    const auto [x2, y2] = at(0, side);
+    const double px = (x1 - x0) / side, tolerance = 1e-4 * side * px;
+    if (!(px > 0) || c.image.rows != c.image.cols || std::fabs(y1 - y0) > tolerance ||
+        std::fabs(x2 - x0) > tolerance || std::fabs(y2 - y0 - side * px) > tolerance)
+      throw Error("the crop (" + (c.raster_crop ? c.raster_crop->describe : std::string("window")) +
+                  ") is not north-up with square pixels in the filter's frame (" + name_ +
+                  ", the first fix's UTM zone): a drive across a UTM zone boundary is not supported (split it there)");
+    return {x0, y0, px};
+  }
+
+  // Bearing of the crops' up at a lat / lon, clockwise from true north.
+  double crop_up_true_deg(double lat, double lon) const {
+    if (!utm()) {
+      const auto [u, v] = geo_.pixel_of(lat, lon);
+      return geo_.locate(u, v, 0).image_up_true_deg;
+    }
+    double x, y, gamma, k;
+    GeographicLib::TransverseMercator::UTM().Forward(lon0(), lat, lon, x, y, gamma, k);
+    return gamma;  // the bearing of grid north (GeographicLib's sign)
+  }
+
+  // Frame (x, y) and a heading from the frame's up in every frame: map_u /
+  // map_v the map's pixel, image_up_true_deg the frame's up.
+  MapPoint locate(double x, double y, double heading_deg) const {
+    if (!utm()) {
+      MapPoint p = geo_.locate(x / mpp_, y / mpp_, heading_deg);
+      p.map_u = x / mpp_, p.map_v = y / mpp_;
+      return p;
+    }
+    double lat, lon, gamma, k;
+    GeographicLib::TransverseMercator::UTM().Reverse(lon0(), x - kFalseEasting, -y - false_northing(), lat, lon,
+                                                     gamma, k);
+    lon = std::remainder(lon, 360.0);
+    const auto [u, v] = geo_.pixel_of(lat, lon);
+    MapPoint p = geo_.locate(u, v, 0);
+    p.geo.lat = lat, p.geo.lon = lon;
+    p.geo.heading_true_deg = wrap360(heading_deg + gamma);
+    p.image_up_true_deg = gamma;
+    return p;
+  }
+
+  // Ground distance, metres, between two points on the map: map pixels times
+  // the metres per pixel at b (as the direct frame measures), else geodesic.
+  double distance_m(const MapPoint& a, double lat, double lon) const {
+    if (!utm()) {
+      const auto [u, v] = geo_.pixel_of(lat, lon);
+      return std::hypot(a.map_u - u, a.map_v - v) * geo_.locate(u, v, 0).geo.metres_per_pixel;
+    }
+    double s12;
+    GeographicLib::Geodesic::WGS84().Inverse(a.geo.lat, a.geo.lon, lat, lon, s12);
+    return s12;
+  }
+
+ private:
+  static constexpr double kFalseEasting = 500000, kFalseNorthingSouth = 10000000;
+  double lon0() const { return 6.0 * zone_ - 183.0; }
+  double false_northing() const { return northern_ ? 0.0 : kFalseNorthingSouth; }
+
+  const MapSource& geo_;
+  double mpp_ = 0;     // direct: metres per map pixel at the first fix
+  int zone_ = 0;       // UTM: zone and hemisphere of the first fix
+  bool northern_ = true;
+  std::string name_;   // "utm:18N"
+};
+
 int run_track(const TrackArgs& a) {
   TrackerOptions topt;
   topt.particles = a.particles;
@@ -170,14 +298,12 @@ int run_track(const TrackArgs& a) {
   const MapSource geo(a.map, static_cast<int>(cfg.aerial_size));
   const std::optional<EnuOrigin> enu_origin =
       a.enu_origin.empty() ? std::nullopt : std::optional(parse_enu_origin_arg(a.enu_origin));
-  // The filter's frame: map pixels times the metres per pixel at the first fix.
-  std::pair<double, double> first;
+  std::optional<FilterFrame> frame;
   try {
-    first = geo.pixel_of(frames[0].lat, frames[0].lon);
+    frame.emplace(geo, frames[0].lat, frames[0].lon);
   } catch (const Error& e) {
     throw Error(frames[0].where + ": " + e.what());
   }
-  const double mpp = geo.locate(first.first, first.second, 0).geo.metres_per_pixel;
   const HeadingConvention convention = heading_convention_of(cfg);
   const double extent = training_extent_m(cfg.family);
 
@@ -185,7 +311,8 @@ int run_track(const TrackArgs& a) {
   ProgressBar progress("track", "frames", frames.size());
   const Clock::time_point t0 = Clock::now();
   std::optional<MapSourceCrop> crop;
-  std::pair<double, double> crop_fix{0, 0};  // map pixel of the fix the crop was cut around
+  GridPlacement crop_pixels;                 // of the crop's pixels in the filter's frame
+  std::pair<double, double> crop_fix{0, 0};  // frame (x, y) of the fix the crop was cut around
   AerialEncoding encoding;
   int encodings = 0, reused = 0, with_gt = 0, with_gt_heading = 0;
   double sum_single_m = 0, sum_filtered_m = 0, sum_single_deg = 0, sum_filtered_deg = 0;
@@ -194,20 +321,20 @@ int run_track(const TrackArgs& a) {
     json j;
     try {
       // The aerial crop: kept while the fix stays within --recrop-m of the fix it was cut around.
-      const std::pair<double, double> fix = geo.pixel_of(f.lat, f.lon);
+      const std::pair<double, double> fix = frame->of(f.lat, f.lon);
       bool reuse = false;
       if (crop && a.recrop_m > 0 &&
-          std::hypot(fix.first - crop_fix.first, fix.second - crop_fix.second) * mpp <= a.recrop_m) {
+          std::hypot(fix.first - crop_fix.first, fix.second - crop_fix.second) <= a.recrop_m) {
         reuse = true;
       } else {
         MapSourceCrop next = geo.crop_around(f.lat, f.lon, extent);
-        if (next.warped)
-          throw Error(a.map.path + " is not conformal north-up at the fix (" + next.raster_crop->describe +
-                      "): track needs a map it can cut by pixels (gdalwarp -t_srs it to UTM first)");
+        const GridPlacement next_pixels = frame->crop_pixels(next, a.map.path);
         for (const std::string& w : next.warnings)
           std::fprintf(stderr, "ccvpe: warning: %s: %s\n", f.where.c_str(), w.c_str());
-        reuse = crop && next.roi == crop->roi;
-        if (!reuse) crop = std::move(next), crop_fix = fix;
+        // The same window (a direct crop), or the same warped grid (a warped crop's roi is the source box).
+        reuse = crop && next.roi == crop->roi && (!next.warped || (next_pixels.x0 == crop_pixels.x0 &&
+                                                                  next_pixels.y0 == crop_pixels.y0));
+        if (!reuse) crop = std::move(next), crop_pixels = next_pixels, crop_fix = fix;
       }
       if (!reuse) {
         encoding = model.encode_aerial(model.aerial_input(view_of(crop->image)), a.threads);
@@ -220,14 +347,14 @@ int run_track(const TrackArgs& a) {
       o.threads = a.threads;
       o.keep_maps = true;
       if (f.prior_deg) {
-        const double image_deg = *f.prior_deg - geo.locate(fix.first, fix.second, 0).image_up_true_deg;
+        const double image_deg = *f.prior_deg - frame->crop_up_true_deg(f.lat, f.lon);
         o.heading_prior_deg = image_deg - 360.0 * std::floor(image_deg / 360.0);  // [0, 360)
         o.prior_halfwidth_deg = f.halfwidth_deg;
       }
       const cv::Mat ground = read_image(f.ground_path);
-      const Estimate e = model.estimate(view_of(ground), encoding, crop->roi.width, crop->roi.height, o);
+      const Estimate e = model.estimate(view_of(ground), encoding, crop->image.cols, crop->image.rows, o);
 
-      const double cell_px = crop->roi.width / static_cast<double>(e.heatmap.dim(1));
+      const double cell_px = crop->image.cols / static_cast<double>(e.heatmap.dim(1));
       if (k > 0) {
         const double dt = f.timestamp - frames[k - 1].timestamp;
         if (f.odometry)
@@ -235,15 +362,14 @@ int run_track(const TrackArgs& a) {
         else
           tracker.predict(dt);
       }
-      tracker.update(e.heatmap, e.orientation, GridPlacement{crop->roi.x * mpp, crop->roi.y * mpp, cell_px * mpp},
-                     convention);
-      if (!a.no_fix_measurement) tracker.update_fix(fix.first * mpp, fix.second * mpp, f.fix_sigma_m);
+      tracker.update(e.heatmap, e.orientation,
+                     GridPlacement{crop_pixels.x0, crop_pixels.y0, cell_px * crop_pixels.cell_m}, convention);
+      if (!a.no_fix_measurement) tracker.update_fix(fix.first, fix.second, f.fix_sigma_m);
       const TrackState s = tracker.state();
 
       const MapPoint single = geo.locate(*crop, e.u, e.v, e.heading_deg);
       const double metres_per_cell = single.geo.metres_per_pixel * cell_px;
-      const double fu = s.x / mpp, fv = s.y / mpp;
-      const MapPoint filtered_point = geo.locate(fu, fv, s.heading_deg);
+      const MapPoint filtered_point = frame->locate(s.x, s.y, s.heading_deg);
       const GeoPose& filtered = filtered_point.geo;
       const Spread spread = spread_around(e.heatmap, e.row, e.col);
       std::array<double, 4> cov_m2{spread.cov_cc, spread.cov_rc, spread.cov_rc, spread.cov_rr};
@@ -278,8 +404,8 @@ int run_track(const TrackArgs& a) {
                {"filtered",
                 {{"lat", filtered.lat},
                  {"lon", filtered.lon},
-                 {"map_u", fu},
-                 {"map_v", fv},
+                 {"map_u", filtered_point.map_u},
+                 {"map_v", filtered_point.map_v},
                  {"heading_true_deg", filtered.heading_true_deg},
                  {"heading_image_deg", s.heading_deg},
                  {"std_m", s.std_m},
@@ -289,10 +415,8 @@ int run_track(const TrackArgs& a) {
                  {"status", status_name(s.status)},
                  {"enu", enu_json(filtered_enu, true)}}}};
       if (f.gt_lat) {
-        const auto [gu, gv] = geo.pixel_of(*f.gt_lat, *f.gt_lon);
-        const double gm = geo.locate(gu, gv, 0).geo.metres_per_pixel;
-        const double es = std::hypot(single.map_u - gu, single.map_v - gv) * gm,
-                     ef = std::hypot(fu - gu, fv - gv) * gm;
+        const double es = frame->distance_m(single, *f.gt_lat, *f.gt_lon),
+                     ef = frame->distance_m(filtered_point, *f.gt_lat, *f.gt_lon);
         j["error"] = {{"single_m", es}, {"filtered_m", ef}};
         sum_single_m += es, sum_filtered_m += ef, ++with_gt;
         if (f.gt_heading_deg) {
