@@ -19,8 +19,10 @@ import unittest
 
 from cli_common import AERIAL as MAP, CCVPE, GROUND, VIGOR, run
 
-# Warped maps' tracks agree with the UTM map's to this (metres): see TrackOnWarpedMaps.
-TOLERANCE_M = 1.0
+# Warped maps' filtered tracks agree with the UTM map's to this (metres; TrackOnWarpedMaps):
+# on the first frame, the filter's initial draw from the two maps' heatmaps (measured 0.42 m,
+# 0.35 m and 1.06 m with seeds 1, 7, 3), and on the later frames (0.15 m, 0.13 m, 0.36 m).
+FIRST_TOLERANCE_M, TOLERANCE_M = 1.5, 0.5
 
 # World file: centre of the top-left pixel at (583000.1, 4507999.9), 0.2 m pixels.
 E0, N0, PX = 583000.0, 4508000.0, 0.2
@@ -293,8 +295,11 @@ def gdal(*args):
 class TrackOnWarpedMaps(unittest.TestCase):
     """One drive on the map as a UTM 18N GeoTIFF (read directly: the filter in map pixels) and
     warped to EPSG:4326, whole and as a 2 x 2 VRT mosaic of 4326 tiles (crops warped to UTM 18N:
-    the filter in that zone's metres). The warped crops show the same ground, resampled twice, so
-    the tracks must agree to a metre; each warped run is also checked on its own."""
+    the filter in that zone's metres). The warped crops show the same ground, resampled twice, but
+    the seeded model's maps are nearly flat and differ, so the drive holds the filter on its fixes
+    (fix_sigma_m 0.2, --motion random-walk: no velocity to carry it off): the tracks must then
+    agree (FIRST_TOLERANCE_M, TOLERANCE_M), which they do not if a crop or a fix is misplaced in
+    the frame; each warped run is also checked on its own."""
 
     @classmethod
     def setUpClass(cls):
@@ -317,14 +322,15 @@ class TrackOnWarpedMaps(unittest.TestCase):
                 tiles.append(t)
         cls.vrt = os.path.join(d, 'mosaic.vrt')
         gdal('gdalbuildvrt', '-q', cls.vrt, *tiles)
-        # Four frames driving east along row 320 across the mosaic's seams; frames 0 and 1 share a fix.
-        cls.fixes = [latlon_of_pixel(u, 320.3) for u in (300.2, 300.2, 315.2, 330.2)]
-        cls.gts = [latlon_of_pixel(u, 320) for u in (302, 304, 316, 329)]
+        # Four frames driving east along row 320 across the mosaic's seams (1 m apart); frames 0 and 1
+        # share a fix (the same crop, reused).
+        cls.fixes = [latlon_of_pixel(u, 320.3) for u in (300.2, 300.2, 305.2, 310.2)]
+        cls.gts = [latlon_of_pixel(u, 320) for u in (302, 303, 306, 309)]
         cls.frames = os.path.join(d, 'frames.csv')
         with open(cls.frames, 'w') as f:
-            f.write('ground,timestamp,lat,lon,gt_lat,gt_lon,gt_heading_deg\n')
+            f.write('ground,timestamp,lat,lon,gt_lat,gt_lon,gt_heading_deg,fix_sigma_m\n')
             for k, (fix, gt) in enumerate(zip(cls.fixes, cls.gts)):
-                f.write('%s,%d,%.10f,%.10f,%.10f,%.10f,90\n' % (os.path.abspath(GROUND), k, fix[0], fix[1], gt[0], gt[1]))
+                f.write('%s,%d,%.10f,%.10f,%.10f,%.10f,90,0.2\n' % (os.path.abspath(GROUND), k, fix[0], fix[1], gt[0], gt[1]))
         cls.runs = {name: cls.track(path) for name, path in (('utm', cls.utm), ('ll', cls.ll), ('vrt', cls.vrt))}
 
     @classmethod
@@ -335,7 +341,7 @@ class TrackOnWarpedMaps(unittest.TestCase):
     def track(cls, path):
         out = os.path.join(cls.d, os.path.basename(path) + '.jsonl')
         rc, stdout, stderr = run('track', '--model', VIGOR, '--map', path, '--frames', cls.frames, '--out', out,
-                                 '--threads', '2')
+                                 '--threads', '2', '--motion', 'random-walk')
         with open(out) if rc == 0 else open(os.devnull) as f:
             return rc, stderr, [json.loads(line) for line in f]
 
@@ -370,7 +376,7 @@ class TrackOnWarpedMaps(unittest.TestCase):
                 # within the crop's 72.5 m of the fix (the single estimate's area) and near the fix
                 fix = self.fixes[k]
                 self.assertLess(self.metres(s['lat'], s['lon'], *fix), 52, where)
-                self.assertLess(self.metres(f['lat'], f['lon'], *fix), 15, where)
+                self.assertLess(self.metres(f['lat'], f['lon'], *fix), 3, where)
                 # map_u / map_v are the 4326 map's pixels of lat / lon (its geotransform, north-up)
                 for p in (s, f):
                     self.assertAlmostEqual(p['map_u'], (p['lon'] - self.gt[0]) / self.gt[1], delta=1e-3, msg=where)
@@ -396,13 +402,33 @@ class TrackOnWarpedMaps(unittest.TestCase):
             self.assertEqual(rc, 0, stderr)
             for k, (a, b) in enumerate(zip(lines, utm)):
                 where = '%s frame %d' % (name, k)
+                tolerance = TOLERANCE_M if k else FIRST_TOLERANCE_M
                 fa, fb = a['filtered'], b['filtered']
                 self.assertEqual(fa['status'], fb['status'], where)
-                self.assertLess(self.metres(fa['lat'], fa['lon'], fb['lat'], fb['lon']), TOLERANCE_M, where)
-                self.assertLess(abs(fa['enu']['x_m'] - fb['enu']['x_m']), TOLERANCE_M, where)
-                self.assertLess(abs(fa['enu']['y_m'] - fb['enu']['y_m']), TOLERANCE_M, where)
-                self.assertLess(abs(a['error']['filtered_m'] - b['error']['filtered_m']), TOLERANCE_M, where)
-                self.assertLess(abs(fa['std_m'] - fb['std_m']), TOLERANCE_M, where)
+                self.assertLess(self.metres(fa['lat'], fa['lon'], fb['lat'], fb['lon']), tolerance, where)
+                self.assertLess(abs(fa['enu']['x_m'] - fb['enu']['x_m']), tolerance, where)
+                self.assertLess(abs(fa['enu']['y_m'] - fb['enu']['y_m']), tolerance, where)
+                self.assertLess(abs(a['error']['filtered_m'] - b['error']['filtered_m']), tolerance, where)
+                self.assertLess(abs(fa['std_m'] - fb['std_m']), tolerance, where)
+
+    def test_a_drive_across_a_utm_zone_boundary_is_refused(self):
+        # The golden image as an EPSG:4326 map (~170 m) across lon -72, the 18N / 19N boundary: the
+        # second fix's crop is warped to 19N, which the filter's frame (18N) cannot place.
+        ll = os.path.join(self.d, 'boundary.tif')
+        gdal('gdal_translate', '-q', '-a_srs', 'EPSG:4326', '-a_ullr', '-72.001', '40.7008', '-71.999', '40.6992',
+             MAP, ll)
+        frames = os.path.join(self.d, 'boundary.csv')
+        with open(frames, 'w') as f:
+            f.write('ground,timestamp,lat,lon\n%s,0,40.7,-72.0003\n%s,1,40.7,-71.9997\n'
+                    % (os.path.abspath(GROUND), os.path.abspath(GROUND)))
+        out = os.path.join(self.d, 'boundary.jsonl')
+        rc, _, stderr = run('track', '--model', VIGOR, '--map', ll, '--frames', frames, '--out', out)
+        self.assertEqual(rc, 1, stderr)
+        self.assertIn('boundary.csv:3', stderr)
+        self.assertIn('utm:19N', stderr)
+        self.assertIn("not north-up with square pixels in the filter's frame (utm:18N", stderr)
+        self.assertIn('UTM zone boundary', stderr)
+        self.assertFalse(os.path.exists(out))
 
 
 if __name__ == '__main__':
