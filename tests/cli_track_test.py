@@ -12,6 +12,7 @@ import json
 import math
 import os
 import pty
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -410,6 +411,43 @@ class TrackOnWarpedMaps(unittest.TestCase):
                 self.assertLess(abs(fa['enu']['y_m'] - fb['enu']['y_m']), tolerance, where)
                 self.assertLess(abs(a['error']['filtered_m'] - b['error']['filtered_m']), tolerance, where)
                 self.assertLess(abs(fa['std_m'] - fb['std_m']), tolerance, where)
+
+    def test_rotated_geotransform_agrees_with_its_utm_warp(self):
+        # The golden image as a PNG whose world file turns it 10 deg about its centre (UTM 18N, read
+        # by GDAL with --map-crs: crops warped), against that map warped once to a north-up UTM
+        # GeoTIFF (read directly): the same ground, so the tracks agree as above.
+        th, ec, nc = math.radians(10), E0 + 64, N0 - 64
+        a, b = PX * math.cos(th), PX * math.sin(th)
+        png = os.path.join(self.d, 'rotated.png')
+        shutil.copyfile(MAP, png)
+        with open(os.path.join(self.d, 'rotated.pgw'), 'w') as f:  # x = A u + B v + C, y = D u + E v + F
+            # u along (a, -b), v along (-b, -a): orthogonal, PX long; pixel (319.5, 319.5) at the centre
+            f.write('%r\n%r\n%r\n%r\n%r\n%r\n' % (a, -b, -b, -a, ec - 319.5 * (a - b), nc + 319.5 * (a + b)))
+        warped = os.path.join(self.d, 'rotated_utm.tif')
+        gdal('gdalwarp', '-q', '-s_srs', 'EPSG:32618', '-t_srs', 'EPSG:32618', '-tr', str(PX), str(PX), '-r', 'bilinear',
+             png, warped)
+        frames = os.path.join(self.d, 'rotated.csv')
+        with open(frames, 'w') as f:
+            f.write('ground,timestamp,lat,lon,fix_sigma_m\n')
+            for k in range(3):
+                f.write('%s,%d,%.10f,%.10f,0.2\n' % ((os.path.abspath(GROUND), k) + utm_to_latlon(ec - 2 + k, nc)))
+        runs = []
+        for args in (['--map', png, '--map-crs', 'EPSG:32618'], ['--map', warped]):
+            out = os.path.join(self.d, 'rotated%d.jsonl' % len(runs))
+            rc, _, stderr = run('track', '--model', VIGOR, '--frames', frames, '--out', out, '--threads', '2',
+                                '--motion', 'random-walk', *args)
+            self.assertEqual(rc, 0, stderr)
+            with open(out) as f:
+                runs.append([json.loads(line) for line in f])
+        for k, (a, b) in enumerate(zip(*runs)):
+            where = 'rotated frame %d' % k
+            fa, fb = a['filtered'], b['filtered']
+            self.assertEqual(fa['status'], fb['status'], where)
+            self.assertLess(self.metres(fa['lat'], fa['lon'], fb['lat'], fb['lon']),
+                            TOLERANCE_M if k else FIRST_TOLERANCE_M, where)
+            # image headings are from UTM 18N's grid north in both (the warped crops' up, the UTM map's up)
+            d = (fa['heading_true_deg'] - fa['heading_image_deg']) - (fb['heading_true_deg'] - fb['heading_image_deg'])
+            self.assertLess(abs((d + 180) % 360 - 180), 0.01, where)
 
     def test_a_drive_across_a_utm_zone_boundary_is_refused(self):
         # The golden image as an EPSG:4326 map (~170 m) across lon -72, the 18N / 19N boundary: the

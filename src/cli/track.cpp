@@ -258,8 +258,8 @@ class FilterFrame {
     return p;
   }
 
-  // Ground distance, metres, between two points on the map: map pixels times
-  // the metres per pixel at b (as the direct frame measures), else geodesic.
+  // Ground distance, metres, from a point to a lat / lon: map pixels times the
+  // metres per pixel at the lat / lon (as the direct frame measures), else geodesic.
   double distance_m(const MapPoint& a, double lat, double lon) const {
     if (!utm()) {
       const auto [u, v] = geo_.pixel_of(lat, lon);
