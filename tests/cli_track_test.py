@@ -12,12 +12,18 @@ import json
 import math
 import os
 import pty
+import shutil
 import subprocess
 import sys
 import tempfile
 import unittest
 
 from cli_common import AERIAL as MAP, CCVPE, GROUND, VIGOR, run
+
+# Warped maps' filtered tracks agree with the UTM map's to this (metres; TrackOnWarpedMaps):
+# on the first frame, the filter's initial draw from the two maps' heatmaps (measured 0.42 m,
+# 0.35 m and 1.06 m with seeds 1, 7, 3), and on the later frames (0.15 m, 0.13 m, 0.36 m).
+FIRST_TOLERANCE_M, TOLERANCE_M = 1.5, 0.5
 
 # World file: centre of the top-left pixel at (583000.1, 4507999.9), 0.2 m pixels.
 E0, N0, PX = 583000.0, 4508000.0, 0.2
@@ -279,6 +285,188 @@ class Track(unittest.TestCase):
         self.assertIn('--world-file', stderr)
         rc, _, _ = self.track(frames, '--motion', 'teleport')
         self.assertEqual(rc, 2)
+
+
+def gdal(*args):
+    p = subprocess.run(list(args), capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return p
+
+
+class TrackOnWarpedMaps(unittest.TestCase):
+    """One drive on the map as a UTM 18N GeoTIFF (read directly: the filter in map pixels) and
+    warped to EPSG:4326, whole and as a 2 x 2 VRT mosaic of 4326 tiles (crops warped to UTM 18N:
+    the filter in that zone's metres). The warped crops show the same ground, resampled twice, but
+    the seeded model's maps are nearly flat and differ, so the drive holds the filter on its fixes
+    (fix_sigma_m 0.2, --motion random-walk: no velocity to carry it off): the tracks must then
+    agree (FIRST_TOLERANCE_M, TOLERANCE_M), which they do not if a crop or a fix is misplaced in
+    the frame; each warped run is also checked on its own."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = tempfile.TemporaryDirectory()
+        d = cls.d = cls.tmp.name
+        cls.utm = os.path.join(d, 'utm.tif')
+        gdal('gdal_translate', '-q', '-a_srs', 'EPSG:32618', '-a_ullr', str(E0), str(N0), str(E0 + 640 * PX),
+             str(N0 - 640 * PX), MAP, cls.utm)
+        cls.ll = os.path.join(d, 'll.tif')
+        gdal('gdalwarp', '-q', '-t_srs', 'EPSG:4326', '-r', 'bilinear', cls.utm, cls.ll)
+        info = json.loads(gdal('gdalinfo', '-json', cls.ll).stdout)
+        cls.gt, (cls.w, cls.h) = info['geoTransform'], info['size']
+        tiles = []
+        for ty in range(2):
+            for tx in range(2):
+                t = os.path.join(d, 'll%d%d.tif' % (tx, ty))
+                gdal('gdal_translate', '-q', '-srcwin', str(cls.w // 2 * tx), str(cls.h // 2 * ty),
+                     str(cls.w - cls.w // 2 if tx else cls.w // 2), str(cls.h - cls.h // 2 if ty else cls.h // 2),
+                     cls.ll, t)
+                tiles.append(t)
+        cls.vrt = os.path.join(d, 'mosaic.vrt')
+        gdal('gdalbuildvrt', '-q', cls.vrt, *tiles)
+        # Four frames driving east along row 320 across the mosaic's seams (1 m apart); frames 0 and 1
+        # share a fix (the same crop, reused).
+        cls.fixes = [latlon_of_pixel(u, 320.3) for u in (300.2, 300.2, 305.2, 310.2)]
+        cls.gts = [latlon_of_pixel(u, 320) for u in (302, 303, 306, 309)]
+        cls.frames = os.path.join(d, 'frames.csv')
+        with open(cls.frames, 'w') as f:
+            f.write('ground,timestamp,lat,lon,gt_lat,gt_lon,gt_heading_deg,fix_sigma_m\n')
+            for k, (fix, gt) in enumerate(zip(cls.fixes, cls.gts)):
+                f.write('%s,%d,%.10f,%.10f,%.10f,%.10f,90,0.2\n' % (os.path.abspath(GROUND), k, fix[0], fix[1], gt[0], gt[1]))
+        cls.runs = {name: cls.track(path) for name, path in (('utm', cls.utm), ('ll', cls.ll), ('vrt', cls.vrt))}
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.tmp.cleanup()
+
+    @classmethod
+    def track(cls, path):
+        out = os.path.join(cls.d, os.path.basename(path) + '.jsonl')
+        rc, stdout, stderr = run('track', '--model', VIGOR, '--map', path, '--frames', cls.frames, '--out', out,
+                                 '--threads', '2', '--motion', 'random-walk')
+        with open(out) if rc == 0 else open(os.devnull) as f:
+            return rc, stderr, [json.loads(line) for line in f]
+
+    @staticmethod
+    def metres(lat1, lon1, lat2, lon2):
+        """Ground distance on the WGS 84 ellipsoid's local radii of curvature: good to 1e-5 over 100 m."""
+        e2 = F_WGS * (2 - F_WGS)
+        lat = math.radians((lat1 + lat2) / 2)
+        w = 1 - e2 * math.sin(lat) ** 2
+        dn = math.radians(lat1 - lat2) * A_WGS * (1 - e2) / w ** 1.5
+        de = math.radians(lon1 - lon2) * A_WGS / math.sqrt(w) * math.cos(lat)
+        return math.hypot(dn, de)
+
+    def test_runs_on_4326_and_its_mosaic(self):
+        for name in ('utm', 'll', 'vrt'):
+            rc, stderr, lines = self.runs[name]
+            self.assertEqual(rc, 0, name + ': ' + stderr)
+            self.assertEqual(len(lines), 4, name)
+            self.assertEqual([j['aerial_reused'] for j in lines], [False, True, False, False], name)
+
+    def test_each_warped_frame_is_sane(self):
+        # UTM 18N's convergence at the map (lon -74.0, lat 40.7): gamma = atan(tan(lon - lon0) sin(lat)).
+        for name in ('ll', 'vrt'):
+            rc, stderr, lines = self.runs[name]
+            self.assertEqual(rc, 0, stderr)
+            for k, j in enumerate(lines):
+                where = '%s frame %d' % (name, k)
+                s, f = j['single'], j['filtered']
+                self.assertIn(f['status'], ('tracking', 'uncertain', 'lost'), where)
+                for key in ('lat', 'lon', 'map_u', 'map_v', 'heading_true_deg', 'heading_image_deg', 'std_m'):
+                    self.assertTrue(math.isfinite(f[key]), where + ' ' + key)
+                # within the crop's 72.5 m of the fix (the single estimate's area) and near the fix
+                fix = self.fixes[k]
+                self.assertLess(self.metres(s['lat'], s['lon'], *fix), 52, where)
+                self.assertLess(self.metres(f['lat'], f['lon'], *fix), 3, where)
+                # map_u / map_v are the 4326 map's pixels of lat / lon (its geotransform, north-up)
+                for p in (s, f):
+                    self.assertAlmostEqual(p['map_u'], (p['lon'] - self.gt[0]) / self.gt[1], delta=1e-3, msg=where)
+                    self.assertAlmostEqual(p['map_v'], (p['lat'] - self.gt[3]) / self.gt[5], delta=1e-3, msg=where)
+                # image headings (the crops' and the filter's) are from UTM 18N's grid north: true = image + gamma
+                for p in (s, f):
+                    gamma = math.degrees(math.atan(math.tan(math.radians(p['lon'] + 75)) *
+                                                   math.sin(math.radians(p['lat']))))
+                    d = (p['heading_true_deg'] - p['heading_image_deg'] - gamma + 180) % 360 - 180
+                    self.assertLess(abs(d), 0.01, where)
+                # errors against the ground truth are ground distances
+                gt = self.gts[k]
+                self.assertAlmostEqual(j['error']['filtered_m'], self.metres(f['lat'], f['lon'], *gt),
+                                       delta=0.01, msg=where)
+                self.assertAlmostEqual(j['error']['single_m'], self.metres(s['lat'], s['lon'], *gt),
+                                       delta=0.01, msg=where)
+                self.assertEqual(f['enu']['frame'], 'utm:18N', where)
+
+    def test_warped_tracks_agree_with_the_utm_map(self):
+        _, _, utm = self.runs['utm']
+        for name in ('ll', 'vrt'):
+            rc, stderr, lines = self.runs[name]
+            self.assertEqual(rc, 0, stderr)
+            for k, (a, b) in enumerate(zip(lines, utm)):
+                where = '%s frame %d' % (name, k)
+                tolerance = TOLERANCE_M if k else FIRST_TOLERANCE_M
+                fa, fb = a['filtered'], b['filtered']
+                self.assertEqual(fa['status'], fb['status'], where)
+                self.assertLess(self.metres(fa['lat'], fa['lon'], fb['lat'], fb['lon']), tolerance, where)
+                self.assertLess(abs(fa['enu']['x_m'] - fb['enu']['x_m']), tolerance, where)
+                self.assertLess(abs(fa['enu']['y_m'] - fb['enu']['y_m']), tolerance, where)
+                self.assertLess(abs(a['error']['filtered_m'] - b['error']['filtered_m']), tolerance, where)
+                self.assertLess(abs(fa['std_m'] - fb['std_m']), tolerance, where)
+
+    def test_rotated_geotransform_agrees_with_its_utm_warp(self):
+        # The golden image as a PNG whose world file turns it 10 deg about its centre (UTM 18N, read
+        # by GDAL with --map-crs: crops warped), against that map warped once to a north-up UTM
+        # GeoTIFF (read directly): the same ground, so the tracks agree as above.
+        th, ec, nc = math.radians(10), E0 + 64, N0 - 64
+        a, b = PX * math.cos(th), PX * math.sin(th)
+        png = os.path.join(self.d, 'rotated.png')
+        shutil.copyfile(MAP, png)
+        with open(os.path.join(self.d, 'rotated.pgw'), 'w') as f:  # x = A u + B v + C, y = D u + E v + F
+            # u along (a, -b), v along (-b, -a): orthogonal, PX long; pixel (319.5, 319.5) at the centre
+            f.write('%r\n%r\n%r\n%r\n%r\n%r\n' % (a, -b, -b, -a, ec - 319.5 * (a - b), nc + 319.5 * (a + b)))
+        warped = os.path.join(self.d, 'rotated_utm.tif')
+        gdal('gdalwarp', '-q', '-s_srs', 'EPSG:32618', '-t_srs', 'EPSG:32618', '-tr', str(PX), str(PX), '-r', 'bilinear',
+             png, warped)
+        frames = os.path.join(self.d, 'rotated.csv')
+        with open(frames, 'w') as f:
+            f.write('ground,timestamp,lat,lon,fix_sigma_m\n')
+            for k in range(3):
+                f.write('%s,%d,%.10f,%.10f,0.2\n' % ((os.path.abspath(GROUND), k) + utm_to_latlon(ec - 2 + k, nc)))
+        runs = []
+        for args in (['--map', png, '--map-crs', 'EPSG:32618'], ['--map', warped]):
+            out = os.path.join(self.d, 'rotated%d.jsonl' % len(runs))
+            rc, _, stderr = run('track', '--model', VIGOR, '--frames', frames, '--out', out, '--threads', '2',
+                                '--motion', 'random-walk', *args)
+            self.assertEqual(rc, 0, stderr)
+            with open(out) as f:
+                runs.append([json.loads(line) for line in f])
+        for k, (a, b) in enumerate(zip(*runs)):
+            where = 'rotated frame %d' % k
+            fa, fb = a['filtered'], b['filtered']
+            self.assertEqual(fa['status'], fb['status'], where)
+            self.assertLess(self.metres(fa['lat'], fa['lon'], fb['lat'], fb['lon']),
+                            TOLERANCE_M if k else FIRST_TOLERANCE_M, where)
+            # image headings are from UTM 18N's grid north in both (the warped crops' up, the UTM map's up)
+            d = (fa['heading_true_deg'] - fa['heading_image_deg']) - (fb['heading_true_deg'] - fb['heading_image_deg'])
+            self.assertLess(abs((d + 180) % 360 - 180), 0.01, where)
+
+    def test_a_drive_across_a_utm_zone_boundary_is_refused(self):
+        # The golden image as an EPSG:4326 map (~170 m) across lon -72, the 18N / 19N boundary: the
+        # second fix's crop is warped to 19N, which the filter's frame (18N) cannot place.
+        ll = os.path.join(self.d, 'boundary.tif')
+        gdal('gdal_translate', '-q', '-a_srs', 'EPSG:4326', '-a_ullr', '-72.001', '40.7008', '-71.999', '40.6992',
+             MAP, ll)
+        frames = os.path.join(self.d, 'boundary.csv')
+        with open(frames, 'w') as f:
+            f.write('ground,timestamp,lat,lon\n%s,0,40.7,-72.0003\n%s,1,40.7,-71.9997\n'
+                    % (os.path.abspath(GROUND), os.path.abspath(GROUND)))
+        out = os.path.join(self.d, 'boundary.jsonl')
+        rc, _, stderr = run('track', '--model', VIGOR, '--map', ll, '--frames', frames, '--out', out)
+        self.assertEqual(rc, 1, stderr)
+        self.assertIn('boundary.csv:3', stderr)
+        self.assertIn('utm:19N', stderr)
+        self.assertIn("not north-up with square pixels in the filter's frame (utm:18N", stderr)
+        self.assertIn('UTM zone boundary', stderr)
+        self.assertFalse(os.path.exists(out))
 
 
 if __name__ == '__main__':
