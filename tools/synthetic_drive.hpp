@@ -27,13 +27,13 @@
 #include <random>
 #include <vector>
 
+#include "ccvpe/angles.hpp"
 #include "ccvpe/tensor.hpp"
 #include "ccvpe/tracking.hpp"
 
 namespace ccvpe::sim {
 
-constexpr double kPi = 3.14159265358979323846;
-constexpr double kDeg = kPi / 180.0;
+constexpr double kDeg = kRadPerDeg;
 const HeadingConvention kConvention{-1, 225};  // VIGOR-like: sign -1, a non-zero offset
 
 struct DriveParams {

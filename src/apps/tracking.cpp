@@ -5,13 +5,12 @@
 #include <string>
 #include <unordered_map>
 
+#include "ccvpe/angles.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/pose.hpp"
 
 namespace ccvpe {
 namespace {
-
-constexpr double kDeg = M_PI / 180.0;
 
 // A probability cell as the filter reads it: NaN, inf and negatives are 0.
 double clean(float p) { return std::isfinite(p) && p > 0 ? static_cast<double>(p) : 0.0; }
@@ -110,7 +109,7 @@ void PoseTracker::predict(double dt) {
     switch (options_.motion) {
       case TrackerOptions::Motion::Heading: {
         // speed = the velocity's component along the old heading (forward = (sin h, -cos h))
-        const double a0 = h0 * kDeg, a1 = p.heading_deg * kDeg;
+        const double a0 = h0 * kRadPerDeg, a1 = p.heading_deg * kRadPerDeg;
         if (unit(rng_) < switch_p) {
           const double u = unit(rng_);
           p.accel = u < 1.0 / 3 ? -A : u < 2.0 / 3 ? 0.0 : A;
@@ -153,7 +152,7 @@ void PoseTracker::predict(double dt, const Odometry& odo) {
   for (Particle& p : particles_) {
     const double f = odo.forward_m + sigma_xy * n01(rng_), r = odo.right_m + sigma_xy * n01(rng_);
     // Heading h clockwise from up, y down: forward = (sin h, -cos h), right = (cos h, sin h).
-    const double h = p.heading_deg * kDeg;
+    const double h = p.heading_deg * kRadPerDeg;
     const double dx = f * std::sin(h) + r * std::cos(h), dy = -f * std::cos(h) + r * std::sin(h);
     p.x += dx;
     p.y += dy;
@@ -188,7 +187,7 @@ void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const
 
   const int64_t rows = heatmap.dim(0), cols = heatmap.dim(1);
   const double floor = options_.floor, hfloor = options_.heading_floor;
-  const double sigma = options_.heading_sigma_deg * kDeg;
+  const double sigma = options_.heading_sigma_deg * kRadPerDeg;
   const double kappa = 1.0 / (sigma * sigma);
   scratch_.assign(particles_.size(), floor);
   double evidence = 0;
@@ -201,8 +200,8 @@ void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const
     if (q == 0) continue;
     evidence += p.weight * q;
     const double field =
-        conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) + conv.offset_deg * kDeg;
-    const double h = (1 - hfloor) * std::exp(kappa * (std::cos(p.heading_deg * kDeg - field) - 1)) + hfloor;
+        conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) + conv.offset_deg * kRadPerDeg;
+    const double h = (1 - hfloor) * std::exp(kappa * (std::cos(p.heading_deg * kRadPerDeg - field) - 1)) + hfloor;
     scratch_[k] = (1 - floor) * q * h + floor;
   }
   last_evidence_ = evidence;
@@ -282,7 +281,7 @@ void PoseTracker::place_in_cell(Particle& p, int64_t cell, const Tensor& orienta
   p.x = where.x0 + (static_cast<double>(c) + unit(rng_)) * where.cell_m;
   p.y = where.y0 + (static_cast<double>(r) + unit(rng_)) * where.cell_m;
   const double field =
-      conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) / kDeg + conv.offset_deg;
+      conv.sign * std::atan2(orientation[cell * 2 + 1], orientation[cell * 2]) / kRadPerDeg + conv.offset_deg;
   p.heading_deg = wrap360(field + options_.heading_sigma_deg * n01(rng_));
 }
 
@@ -301,7 +300,7 @@ void PoseTracker::inject(const Tensor& heatmap, const Tensor& orientation, const
                              ? 0.0
                              : std::hypot(p.vx, p.vy) + options_.inject_speed_std * n01(rng_);
     place_in_cell(p, cell, orientation, where, conv);
-    const double a = p.heading_deg * kDeg;
+    const double a = p.heading_deg * kRadPerDeg;
     p.vx = speed * std::sin(a);
     p.vy = -speed * std::cos(a);
     p.yaw_rate_dps += options_.init_yaw_rate_std_deg * n01(rng_);
@@ -366,11 +365,11 @@ TrackState PoseTracker::state() const {
     s.mean_y += p.weight * p.y;
     s.vx += p.weight * p.vx;
     s.vy += p.weight * p.vy;
-    sc += p.weight * std::cos(p.heading_deg * kDeg);
-    ss += p.weight * std::sin(p.heading_deg * kDeg);
+    sc += p.weight * std::cos(p.heading_deg * kRadPerDeg);
+    ss += p.weight * std::sin(p.heading_deg * kRadPerDeg);
   }
   const double resultant = std::min(1.0, std::hypot(sc, ss));
-  s.heading_std_deg = resultant > 0 ? std::sqrt(-2.0 * std::log(resultant)) / kDeg : 180.0;
+  s.heading_std_deg = resultant > 0 ? std::sqrt(-2.0 * std::log(resultant)) / kRadPerDeg : 180.0;
 
   // The main mode: weight per cell of side R, the heaviest 3 x 3 block, mean shift.
   const double R = options_.estimate_radius_m;
@@ -408,10 +407,10 @@ TrackState PoseTracker::state() const {
   for (const Particle& p : particles_)
     if (within(p)) {
       s.mass += p.weight;
-      hc += p.weight * std::cos(p.heading_deg * kDeg), hs += p.weight * std::sin(p.heading_deg * kDeg);
+      hc += p.weight * std::cos(p.heading_deg * kRadPerDeg), hs += p.weight * std::sin(p.heading_deg * kRadPerDeg);
     }
   s.x = cx, s.y = cy;
-  s.heading_deg = wrap360((s.mass > 0 ? std::atan2(hs, hc) : std::atan2(ss, sc)) / kDeg);
+  s.heading_deg = wrap360((s.mass > 0 ? std::atan2(hs, hc) : std::atan2(ss, sc)) / kRadPerDeg);
   double var = 0;
   for (const Particle& p : particles_) var += p.weight * ((p.x - s.x) * (p.x - s.x) + (p.y - s.y) * (p.y - s.y));
   s.std_m = std::sqrt(var);
