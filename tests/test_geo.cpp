@@ -16,6 +16,7 @@
 
 #include <unistd.h>
 
+#include "ccvpe/family.hpp"
 #include "ccvpe/geo.hpp"
 
 using namespace ccvpe;
