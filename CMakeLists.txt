@@ -7,6 +7,17 @@ endif()
 
 option(CCVPE_BUILD_TESTS "Build the test suite" ON)
 option(CCVPE_BUILD_CLI "Build the ccvpe command-line tool" ON)
+# Off: only the runtime, io (without image files) and model layers, their
+# tests and ccvpe-golden-case (network inputs from .npy); no OpenCV,
+# GeographicLib, GDAL, Eigen or CLI. The ARM64 cross build
+# (cmake/aarch64-linux-gnu.cmake, tools/test-aarch64.sh) uses it.
+option(CCVPE_WITH_OPENCV "Build image I/O, geodesy, applications, maps and the CLI (OpenCV, GeographicLib, GDAL)" ON)
+if(NOT CCVPE_WITH_OPENCV)
+  set(CCVPE_BUILD_CLI OFF)
+  if(CCVPE_PYTHON)
+    message(FATAL_ERROR "CCVPE_PYTHON needs CCVPE_WITH_OPENCV=ON")
+  endif()
+endif()
 option(CCVPE_PYTHON "Build the Python module ccvpe (python/, pybind11) and its tests" OFF)
 # Off: one binary for every CPU of the architecture, the kernels picked at run
 # time (include/ccvpe/isa.hpp). On: the rest of the code is also compiled for
@@ -39,13 +50,15 @@ if(CCVPE_SANITIZE)
   add_link_options(-fsanitize=${CCVPE_SANITIZE})
 endif()
 
-find_package(Eigen3 3.4 REQUIRED NO_MODULE)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(ZLIB REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
-# GeographicLib::GeographicLib (Debian ships a find module only).
-include(cmake/ccvpeGeographicLib.cmake)
+if(CCVPE_WITH_OPENCV)
+  find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+  # GeographicLib::GeographicLib (Debian ships a find module only).
+  include(cmake/ccvpeGeographicLib.cmake)
+endif()
 
 # ---- runtime: tensors, execution context, GEMM, layers and their per-ISA
 # kernels; no OpenCV, GeographicLib or CLI code.
@@ -113,14 +126,18 @@ add_library(ccvpe_io
   src/io/file_mapping.cpp
   src/io/files.cpp
   src/io/half.cpp
-  src/io/image_io.cpp
   src/io/npy.cpp
   src/io/zip.cpp
   src/io/preprocess.cpp
   src/io/weight_file.cpp
   src/io/weight_writer.cpp
 )
-target_link_libraries(ccvpe_io PUBLIC ccvpe_runtime ${OpenCV_LIBS} PRIVATE ZLIB::ZLIB)
+target_link_libraries(ccvpe_io PUBLIC ccvpe_runtime PRIVATE ZLIB::ZLIB)
+if(CCVPE_WITH_OPENCV)
+  # Image files (image_io.hpp, whose interface is cv::Mat).
+  target_sources(ccvpe_io PRIVATE src/io/image_io.cpp)
+  target_link_libraries(ccvpe_io PUBLIC ${OpenCV_LIBS})
+endif()
 
 # model: the family table (src/model/families.json, compiled in), the
 # encoders, matching, decoders and reading a pose.
@@ -136,6 +153,8 @@ add_library(ccvpe_model
 )
 target_link_libraries(ccvpe_model PUBLIC ccvpe_io ccvpe_runtime PRIVATE nlohmann_json::nlohmann_json)
 
+set(CCVPE_LAYERS ccvpe_io ccvpe_model)
+if(CCVPE_WITH_OPENCV)
 # geo: geo references, crops and local frames (GeographicLib).
 add_library(ccvpe_geo src/geo/geo.cpp src/geo/enu.cpp)
 target_link_libraries(ccvpe_geo PUBLIC ccvpe_model PRIVATE GeographicLib::GeographicLib)
@@ -149,8 +168,9 @@ add_library(ccvpe_apps
 )
 target_link_libraries(ccvpe_apps PUBLIC ccvpe_geo ccvpe_model PRIVATE Eigen3::Eigen)
 target_compile_definitions(ccvpe_apps PRIVATE EIGEN_DONT_PARALLELIZE)
+list(APPEND CCVPE_LAYERS ccvpe_geo ccvpe_apps)
+endif()
 
-set(CCVPE_LAYERS ccvpe_io ccvpe_model ccvpe_geo ccvpe_apps)
 foreach(t ${CCVPE_LAYERS})
   string(REPLACE "ccvpe_" "" name ${t})
   add_library(ccvpe::${name} ALIAS ${t})
@@ -161,9 +181,14 @@ foreach(t ${CCVPE_LAYERS})
   target_compile_options(${t} PRIVATE ${CCVPE_WARNINGS})
 endforeach()
 
+# ccvpe::ccvpe: every layer (without OpenCV: runtime, io and model).
 add_library(ccvpe INTERFACE)
 add_library(ccvpe::ccvpe ALIAS ccvpe)
-target_link_libraries(ccvpe INTERFACE ccvpe_apps)
+if(CCVPE_WITH_OPENCV)
+  target_link_libraries(ccvpe INTERFACE ccvpe_apps)
+else()
+  target_link_libraries(ccvpe INTERFACE ccvpe_model)
+endif()
 if(CCVPE_NATIVE)
   # PRIVATE: programs that link the library are not forced onto this CPU.
   foreach(t ccvpe_runtime ${CCVPE_LAYERS})
@@ -177,6 +202,7 @@ if(CCVPE_FUZZ)
   endforeach()
 endif()
 
+if(CCVPE_WITH_OPENCV)
 # ccvpe::maps: GDAL rasters in any CRS, read by window (maps.hpp). The core
 # library stays free of GDAL.
 find_package(GDAL 3 REQUIRED)
@@ -199,6 +225,8 @@ target_link_libraries(ccvpe-soak PRIVATE ccvpe)
 add_executable(ccvpe-track-bench tools/track_bench.cpp)
 target_link_libraries(ccvpe-track-bench PRIVATE ccvpe)
 target_include_directories(ccvpe-track-bench PRIVATE tools)
+list(APPEND CCVPE_LAYERS ccvpe_maps)
+endif()
 
 # Test support, only with the tests: writing .npz (tests/support) and the
 # seeded checkpoints, and build/models/vigor-s1.ccvpe, the seeded VIGOR model
@@ -217,7 +245,7 @@ add_library(ccvpe_testsupport STATIC tests/support/npz_writer.cpp)
 target_include_directories(ccvpe_testsupport PUBLIC tests/support)
 target_link_libraries(ccvpe_testsupport PUBLIC ccvpe_io PRIVATE ZLIB::ZLIB)
 add_executable(ccvpe-seeded-weights tools/seeded_weights.cpp)
-target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe ccvpe_testsupport nlohmann_json::nlohmann_json ZLIB::ZLIB)
+target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe_io ccvpe_testsupport nlohmann_json::nlohmann_json ZLIB::ZLIB)
 add_custom_target(sample-model
   COMMAND ${CMAKE_COMMAND}
     -DGENERATOR=$<TARGET_FILE:ccvpe-seeded-weights>
@@ -226,9 +254,15 @@ add_custom_target(sample-model
     -DDATA=${PROJECT_SOURCE_DIR}/tests/data
     -DOUT=${CMAKE_BINARY_DIR}/models
     -DMODELS=vigor
+    "-DEMULATOR=${CMAKE_CROSSCOMPILING_EMULATOR}"
     -P ${PROJECT_SOURCE_DIR}/tests/make_models.cmake
   DEPENDS ccvpe-seeded-weights
-  COMMENT "Making the seeded sample model")
+  COMMENT "Making the seeded sample model"
+  VERBATIM)  # EMULATOR is a ;-list
+# One golden-layout case from its network inputs (.npy), no image I/O:
+# tools/test-aarch64.sh runs it under emulation.
+add_executable(ccvpe-golden-case tools/golden_case.cpp)
+target_link_libraries(ccvpe-golden-case PRIVATE ccvpe_model nlohmann_json::nlohmann_json)
 endif()
 
 if(CCVPE_BUILD_CLI)
@@ -254,7 +288,7 @@ endif()
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-install(TARGETS ccvpe ccvpe_runtime ${CCVPE_LAYERS} ccvpe_maps EXPORT ccvpeTargets
+install(TARGETS ccvpe ccvpe_runtime ${CCVPE_LAYERS} EXPORT ccvpeTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY include/ccvpe DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
@@ -263,9 +297,11 @@ if(CCVPE_BUILD_CLI)
 endif()
 install(PROGRAMS tools/ccvpe-convert DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(FILES src/model/families.json DESTINATION ${CMAKE_INSTALL_DATADIR}/ccvpe)  # read by ccvpe-convert
-install(FILES cmake/ccvpeGeographicLib.cmake DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)
 install(PROGRAMS tools/ccvpe-lists DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(EXPORT ccvpeTargets NAMESPACE ccvpe:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)
+if(CCVPE_WITH_OPENCV)
+  install(FILES cmake/ccvpeGeographicLib.cmake DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)
+endif()
 configure_package_config_file(src/ccvpeConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/ccvpeConfig.cmake
   INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ccvpe)

@@ -1,14 +1,24 @@
 find_package(Catch2 2 REQUIRED)
-find_package(PROJ REQUIRED CONFIG)  # the tests' independent path for positions
+if(CCVPE_WITH_OPENCV)
+  find_package(PROJ REQUIRED CONFIG)  # the tests' independent path for positions
+endif()
 
 include(Catch)
 
 set(CCVPE_MODELS_DIR ${CMAKE_BINARY_DIR}/models)
 
-file(GLOB CCVPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
-add_executable(ccvpe_tests main.cpp ${CCVPE_TEST_SOURCES})
-target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe ccvpe::maps ccvpe_testsupport GDAL::GDAL PROJ::proj nlohmann_json::nlohmann_json ZLIB::ZLIB
-  GeographicLib::GeographicLib)
+if(CCVPE_WITH_OPENCV)
+  file(GLOB CCVPE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+  add_executable(ccvpe_tests main.cpp ${CCVPE_TEST_SOURCES})
+  target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe ccvpe::maps ccvpe_testsupport GDAL::GDAL PROJ::proj nlohmann_json::nlohmann_json ZLIB::ZLIB
+    GeographicLib::GeographicLib)
+else()
+  # The tests of the runtime, io and model layers that need no image files,
+  # geodesy or maps.
+  add_executable(ccvpe_tests main.cpp test_atomic_file.cpp test_csv.cpp test_family.cpp test_gemm.cpp
+    test_golden.cpp test_layers.cpp test_matching.cpp test_npy.cpp test_pose.cpp test_tensor.cpp test_weights.cpp)
+  target_link_libraries(ccvpe_tests PRIVATE ccvpe::model ccvpe_testsupport nlohmann_json::nlohmann_json ZLIB::ZLIB)
+endif()
 # tools/synthetic_drive.hpp: the synthetic drives of ccvpe-track-bench (test_tracking_recovery.cpp)
 target_include_directories(ccvpe_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_compile_definitions(ccvpe_tests PRIVATE
@@ -27,10 +37,21 @@ add_test(NAME make_models COMMAND ${CMAKE_COMMAND}
   -DPYTHON=${Python3_EXECUTABLE}
   -DDATA=${CMAKE_CURRENT_SOURCE_DIR}/data
   -DOUT=${CCVPE_MODELS_DIR}
+  "-DEMULATOR=${CMAKE_CROSSCOMPILING_EMULATOR}"
   -P ${CMAKE_CURRENT_SOURCE_DIR}/make_models.cmake)
 set_tests_properties(make_models PROPERTIES FIXTURES_SETUP models TIMEOUT 900)
 
-catch_discover_tests(ccvpe_tests PROPERTIES FIXTURES_REQUIRED models TIMEOUT 900)
+if(CMAKE_CROSSCOMPILING)
+  # Discovery would run the binary under emulation at build time; one test
+  # for the whole suite (run through CMAKE_CROSSCOMPILING_EMULATOR).
+  add_test(NAME ccvpe_tests COMMAND ccvpe_tests)
+  set_tests_properties(ccvpe_tests PROPERTIES FIXTURES_REQUIRED models TIMEOUT 7200)
+else()
+  catch_discover_tests(ccvpe_tests PROPERTIES FIXTURES_REQUIRED models TIMEOUT 900)
+endif()
+if(NOT CCVPE_WITH_OPENCV)
+  return()  # the rest needs the image I/O, the CLI or the maps
+endif()
 
 # 24 estimates from 4 threads: results reproducible, RSS flat after two warm-up blocks (tools/soak.cpp).
 add_test(NAME soak_short COMMAND ccvpe-soak --model ${CCVPE_MODELS_DIR}/vigor-s1.ccvpe

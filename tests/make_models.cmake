@@ -1,7 +1,8 @@
 cmake_minimum_required(VERSION 3.16)
 # Makes ${OUT}/<family>-s1.ccvpe for the three families (and vigor-zero-s1,
 # the same VIGOR weights with zero ground padding) unless already there.
-# -DMODELS=vigor;kitti limits the set.
+# -DMODELS=vigor;kitti limits the set; -DEMULATOR="qemu-aarch64;-L;..." runs a
+# cross-built generator.
 file(MAKE_DIRECTORY ${OUT})
 foreach(spec "vigor;vigor;--circular" "kitti;kitti;" "oxford;oxford;" "vigor-zero;vigor;--no-circular")
   list(GET spec 0 name)
@@ -15,7 +16,7 @@ foreach(spec "vigor;vigor;--circular" "kitti;kitti;" "oxford;oxford;" "vigor-zer
     continue()
   endif()
   set(npz ${OUT}/${name}-s1.npz)
-  execute_process(COMMAND ${GENERATOR} --variant ${family} --seed 1
+  execute_process(COMMAND ${EMULATOR} ${GENERATOR} --variant ${family} --seed 1
       --manifest ${DATA}/manifest-${family}.json --bnstats ${DATA}/bnstats-${family}-seed1.npz --out ${npz}
     RESULT_VARIABLE rc)
   if(NOT rc EQUAL 0)

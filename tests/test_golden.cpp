@@ -28,20 +28,13 @@ namespace {
 Tensor network_input(const std::string& c, const std::string& name) { return golden_tensor(c, name); }
 
 void check_orientation(const Tensor& got, const std::string& c) {
-  const Tensor want = golden_tensor(c, "orientation");
-  REQUIRE(got.shape() == want.shape());
-  int64_t over = 0;
-  for (int64_t p = 0; p < want.size() / 2; ++p)
-    if (std::fabs(got[2 * p] - want[2 * p]) > 1e-3 || std::fabs(got[2 * p + 1] - want[2 * p + 1]) > 1e-3) ++over;
-  INFO(c << ": " << over << " of " << want.size() / 2 << " pixels differ by more than 1e-3");
-  CHECK(over * 10000 <= want.size() / 2);
-  CHECK_CLOSE_TENSOR(got, want, 0, 0.25);
   std::ifstream f(golden_path(c, "case.json"));
   const nlohmann::json ref = nlohmann::json::parse(f)["reference_decode"];
+  const Tensor want = golden_tensor(c, "orientation");
   const int64_t cell = ref["row"].get<int64_t>() * want.dim(1) + ref["col"].get<int64_t>();
-  INFO("orientation at the reference's arg-max cell");
-  CHECK(std::fabs(got[2 * cell] - want[2 * cell]) <= 1e-4);
-  CHECK(std::fabs(got[2 * cell + 1] - want[2 * cell + 1]) <= 1e-4);
+  const OrientationCheck r = check_orientation_field(got, want, cell);
+  INFO(c << " orientation: " << r.message);
+  CHECK(r.ok);
 }
 
 void check_descriptor(const GroundEncoding& g, const std::string& c, int k) {
