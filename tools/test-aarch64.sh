@@ -1,0 +1,96 @@
+#!/usr/bin/env bash
+# The ARM64 build under emulation: cross-builds the runtime, io and model
+# layers (no OpenCV: -DCCVPE_WITH_OPENCV=OFF, cmake/aarch64-linux-gnu.cmake)
+# into build-aarch64/ and runs, under qemu-aarch64,
+#   - the unit tests of those layers (ccvpe_tests, filter below): every layer
+#     kernel against the naive reference on odd shapes, GEMM and packed
+#     products, matching, at the one aarch64 level (neon); the weight-file,
+#     .npy/.npz and byte-layout tests (bad input refused with the x86
+#     messages; bytes >= 0x80, unaligned buffers); pose, family table,
+#     tensor storage, CSV, atomic files. Not run: [golden] (every stage of
+#     the three cases, with all four models: the end-to-end case below
+#     covers the pipeline) and the [rss] storage test;
+#   - the golden case vigor-pano end to end from its network inputs, and each
+#     --case DIR:MODEL (a directory in the golden layout and its weight file),
+#     through ccvpe-golden-case with the tolerances of tests/test_golden.cpp.
+# Prints one line per step and per case, with its time; exits non-zero on any
+# failure.
+#
+#   tools/test-aarch64.sh [--case DIR:MODEL]... [--jobs N] [--no-golden]
+#
+# --no-golden skips the bundled vigor-pano case (about 11 CPU-minutes under
+# qemu; --case ones still run). Needs g++-aarch64-linux-gnu, qemu-user and
+# zlib1g-dev:arm64 (installed here when missing, adding the arm64
+# architecture to dpkg) and /usr/bin/python3 with numpy for the seeded model.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+cases=("tests/data/golden/vigor-pano:build-aarch64/models/vigor-s1.ccvpe")
+jobs=2
+usage="usage: tools/test-aarch64.sh [--case DIR:MODEL]... [--jobs N] [--no-golden]"
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --case) [ $# -ge 2 ] && [[ "$2" == *:* ]] || { echo "test-aarch64: --case needs DIR:MODEL" >&2; exit 2; }
+            cases+=("$2"); shift 2 ;;
+    --jobs) [ $# -ge 2 ] && [[ "$2" =~ ^[1-9][0-9]*$ ]] || { echo "test-aarch64: --jobs needs a number >= 1" >&2; exit 2; }
+            jobs="$2"; shift 2 ;;
+    --no-golden) cases[0]=""; shift ;;
+    *) echo "test-aarch64: unknown argument $1 ($usage)" >&2; exit 2 ;;
+  esac
+done
+for c in "${cases[@]:1}"; do
+  [ -f "${c%%:*}/case.json" ] || { echo "test-aarch64: ${c%%:*}/case.json not found" >&2; exit 2; }
+  [ -f "${c#*:}" ] || { echo "test-aarch64: weight file ${c#*:} not found" >&2; exit 2; }
+done
+
+need=()
+for p in g++-aarch64-linux-gnu qemu-user zlib1g-dev:arm64; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || need+=("$p")
+done
+if [ ${#need[@]} -gt 0 ]; then
+  sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  echo "test-aarch64: installing ${need[*]}"
+  dpkg --print-foreign-architectures | grep -qx arm64 || $sudo dpkg --add-architecture arm64
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
+fi
+
+python=/usr/bin/python3
+[ -x "$python" ] || python=python3
+start=$SECONDS
+cmake -S . -B build-aarch64 -G Ninja -DCMAKE_BUILD_TYPE=Release \
+  -DCMAKE_TOOLCHAIN_FILE=cmake/aarch64-linux-gnu.cmake -DCCVPE_WITH_OPENCV=OFF \
+  -DPython3_EXECUTABLE="$python" >/dev/null
+cmake --build build-aarch64 -j"$jobs" --target ccvpe_tests ccvpe-golden-case ccvpe-seeded-weights >/dev/null
+# The seeded VIGOR model, made by the ARM generator under qemu unless one is
+# already there (the same bytes as the x86 build's: a deterministic generator).
+cmake --build build-aarch64 --target sample-model >/dev/null
+echo "aarch64 cross build and sample model: $((SECONDS - start)) s"
+
+# As in the toolchain file (it says why LD_LIBRARY_PATH).
+emu=(qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib)
+# Idle OpenMP workers sleep instead of spinning: emulated spinning costs the
+# other thread its core.
+export OMP_WAIT_POLICY=passive
+failed=0
+filter='layers:*,gemm*,matching*,[weights],[npy],[pose],[family],tensor storage keeps*,csv:*,atomic file:*'
+start=$SECONDS
+if out=$("${emu[@]}" build-aarch64/tests/ccvpe_tests "$filter" 2>&1); then
+  echo "aarch64 unit tests: $(echo "$out" | tail -n 2 | tr -s '\n' ' ')($((SECONDS - start)) s)"
+else
+  echo "$out" | tail -n 60
+  echo "aarch64 unit tests: FAILED ($((SECONDS - start)) s)"
+  failed=1
+fi
+for c in "${cases[@]}"; do
+  [ -n "$c" ] || continue
+  start=$SECONDS
+  if "${emu[@]}" build-aarch64/ccvpe-golden-case --case "${c%%:*}" --model "${c#*:}" --threads "$jobs"; then
+    echo "aarch64 case ${c%%:*}: ok ($((SECONDS - start)) s)"
+  else
+    echo "aarch64 case ${c%%:*}: FAILED ($((SECONDS - start)) s)"
+    failed=1
+  fi
+done
+exit $failed
