@@ -49,6 +49,16 @@ if(CMAKE_CROSSCOMPILING)
 else()
   catch_discover_tests(ccvpe_tests PROPERTIES FIXTURES_REQUIRED models TIMEOUT 900)
 endif()
+# ccvpe-golden-case (tools/test-aarch64.sh's runner) on a bundled case, and
+# refusing a model of another family with a message naming both.
+add_test(NAME golden_case COMMAND ccvpe-golden-case --case ${CMAKE_CURRENT_SOURCE_DIR}/data/golden/vigor-pano
+  --model ${CCVPE_MODELS_DIR}/vigor-s1.ccvpe --threads 2)
+add_test(NAME golden_case_wrong_model COMMAND ccvpe-golden-case --case ${CMAKE_CURRENT_SOURCE_DIR}/data/golden/kitti
+  --model ${CCVPE_MODELS_DIR}/vigor-s1.ccvpe)
+set_tests_properties(golden_case golden_case_wrong_model PROPERTIES FIXTURES_REQUIRED models TIMEOUT 3600)
+set_tests_properties(golden_case PROPERTIES PASS_REGULAR_EXPRESSION "vigor-pano \\(vigor\\): logits .*; ok")
+set_tests_properties(golden_case_wrong_model PROPERTIES
+  PASS_REGULAR_EXPRESSION "vigor-s1.ccvpe: a vigor circular model, but .*/kitti/case.json asks for kitti zero-padding")
 if(NOT CCVPE_WITH_OPENCV)
   return()  # the rest needs the image I/O, the CLI or the maps
 endif()

@@ -8,8 +8,9 @@
 #     .npy/.npz and byte-layout tests (bad input refused with the x86
 #     messages; bytes >= 0x80, unaligned buffers); pose, family table,
 #     tensor storage, CSV, atomic files. Not run: [golden] (every stage of
-#     the three cases, with all four models: the end-to-end case below
-#     covers the pipeline) and the [rss] storage test;
+#     the three cases, with all four models: some 14 CPU-minutes under qemu;
+#     the end-to-end case below covers the pipeline) and the [rss] storage
+#     test (the emulator's memory, not ARM's);
 #   - the golden case vigor-pano end to end from its network inputs, and each
 #     --case DIR:MODEL (a directory in the golden layout and its weight file),
 #     through ccvpe-golden-case with the tolerances of tests/test_golden.cpp.
@@ -18,7 +19,7 @@
 #
 #   tools/test-aarch64.sh [--case DIR:MODEL]... [--jobs N] [--no-golden]
 #
-# --no-golden skips the bundled vigor-pano case (about 11 CPU-minutes under
+# --no-golden skips the bundled vigor-pano case (about 130 CPU-seconds under
 # qemu; --case ones still run). Needs g++-aarch64-linux-gnu, qemu-user and
 # zlib1g-dev:arm64 (installed here when missing, adding the arm64
 # architecture to dpkg) and /usr/bin/python3 with numpy for the seeded model.
@@ -59,7 +60,7 @@ fi
 python=/usr/bin/python3
 [ -x "$python" ] || python=python3
 start=$SECONDS
-cmake -S . -B build-aarch64 -G Ninja -DCMAKE_BUILD_TYPE=Release \
+cmake -S . -B build-aarch64 -G Ninja --no-warn-unused-cli -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_TOOLCHAIN_FILE=cmake/aarch64-linux-gnu.cmake -DCCVPE_WITH_OPENCV=OFF \
   -DPython3_EXECUTABLE="$python" >/dev/null
 cmake --build build-aarch64 -j"$jobs" --target ccvpe_tests ccvpe-golden-case ccvpe-seeded-weights >/dev/null
@@ -77,7 +78,7 @@ failed=0
 filter='layers:*,gemm*,matching*,[weights],[npy],[pose],[family],tensor storage keeps*,csv:*,atomic file:*'
 start=$SECONDS
 if out=$("${emu[@]}" build-aarch64/tests/ccvpe_tests "$filter" 2>&1); then
-  echo "aarch64 unit tests: $(echo "$out" | tail -n 2 | tr -s '\n' ' ')($((SECONDS - start)) s)"
+  echo "aarch64 unit tests: $(echo "$out" | tail -n 1) ($((SECONDS - start)) s)"
 else
   echo "$out" | tail -n 60
   echo "aarch64 unit tests: FAILED ($((SECONDS - start)) s)"
