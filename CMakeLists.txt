@@ -12,13 +12,13 @@ option(CCVPE_BUILD_CLI "Build the ccvpe command-line tool" ON)
 # GeographicLib, GDAL, Eigen or CLI. The ARM64 cross build
 # (cmake/aarch64-linux-gnu.cmake, tools/test-aarch64.sh) uses it.
 option(CCVPE_WITH_OPENCV "Build image I/O, geodesy, applications, maps and the CLI (OpenCV, GeographicLib, GDAL)" ON)
+option(CCVPE_PYTHON "Build the Python module ccvpe (python/, pybind11) and its tests" OFF)
 if(NOT CCVPE_WITH_OPENCV)
   set(CCVPE_BUILD_CLI OFF)
   if(CCVPE_PYTHON)
     message(FATAL_ERROR "CCVPE_PYTHON needs CCVPE_WITH_OPENCV=ON")
   endif()
 endif()
-option(CCVPE_PYTHON "Build the Python module ccvpe (python/, pybind11) and its tests" OFF)
 # Off: one binary for every CPU of the architecture, the kernels picked at run
 # time (include/ccvpe/isa.hpp). On: the rest of the code is also compiled for
 # this machine's CPU; the installed interface carries no ISA flag either way.
