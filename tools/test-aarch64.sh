@@ -17,10 +17,12 @@
 # Prints one line per step and per case, with its time; exits non-zero on any
 # failure.
 #
-#   tools/test-aarch64.sh [--case DIR:MODEL]... [--jobs N] [--no-golden]
+#   tools/test-aarch64.sh [--case DIR:MODEL]... [--jobs N] [--no-golden] [--all-golden]
 #
 # --no-golden skips the bundled vigor-pano case (about 130 CPU-seconds under
-# qemu; --case ones still run). Needs g++-aarch64-linux-gnu, qemu-user and
+# qemu; --case ones still run); --all-golden also makes the seeded KITTI and
+# Oxford models under qemu and runs the bundled kitti and oxford cases (CI
+# does: about as much again per case). Needs g++-aarch64-linux-gnu, qemu-user and
 # zlib1g-dev:arm64 (installed here when missing, adding the arm64
 # architecture to dpkg) and /usr/bin/python3 with numpy for the seeded model.
 set -euo pipefail
@@ -28,7 +30,8 @@ cd "$(dirname "$0")/.."
 
 cases=("tests/data/golden/vigor-pano:build-aarch64/models/vigor-s1.ccvpe")
 jobs=2
-usage="usage: tools/test-aarch64.sh [--case DIR:MODEL]... [--jobs N] [--no-golden]"
+usage="usage: tools/test-aarch64.sh [--case DIR:MODEL]... [--jobs N] [--no-golden] [--all-golden]"
+all_golden=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --case) [ $# -ge 2 ] && [[ "$2" == *:* ]] || { echo "test-aarch64: --case needs DIR:MODEL" >&2; exit 2; }
@@ -36,6 +39,7 @@ while [ $# -gt 0 ]; do
     --jobs) [ $# -ge 2 ] && [[ "$2" =~ ^[1-9][0-9]*$ ]] || { echo "test-aarch64: --jobs needs a number >= 1" >&2; exit 2; }
             jobs="$2"; shift 2 ;;
     --no-golden) cases[0]=""; shift ;;
+    --all-golden) all_golden=1; shift ;;
     *) echo "test-aarch64: unknown argument $1 ($usage)" >&2; exit 2 ;;
   esac
 done
@@ -67,10 +71,16 @@ cmake --build build-aarch64 -j"$jobs" --target ccvpe_tests ccvpe-golden-case ccv
 # The seeded VIGOR model, made by the ARM generator under qemu unless one is
 # already there (the same bytes as the x86 build's: a deterministic generator).
 cmake --build build-aarch64 --target sample-model >/dev/null
-echo "aarch64 cross build and sample model: $((SECONDS - start)) s"
-
 # As in the toolchain file (it says why LD_LIBRARY_PATH).
 emu=(qemu-aarch64 -L /usr/aarch64-linux-gnu -E LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib)
+if [ $all_golden = 1 ]; then
+  cmake -DGENERATOR=build-aarch64/ccvpe-seeded-weights -DCONVERTER=tools/ccvpe-convert -DPYTHON="$python" \
+    -DDATA=tests/data -DOUT=build-aarch64/models "-DMODELS=kitti;oxford" "-DEMULATOR=$(IFS=';'; echo "${emu[*]}")" \
+    -P tests/make_models.cmake >/dev/null
+  cases+=("tests/data/golden/kitti:build-aarch64/models/kitti-s1.ccvpe"
+          "tests/data/golden/oxford:build-aarch64/models/oxford-s1.ccvpe")
+fi
+echo "aarch64 cross build and seeded models: $((SECONDS - start)) s"
 # Idle OpenMP workers sleep instead of spinning: emulated spinning costs the
 # other thread its core.
 export OMP_WAIT_POLICY=passive
