@@ -84,7 +84,7 @@ WorldFile world(double x0, double y0, double size) {
   return WorldFile{size, 0, 0, -size, x0 + size / 2, y0 - size / 2};
 }
 
-// Closed-form spherical Mercator, written independently of src/geo.cpp:
+// Closed-form spherical Mercator, written independently of src/geo/geo.cpp:
 //   world pixel x = (lon + 180) / 360 * S
 //   world pixel y = (1 - ln(tan(pi/4 + lat/2)) / pi) / 2 * S
 //   lat = 2 atan(exp(pi (1 - 2 y / S))) - pi/2   (the inverse Gudermannian form)

@@ -1,11 +1,11 @@
 // The weight file: tensor sets, round trips and the loader's refusals.
 //
 // Broken files are made by RawFile, a serializer written here from
-// weights_format.md independently of src/weights.cpp, so every field can be
-// set to a wrong value. Its data section is a sparse run of zeros (plus a few
-// patched bytes) with a CRC computed by zlib's crc32_combine, so a full
-// 230 MB VIGOR-family file costs a few kB of disk writes; only the two round
-// trips write real data.
+// weights_format.md independently of src/io/weight_file.cpp and
+// weight_writer.cpp, so every field can be set to a wrong value. Its data
+// section is a sparse run of zeros (plus a few patched bytes) with a CRC
+// computed by zlib's crc32_combine, so a full 230 MB VIGOR-family file costs
+// a few kB of disk writes; only the two round trips write real data.
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 #include <zlib.h>

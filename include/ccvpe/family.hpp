@@ -115,7 +115,7 @@ struct ModelConfig {
 };
 
 // The configuration of a published model of this family (VIGOR: full
-// 320 x 640 panorama, circular padding). converter = "ccvpe weights.cpp",
+// 320 x 640 panorama, circular padding). converter = "ccvpe family.cpp",
 // source = "".
 ModelConfig default_config(Family family);
 
