@@ -99,12 +99,11 @@ Model::Model(const ModelFile& file) : config_(file.config) {
                                                conv3x3(w, "conv" + n + ".2", Activation::None)}};
     ori_[l] = Level{deconv(w, "deconv" + n + "_ori"), {conv3x3(w, "conv" + n + "_ori.0", Activation::ReLU),
                                                         conv3x3(w, "conv" + n + "_ori.2", Activation::None)}};
-    // Winograd from 32x32 up; conv6 (16x16, up to 1344 channels) would hold
-    // 4x its 46 MB of weights for few tiles. The heads (16 -> 1 or 2) stay
-    // implicit GEMM: with one or two outputs Winograd's transforms cost more
-    // than they save.
-    if (l >= 1)
-      for (Conv2d* c : {&loc_[l].conv.first, &loc_[l].conv.second, &ori_[l].conv.first, &ori_[l].conv.second})
+    // Winograd at every level (conv_winograd.cpp streams conv6's weights
+    // once, making U per panel). The heads (16 -> 1 or 2) stay implicit
+    // GEMM: with one or two outputs Winograd's transforms cost more than they
+    // save.
+    for (Conv2d* c : {&loc_[l].conv.first, &loc_[l].conv.second, &ori_[l].conv.first, &ori_[l].conv.second})
         if (c->cout() >= 16) c->use_winograd();
   }
 }

@@ -16,16 +16,18 @@ constexpr double kG[6][3] = {{1.0 / 4, 0, 0},           {-1.0 / 6, -1.0 / 6, -1.
 
 }  // namespace
 
-// U = G g G^T for every (ci, co), in double, as 36 packed [Cin, Cout]
-// operands. Made per call rather than kept: U is 4x the 3x3 weights (57 MB
-// more resident for the decoders) and cheap to make next to the
-// convolution itself (README "Speed").
+// U = G g G^T, in double, as 36 packed [Cin, Cout] operands at u + e * ue.
 void Conv2d::winograd_weights(float* u, Context& ctx) const {
   const int64_t ci = cin_, co = cout_, ue = PackedMatrix::floats_for(ci, co);
   const PackedMatrix& g = packed_[0];  // rows (ky, kx, ci), columns co
-  if (!PackedMatrix::columns_for(co)) {  // panels: each input channel's rows are contiguous per panel
+  if (!PackedMatrix::columns_for(co)) {  // panels: per (panel, row i of G), U[6i .. 6i + 5] of that panel
     const kernels::Table& kt = kernels::active();
-    ctx.parallel_for(ci, [&](int64_t c, Scratch&) { kt.winograd_weights(g.data(), ci, co, c, u, ue); });
+    const int64_t panels = (co + kernels::kPanel - 1) / kernels::kPanel;
+    ctx.parallel_for(panels * 6, [&](int64_t job, Scratch&) {
+      const int64_t p0 = job / 6 * kernels::kPanel;
+      const int i = static_cast<int>(job % 6);
+      kt.winograd_weights(g.data(), ci, p0, i, u + 6 * i * ue + p0 * ci, ue);
+    });
     return;
   }
   ctx.parallel_for(ci, [&](int64_t c, Scratch&) {
@@ -42,12 +44,59 @@ void Conv2d::winograd_weights(float* u, Context& ctx) const {
   });
 }
 
+// Two orders of the same arithmetic; each streams the larger of its operands
+// once. Wide maps with few channels (32 x 32 up to 512 x 512 but conv5): U
+// is made whole, then blocks of tile rows go through the input transform, the
+// 36 products and the output transform while their V and M stay in cache.
+// Small maps with many channels (conv6: 16 x 16, 1344 -> 640; conv5): U
+// whole would be up to 124 MB a call, V and M of the whole map are a few MB:
+// the input transform first, then per panel of 32 outputs its 36 U operands
+// (made 6 at a time, 1 MB) and their products, then the output transform.
+// Every product is the same GEMM on the same operands either way, so both
+// give the same bits.
 Tensor Conv2d::forward_winograd(const Tensor& x, Context& ctx) const {
   LayerTimer timer(ctx, "conv.winograd");
   const int64_t h = x.dim(0), w = x.dim(1), ci = cin_, co = cout_;
-  const int64_t tiles_y = (h + 3) / 4, tiles_x = (w + 3) / 4;
+  const int64_t tiles_y = (h + 3) / 4, tiles_x = (w + 3) / 4, tiles = tiles_y * tiles_x;
   Tensor out = Tensor::uninitialized({h, w, co});
   ctx.count_flops(2 * h * w * co * 9 * ci);  // counted as the direct conv it replaces
+  const std::vector<float> zeros(static_cast<std::size_t>(std::max(ci, co)), 0.0f);  // rows and columns outside the map
+  const kernels::Table& kt = kernels::active();
+  const int64_t cmax = std::max(ci, co);
+  // Tile scratch r [6, 6, max(Cin, Cout)] and the four outputs of a tile row [4, Cout].
+  const std::size_t tile_scratch = 36 * cmax + 4 * co;
+  auto block = [&](int64_t ty0, int64_t ty1, int64_t nt, int64_t t0, float* v, float* m, float* r) {
+    return kernels::WinogradBlock{x.data(), zeros.data(), h, w, ci, co, tiles_x, ty0, ty1, nt, t0, v, m, r,
+                                  r + 36 * cmax, out.data(), bias_.data(), detail::act_kind(act_)};
+  };
+
+  if (!PackedMatrix::columns_for(co) && ci * co > tiles * (ci + co)) {
+    // V [36, tiles, Cin] and M [36, tiles, Cout] of the whole map; transforms by tile row.
+    Tensor vm = Tensor::uninitialized({36 * tiles * (ci + co)});
+    float* v = vm.data();
+    float* m = v + 36 * tiles * ci;
+    ctx.parallel_for(tiles_y, [&](int64_t ty, Scratch& scratch) {
+      kt.winograd_input(block(ty, ty + 1, tiles, 0, v, m, scratch.floats(tile_scratch)));
+    });
+    const int64_t panels = (co + kernels::kPanel - 1) / kernels::kPanel, ps = ci * kernels::kPanel;
+    ctx.parallel_for(panels, [&](int64_t p, Scratch& scratch) {
+      const int64_t p0 = p * kernels::kPanel, nc = std::min(kernels::kPanel, co - p0);
+      float* u = scratch.floats(static_cast<std::size_t>(6 * ps));  // U[6i .. 6i + 5] of this panel
+      for (int i = 0; i < 6; ++i) {
+        kt.winograd_weights(packed_[0].data(), ci, p0, i, u, ps);
+        for (int j = 0; j < 6; ++j) {
+          const int64_t e = 6 * i + j;
+          PackedMatrix::multiply(u + j * ps, ci, kernels::kPanel, tiles, v + e * tiles * ci, ci,
+                                 m + e * tiles * co + p0, co, false, 0, -1, 0, nc);
+        }
+      }
+    });
+    ctx.parallel_for(tiles_y, [&](int64_t ty, Scratch& scratch) {
+      kt.winograd_output(block(ty, ty + 1, tiles, 0, v, m, scratch.floats(tile_scratch)));
+    });
+    return out;
+  }
+
   const int64_t ue = PackedMatrix::floats_for(ci, co);
   Tensor weights = Tensor::uninitialized({36 * ue});
   winograd_weights(weights.data(), ctx);
@@ -55,19 +104,12 @@ Tensor Conv2d::forward_winograd(const Tensor& x, Context& ctx) const {
   // so two threads can share a map; independent of the thread count.
   const int64_t band = std::clamp<int64_t>((64 + tiles_x - 1) / tiles_x, 1, std::max<int64_t>(1, (tiles_y + 1) / 2));
   const int64_t blocks = (tiles_y + band - 1) / band;
-  const std::vector<float> zeros(static_cast<std::size_t>(std::max(ci, co)), 0.0f);  // rows and columns outside the map
-  const kernels::Table& kt = kernels::active();
-
   ctx.parallel_for(blocks, [&](int64_t b, Scratch& scratch) {
     const int64_t ty0 = b * band, ty1 = std::min(tiles_y, ty0 + band), nt = (ty1 - ty0) * tiles_x;
-    // V [36, nt, Cin], M [36, nt, Cout], tile scratch r [6, 6, max(Cin, Cout)] and
-    // the four outputs of a tile row [4, Cout].
-    const int64_t cmax = std::max(ci, co);
+    // V [36, nt, Cin], M [36, nt, Cout], then the tile scratch.
     const std::size_t v_size = 36 * nt * ci, m_size = 36 * nt * co;
-    float* v = scratch.floats(v_size + m_size + 36 * cmax + 4 * co);
-    const kernels::WinogradBlock blk{x.data(), zeros.data(), h, w, ci, co, tiles_x, ty0, ty1, v, v + v_size,
-                                     v + v_size + m_size, v + v_size + m_size + 36 * cmax, out.data(), bias_.data(),
-                                     detail::act_kind(act_)};
+    float* v = scratch.floats(v_size + m_size + tile_scratch);
+    const kernels::WinogradBlock blk = block(ty0, ty1, nt, ty0 * tiles_x, v, v + v_size, v + v_size + m_size);
     kt.winograd_input(blk);
     for (int e = 0; e < 36; ++e)
       PackedMatrix::multiply(weights.data() + e * ue, ci, co, nt, blk.v + e * nt * ci, ci, blk.m + e * nt * co, co, false);

@@ -421,37 +421,35 @@ inline void output_transform(const float* const m[6], float* const o[4], const f
 constexpr double kG[6][3] = {{1.0 / 4, 0, 0},           {-1.0 / 6, -1.0 / 6, -1.0 / 6}, {-1.0 / 6, 1.0 / 6, -1.0 / 6},
                              {1.0 / 24, 1.0 / 12, 1.0 / 6}, {1.0 / 24, -1.0 / 12, 1.0 / 6}, {0, 0, 1}};
 
-void winograd_weights(const float* g, int64_t ci, int64_t co, int64_t c, float* u, int64_t ue) {
-  const int64_t k = 9 * ci;
-  for (int64_t p0 = 0; p0 < co; p0 += kPanel) {
-    // Row (tap, c) of this panel: 32 contiguous floats; so is U[e]'s row c.
-    const float* gp = g + p0 * k + c * kPanel;
-    double t[6][3][kPanel];
-    for (int i = 0; i < 6; ++i)
-      for (int j = 0; j < 3; ++j) {
-        const float *g0 = gp + j * ci * kPanel, *g1 = gp + (3 + j) * ci * kPanel, *g2 = gp + (6 + j) * ci * kPanel;
+void winograd_weights(const float* g, int64_t ci, int64_t p0, int i, float* u, int64_t stride) {
+  // Row (tap, c) of the panel: 32 contiguous floats; so is U[e]'s row c.
+  const float* gp = g + p0 * 9 * ci;
+  for (int64_t c = 0; c < ci; ++c) {
+    double t[3][kPanel];
+    for (int j = 0; j < 3; ++j) {
+      const float *g0 = gp + (j * ci + c) * kPanel, *g1 = gp + ((3 + j) * ci + c) * kPanel,
+                  *g2 = gp + ((6 + j) * ci + c) * kPanel;
 #pragma omp simd
-        for (int64_t l = 0; l < kPanel; ++l)
-          t[i][j][l] = kG[i][0] * static_cast<double>(g0[l]) + kG[i][1] * static_cast<double>(g1[l]) +
-                       kG[i][2] * static_cast<double>(g2[l]);
-      }
-    for (int i = 0; i < 6; ++i)
-      for (int j = 0; j < 6; ++j) {
-        float* dst = u + (i * 6 + j) * ue + p0 * ci + c * kPanel;
+      for (int64_t l = 0; l < kPanel; ++l)
+        t[j][l] = kG[i][0] * static_cast<double>(g0[l]) + kG[i][1] * static_cast<double>(g1[l]) +
+                  kG[i][2] * static_cast<double>(g2[l]);
+    }
+    for (int j = 0; j < 6; ++j) {
+      float* dst = u + j * stride + c * kPanel;
 #pragma omp simd
-        for (int64_t l = 0; l < kPanel; ++l)
-          dst[l] = static_cast<float>(t[i][0][l] * kG[j][0] + t[i][1][l] * kG[j][1] + t[i][2][l] * kG[j][2]);
-      }
+      for (int64_t l = 0; l < kPanel; ++l)
+        dst[l] = static_cast<float>(t[0][l] * kG[j][0] + t[1][l] * kG[j][1] + t[2][l] * kG[j][2]);
+    }
   }
 }
 
 void winograd_input(const WinogradBlock& b) {
-  const int64_t ci = b.cin, cmax = max64(b.cin, b.cout), nt = (b.ty1 - b.ty0) * b.tiles_x;
+  const int64_t ci = b.cin, cmax = max64(b.cin, b.cout), nt = b.nt;
   const float* in[6];
   float* dst[6];
   for (int64_t ty = b.ty0; ty < b.ty1; ++ty)
     for (int64_t tx = 0; tx < b.tiles_x; ++tx) {
-      const int64_t t = (ty - b.ty0) * b.tiles_x + tx;
+      const int64_t t = ty * b.tiles_x + tx - b.t0;
       // Columns j of the 6x6 tile, straight from the input (zeros outside):
       // r[i][j] = (B^T d)[i] over the tile's rows i.
       for (int j = 0; j < 6; ++j) {
@@ -475,13 +473,13 @@ void winograd_input(const WinogradBlock& b) {
 }
 
 void winograd_output(const WinogradBlock& b) {
-  const int64_t co = b.cout, cmax = max64(b.cin, b.cout), nt = (b.ty1 - b.ty0) * b.tiles_x;
+  const int64_t co = b.cout, cmax = max64(b.cin, b.cout), nt = b.nt;
   const bool relu = b.act == kActReLU, fused = relu || b.act == kActNone;
   const float* mk[6];
   float* ok[4];
   for (int64_t ty = b.ty0; ty < b.ty1; ++ty)
     for (int64_t tx = 0; tx < b.tiles_x; ++tx) {
-      const int64_t t = (ty - b.ty0) * b.tiles_x + tx;
+      const int64_t t = ty * b.tiles_x + tx - b.t0;
       // Columns j: r[i][j] = (A^T m)[i] over the rows of M[e][t].
       for (int j = 0; j < 6; ++j) {
         for (int i = 0; i < 6; ++i) mk[i] = b.m + ((i * 6 + j) * nt + t) * co;

@@ -48,6 +48,7 @@ struct WinogradBlock {
   const float* zeros;  // >= max(Cin, Cout) zeros, read for taps outside the map
   int64_t h, w, cin, cout, tiles_x;
   int64_t ty0, ty1;  // tile rows of this block
+  int64_t nt, t0;    // v and m hold nt tiles, row t for tile ty * tiles_x + tx = t0 + t
   float* v;          // [36, nt, Cin]   transformed input
   float* m;          // [36, nt, Cout]  products
   float* r;          // [36, max(Cin, Cout)] tile scratch
@@ -85,10 +86,11 @@ struct Table {
   void (*add_bias)(float* dst, const float* src, const float* bias, int64_t n);
   // Output rows [y0, y1) of a depthwise conv, bias and activation included.
   void (*depthwise_rows)(const DepthwiseParams& p, int64_t y0, int64_t y1);
-  // Winograd weights U = G g G^T (in double) of input channel c for every
-  // output, from 3x3 weights packed in panels (rows (ky, kx, ci), k = 9 Cin)
-  // into the 36 packed [Cin, Cout] operands u + e * ue.
-  void (*winograd_weights)(const float* g, int64_t cin, int64_t cout, int64_t c, float* u, int64_t ue);
+  // Winograd weights U = G g G^T (in double) of one panel (columns p0 ..
+  // p0 + 32) and one row i of G, from 3x3 weights packed in panels (rows
+  // (ky, kx, ci), k = 9 Cin): U[6i + j] for j = 0..5, each a [Cin][32] panel
+  // at u + j * stride.
+  void (*winograd_weights)(const float* g, int64_t cin, int64_t p0, int i, float* u, int64_t stride);
   // Winograd F(4x4, 3x3) transforms of one block of tile rows.
   void (*winograd_input)(const WinogradBlock& b);
   void (*winograd_output)(const WinogradBlock& b);
