@@ -90,7 +90,8 @@ TEST_CASE("gemm: PackedMatrix products match the reference, on sub-blocks of row
   int cases = 0;
   for (int64_t n : ns)
     for (int64_t k : ks) {
-      const int64_t m = 13 + n % 7, ldb = n + 3, lda = k + 1;
+      // m spans two blocks of 16 rows (the columns layout sums 4, 8 or 16 rows at a time) and a tail.
+      const int64_t m = 37 + n % 7, ldb = n + 3, lda = k + 1;
       const std::vector<float> a = random_floats(static_cast<std::size_t>(m * lda), seed++);
       const std::vector<float> b = random_floats(static_cast<std::size_t>(k * ldb), seed++);
       const ccvpe::PackedMatrix p(b.data(), k, n, ldb);

@@ -162,13 +162,59 @@ void panel_product(int64_t m, int64_t nr, int64_t kc, const float* a, int64_t ld
   }
 }
 
+// Sums of kW vectors' lanes as one vector, lane r the sum of x[r]'s lanes,
+// in the same pairwise order as folding one vector in halves (lane l +=
+// lane l + kW/2, then + kW/4, ...). Step S pairs x[r] with x[r + S]: in
+// blocks of S lanes, the even blocks of both plus the odd ones, so x[r]
+// ends up holding S partial sums of each of its 2 kW / (2 S) rows, in order.
+template <int... I>
+struct Lanes {};
+template <int N, int... I>
+struct MakeLanes : MakeLanes<N - 1, N - 1, I...> {};
+template <int... I>
+struct MakeLanes<0, I...> {
+  using type = Lanes<I...>;
+};
+constexpr int even_block(int s, int p) { return (p / s % 2 ? kW : 0) + (p / s & ~1) * s + p % s; }
+template <int S, int... P>
+inline V fold(V a, V b, Lanes<P...>) {
+  return __builtin_shufflevector(a, b, even_block(S, P)...) + __builtin_shufflevector(a, b, (even_block(S, P) + S)...);
+}
+template <int S>
+inline void fold_rows(V* x) {
+  for (int r = 0; r < S; ++r) x[r] = fold<S>(x[r], x[r + S], typename MakeLanes<kW>::type{});
+  if constexpr (S > 1) fold_rows<S / 2>(x);
+}
+
 // Few columns (the 1- and 2-output heads): dot products along k, B given as
 // columns bt[j][k] (row stride ldbt). Lanes hold k mod kW, summed pairwise at
-// the end.
+// the end: kW rows at a time with fold_rows, the rest one by one.
 void gemm_columns(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bt, int64_t ldbt, float* c,
                   int64_t ldc, bool accumulate) {
   const int64_t kv = k / kW * kW;
-  for (int64_t i = 0; i < m; ++i) {
+  int64_t i0 = 0;
+  for (; i0 + kW <= m; i0 += kW)
+    for (int64_t j = 0; j < n; ++j) {
+      const float* bj = bt + j * ldbt;
+      V acc[kW];
+      for (int r = 0; r < kW; ++r) acc[r] = V{};
+      for (int64_t p = 0; p < kv; p += kW) {
+        const V bv = load(bj + p);
+#pragma GCC unroll 16
+        for (int r = 0; r < kW; ++r) acc[r] += load(a + (i0 + r) * lda + p) * bv;
+      }
+      fold_rows<kW / 2>(acc);
+      float sums[kW];
+      store(sums, acc[0]);
+      for (int r = 0; r < kW; ++r) {
+        const float* ai = a + (i0 + r) * lda;
+        float sum = sums[r];
+        for (int64_t p = kv; p < k; ++p) sum += ai[p] * bj[p];
+        float& ci = c[(i0 + r) * ldc + j];
+        ci = accumulate ? ci + sum : sum;
+      }
+    }
+  for (int64_t i = i0; i < m; ++i) {
     const float* ai = a + i * lda;
     for (int64_t j = 0; j < n; ++j) {
       const float* bj = bt + j * ldbt;
