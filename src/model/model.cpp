@@ -66,6 +66,32 @@ void require_finite(const float* p, int64_t n, const Shape& shape, const std::st
 }
 void require_finite(const Tensor& x, const std::string& what) { require_finite(x.data(), x.size(), x.shape(), what); }
 
+// The last level (deconv1 -> 512 x 512 x 16 -> 3x3 16 -> 16, ReLU -> 3x3 to
+// the 1 or 2 head outputs) by bands of 64 output rows, so its two 16 MB
+// tensors never exist whole (peak RSS with both decoders side by side) and
+// each band stays in cache between the three layers. A band's output rows
+// [r0, r1) need the first conv's rows [r0 - 1, r1 + 1), so the deconv makes
+// rows from r0 - 2 to r1 + 2 (rounded out to whole input rows); the rows at a
+// band's cut edges, which saw zero padding in place of their neighbours, lie
+// outside what is kept. Fixed bands: the result does not depend on threads.
+Tensor last_level_by_bands(const ConvTranspose2x2& up, const Conv2d& first, const Conv2d& second, const Tensor& in,
+                           Context& ctx) {
+  constexpr int64_t kBand = 64;
+  const int64_t h = in.dim(0), w = in.dim(1), c = in.dim(2), oh = 2 * h, ow = 2 * w;
+  Tensor out = Tensor::uninitialized({oh, ow, second.cout()});
+  const int64_t row = ow * second.cout();
+  for (int64_t r0 = 0; r0 < oh; r0 += kBand) {
+    const int64_t r1 = std::min(oh, r0 + kBand);
+    const int64_t i0 = std::max<int64_t>(0, r0 - 2) / 2, i1 = std::min(h, (r1 + 3) / 2);  // input rows
+    Tensor band = Tensor::uninitialized({i1 - i0, w, c});
+    std::copy_n(in.data() + i0 * w * c, band.size(), band.data());
+    // [2 (i1 - i0), ow, 16] -> [2 (i1 - i0), ow, outputs]: global rows from 2 i0
+    const Tensor y = second.forward(first.forward(up.forward(band, ctx), ctx), ctx);
+    std::copy_n(y.data() + (r0 - 2 * i0) * row, (r1 - r0) * row, out.data() + r0 * row);
+  }
+  return out;
+}
+
 }  // namespace
 
 Model Model::load(const std::string& path) { return Model(load_model_file(path)); }
@@ -227,6 +253,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   // Takes its input by value and drops each tensor as soon as the next one
   // exists: the 512 x 512 levels are 16 MB a tensor (peak RSS).
   auto run_level = [&](const Level& level, Tensor in, int l, Context& c) {
+    if (l == 5) return last_level_by_bands(level.up, level.conv.first, level.conv.second, in, c);
     Tensor x = level.up.forward(in, c);
     in = Tensor();
     if (l < 5) x = concat_channels({&x, skips[l]});
