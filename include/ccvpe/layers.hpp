@@ -149,7 +149,7 @@ class ConvTranspose2x2 {
  private:
   int cin_ = 0, cout_ = 0;
   PackedMatrix packed_;  // [Cin, 4 * Cout], columns ordered (dy, dx, o)
-  std::vector<float> bias_;
+  std::vector<float> bias_;  // [2 * Cout]: the bias of each (dx, o)
 };
 
 // Element-wise activations, in place.

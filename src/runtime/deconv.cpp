@@ -19,11 +19,12 @@ std::vector<float> grouped_by_tap(const float* weight, int cin, int cout) {
 }  // namespace
 
 ConvTranspose2x2::ConvTranspose2x2(const float* weight, const float* bias, int cin, int cout)
-    : cin_(cin), cout_(cout), bias_(static_cast<std::size_t>(std::max(cout, 0)), 0.0f) {
+    : cin_(cin), cout_(cout) {
   if (cin <= 0 || cout <= 0)
     throw Error("ConvTranspose2x2: invalid size " + std::to_string(cin) + " -> " + std::to_string(cout));
   packed_ = PackedMatrix(grouped_by_tap(weight, cin, cout).data(), cin, 4 * static_cast<int64_t>(cout), 4 * cout);
-  if (bias) std::copy_n(bias, cout, bias_.begin());
+  bias_.assign(2 * static_cast<std::size_t>(cout), 0.0f);
+  if (bias) std::copy_n(bias, cout, bias_.begin()), std::copy_n(bias, cout, bias_.begin() + cout);
 }
 
 Tensor ConvTranspose2x2::forward(const Tensor& x, Context& ctx) const {
@@ -46,15 +47,16 @@ Tensor ConvTranspose2x2::forward(const Tensor& x, Context& ctx) const {
     const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;
     float* prod = scratch.floats(static_cast<std::size_t>(pixels * (c1 - c0)));
     packed_.multiply(pixels, x.data() + y0 * w * cin_, cin_, prod, c1 - c0, false, 0, -1, c0, c1 - c0);
-    // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o], columns c0..c1 of the product
+    // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o], columns c0..c1 of the product: for each
+    // input row and dy, the (dx, o) columns of its pixels are output row 2y+dy, contiguous.
+    const int64_t half = 2 * static_cast<int64_t>(cout_);
     for (int64_t y = y0; y < y1; ++y)
-      for (int64_t xi = 0; xi < w; ++xi) {
-        const float* src = prod + ((y - y0) * w + xi) * (c1 - c0) - c0;
-        for (int64_t t2 = c0 / cout_; t2 * cout_ < c1; ++t2) {
-          float* dst = out.data() + ((2 * y + t2 / 2) * 2 * w + 2 * xi + t2 % 2) * cout_;
-          const int64_t k0 = std::max<int64_t>(0, c0 - t2 * cout_), k1 = std::min<int64_t>(cout_, c1 - t2 * cout_);
-          kt.add_bias(dst + k0, src + t2 * cout_ + k0, bias_.data() + k0, k1 - k0);
-        }
+      for (int64_t dy = 0; dy < 2; ++dy) {
+        const int64_t lo = std::max(c0, dy * half), hi = std::min(c1, (dy + 1) * half);
+        if (lo >= hi) continue;
+        float* dst = out.data() + (2 * y + dy) * w * half + (lo - dy * half);
+        kt.add_bias(dst, half, prod + (y - y0) * w * (c1 - c0) + (lo - c0), c1 - c0, bias_.data() + (lo - dy * half),
+                    hi - lo, w);
       }
   });
   return out;

@@ -26,7 +26,7 @@ Linear::Linear(const float* weight, const float* bias, int in, int out) : in_(in
 void Linear::apply(const float* x, float* y, Context& ctx) const {
   ctx.count_flops(2 * static_cast<int64_t>(in_) * out_);
   weight_.multiply(1, x, in_, y, out_, false);
-  kernels::active().add_bias(y, y, bias_.data(), out_);
+  kernels::active().add_bias(y, 0, y, 0, bias_.data(), out_, 1);
 }
 
 void Linear::apply_rows(const float* x, int64_t rows, float* y, Context& ctx) const {

@@ -370,10 +370,12 @@ void sum_channels(const float* x, int64_t pixels, int64_t c, double* sum) {
   }
 }
 
-void add_bias(float* dst, const float* src, const float* bias, int64_t n) {
-  int64_t i = 0;
-  for (; i + kW <= n; i += kW) store(dst + i, load(src + i) + load(bias + i));
-  for (; i < n; ++i) dst[i] = src[i] + bias[i];
+void add_bias(float* dst, int64_t ds, const float* src, int64_t ss, const float* bias, int64_t n, int64_t rows) {
+  for (int64_t r = 0; r < rows; ++r, dst += ds, src += ss) {
+    int64_t i = 0;
+    for (; i + kW <= n; i += kW) store(dst + i, load(src + i) + load(bias + i));
+    for (; i < n; ++i) dst[i] = src[i] + bias[i];
+  }
 }
 
 // ------------------------------------------------------------- depthwise

@@ -82,8 +82,8 @@ struct Table {
   void (*scale_channels)(float* x, const float* s, int64_t pixels, int64_t c);
   // sum[c] += x[p, c] over `pixels` rows of c, in double
   void (*sum_channels)(const float* x, int64_t pixels, int64_t c, double* sum);
-  // dst[i] = src[i] + bias[i]
-  void (*add_bias)(float* dst, const float* src, const float* bias, int64_t n);
+  // dst[r * ds + i] = src[r * ss + i] + bias[i] for i < n, r < rows
+  void (*add_bias)(float* dst, int64_t ds, const float* src, int64_t ss, const float* bias, int64_t n, int64_t rows);
   // Output rows [y0, y1) of a depthwise conv, bias and activation included.
   void (*depthwise_rows)(const DepthwiseParams& p, int64_t y0, int64_t y1);
   // Winograd weights U = G g G^T (in double) of one panel (columns p0 ..
