@@ -16,17 +16,17 @@ constexpr double kG[6][3] = {{1.0 / 4, 0, 0},           {-1.0 / 6, -1.0 / 6, -1.
 
 }  // namespace
 
-// U = G g G^T, in double, as 36 packed [Cin, Cout] operands at u + e * ue.
+// U = G g G^T as 36 packed [Cin, Cout] operands at u + e * ue: panels by the
+// kernels, a layer of <= 4 outputs (columns layout, never in the model) here in double.
 void Conv2d::winograd_weights(float* u, Context& ctx) const {
   const int64_t ci = cin_, co = cout_, ue = PackedMatrix::floats_for(ci, co);
   const PackedMatrix& g = packed_[0];  // rows (ky, kx, ci), columns co
-  if (!PackedMatrix::columns_for(co)) {  // panels: per (panel, row i of G), U[6i .. 6i + 5] of that panel
+  if (!PackedMatrix::columns_for(co)) {  // panels: U[e]'s panel p0 is [Cin][32] at u + e * ue + p0 * Cin
     const kernels::Table& kt = kernels::active();
     const int64_t panels = (co + kernels::kPanel - 1) / kernels::kPanel;
-    ctx.parallel_for(panels * 6, [&](int64_t job, Scratch&) {
-      const int64_t p0 = job / 6 * kernels::kPanel;
-      const int i = static_cast<int>(job % 6);
-      kt.winograd_weights(g.data(), ci, p0, i, u + 6 * i * ue + p0 * ci, ue);
+    ctx.parallel_for(panels, [&](int64_t p, Scratch&) {
+      const int64_t p0 = p * kernels::kPanel;
+      kt.winograd_weights(g.data(), ci, p0, 0, ci, u + p0 * ci, ue);
     });
     return;
   }
@@ -50,10 +50,10 @@ void Conv2d::winograd_weights(float* u, Context& ctx) const {
 // 36 products and the output transform while their V and M stay in cache.
 // Small maps with many channels (conv6: 16 x 16, 1344 -> 640; conv5): U
 // whole would be up to 124 MB a call, V and M of the whole map are a few MB:
-// the input transform first, then per panel of 32 outputs its 36 U operands
-// (made 6 at a time, 1 MB) and their products, then the output transform.
-// Every product is the same GEMM on the same operands either way, so both
-// give the same bits.
+// the input transform first, then per panel of 32 outputs and block of 256
+// input channels (the GEMM's own depth blocks) its 36 U operands (1.2 MB)
+// and their products, then the output transform. Every product is the same
+// GEMM on the same operands either way, so both give the same bits.
 Tensor Conv2d::forward_winograd(const Tensor& x, Context& ctx) const {
   LayerTimer timer(ctx, "conv.winograd");
   const int64_t h = x.dim(0), w = x.dim(1), ci = cin_, co = cout_;
@@ -78,17 +78,18 @@ Tensor Conv2d::forward_winograd(const Tensor& x, Context& ctx) const {
     ctx.parallel_for(tiles_y, [&](int64_t ty, Scratch& scratch) {
       kt.winograd_input(block(ty, ty + 1, tiles, 0, v, m, scratch.floats(tile_scratch)));
     });
-    const int64_t panels = (co + kernels::kPanel - 1) / kernels::kPanel, ps = ci * kernels::kPanel;
+    const int64_t panels = (co + kernels::kPanel - 1) / kernels::kPanel;
     ctx.parallel_for(panels, [&](int64_t p, Scratch& scratch) {
       const int64_t p0 = p * kernels::kPanel, nc = std::min(kernels::kPanel, co - p0);
-      float* u = scratch.floats(static_cast<std::size_t>(6 * ps));  // U[6i .. 6i + 5] of this panel
-      for (int i = 0; i < 6; ++i) {
-        kt.winograd_weights(packed_[0].data(), ci, p0, i, u, ps);
-        for (int j = 0; j < 6; ++j) {
-          const int64_t e = 6 * i + j;
-          PackedMatrix::multiply(u + j * ps, ci, kernels::kPanel, tiles, v + e * tiles * ci, ci,
-                                 m + e * tiles * co + p0, co, false, 0, -1, 0, nc);
-        }
+      // U[e] [kc][32] at u + e * us; us is 16 floats more than a multiple of 4 KiB, so the 36 write
+      // streams of the weights kernel fall in different cache sets.
+      float* u = scratch.floats(static_cast<std::size_t>(36 * (kernels::kDepth * kernels::kPanel + 16)));
+      for (int64_t k0 = 0; k0 < ci; k0 += kernels::kDepth) {
+        const int64_t kc = std::min(kernels::kDepth, ci - k0), us = kc * kernels::kPanel + 16;
+        kt.winograd_weights(packed_[0].data(), ci, p0, k0, k0 + kc, u, us);
+        for (int e = 0; e < 36; ++e)
+          PackedMatrix::multiply(u + e * us, kc, kernels::kPanel, tiles, v + e * tiles * ci + k0, ci,
+                                 m + e * tiles * co + p0, co, k0 > 0, 0, -1, 0, nc);
       }
     });
     ctx.parallel_for(tiles_y, [&](int64_t ty, Scratch& scratch) {

@@ -466,29 +466,36 @@ inline void output_transform(const float* const m[6], float* const o[4], const f
   }
 }
 
-constexpr double kG[6][3] = {{1.0 / 4, 0, 0},           {-1.0 / 6, -1.0 / 6, -1.0 / 6}, {-1.0 / 6, 1.0 / 6, -1.0 / 6},
-                             {1.0 / 24, 1.0 / 12, 1.0 / 6}, {1.0 / 24, -1.0 / 12, 1.0 / 6}, {0, 0, 1}};
-
-void winograd_weights(const float* g, int64_t ci, int64_t p0, int i, float* u, int64_t stride) {
-  // Row (tap, c) of the panel: 32 contiguous floats; so is U[e]'s row c.
-  const float* gp = g + p0 * 9 * ci;
-  for (int64_t c = 0; c < ci; ++c) {
-    double t[3][kPanel];
-    for (int j = 0; j < 3; ++j) {
-      const float *g0 = gp + (j * ci + c) * kPanel, *g1 = gp + ((3 + j) * ci + c) * kPanel,
-                  *g2 = gp + ((6 + j) * ci + c) * kPanel;
-#pragma omp simd
-      for (int64_t l = 0; l < kPanel; ++l)
-        t[j][l] = kG[i][0] * static_cast<double>(g0[l]) + kG[i][1] * static_cast<double>(g1[l]) +
-                  kG[i][2] * static_cast<double>(g2[l]);
-    }
-    for (int j = 0; j < 6; ++j) {
-      float* dst = u + j * stride + c * kPanel;
-#pragma omp simd
-      for (int64_t l = 0; l < kPanel; ++l)
-        dst[l] = static_cast<float>(t[0][l] * kG[j][0] + t[1][l] * kG[j][1] + t[2][l] * kG[j][2]);
-    }
+// Row i of G = [1/4 0 0; -1/6 -1/6 -1/6; -1/6 1/6 -1/6; 1/24 1/12 1/6;
+// 1/24 -1/12 1/6; 0 0 1] applied to (x0, x1, x2), without its zeros.
+inline V g_row(int i, V x0, V x1, V x2) {
+  switch (i) {
+    case 0: return x0 * splat(0.25f);
+    case 1: return (x0 + x1 + x2) * splat(-1.0f / 6);
+    case 2: return (x0 - x1 + x2) * splat(-1.0f / 6);
+    case 3: return x0 * splat(1.0f / 24) + x1 * splat(1.0f / 12) + x2 * splat(1.0f / 6);
+    case 4: return x0 * splat(1.0f / 24) - x1 * splat(1.0f / 12) + x2 * splat(1.0f / 6);
+    default: return x2;
   }
+}
+
+void winograd_weights(const float* g, int64_t ci, int64_t p0, int64_t c0, int64_t c1, float* u, int64_t stride) {
+  // Row (tap, c) of the panel: 32 contiguous floats; so is U[e]'s row c - c0.
+  const float* gp = g + p0 * 9 * ci;
+  for (int64_t c = c0; c < c1; ++c)
+    for (int64_t l = 0; l < kPanel; l += kW) {
+      V x[9];
+      for (int tap = 0; tap < 9; ++tap) x[tap] = load(gp + (tap * ci + c) * kPanel + l);
+      V t[6][3];  // G g: G's rows down each column kx of the 3x3 taps
+#pragma GCC unroll 6
+      for (int i = 0; i < 6; ++i)
+        for (int kx = 0; kx < 3; ++kx) t[i][kx] = g_row(i, x[kx], x[3 + kx], x[6 + kx]);
+#pragma GCC unroll 6
+      for (int i = 0; i < 6; ++i)
+#pragma GCC unroll 6
+        for (int j = 0; j < 6; ++j)
+          store(u + (6 * i + j) * stride + (c - c0) * kPanel + l, g_row(j, t[i][0], t[i][1], t[i][2]));
+    }
 }
 
 void winograd_input(const WinogradBlock& b) {

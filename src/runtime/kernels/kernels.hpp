@@ -86,11 +86,11 @@ struct Table {
   void (*add_bias)(float* dst, int64_t ds, const float* src, int64_t ss, const float* bias, int64_t n, int64_t rows);
   // Output rows [y0, y1) of a depthwise conv, bias and activation included.
   void (*depthwise_rows)(const DepthwiseParams& p, int64_t y0, int64_t y1);
-  // Winograd weights U = G g G^T (in double) of one panel (columns p0 ..
-  // p0 + 32) and one row i of G, from 3x3 weights packed in panels (rows
-  // (ky, kx, ci), k = 9 Cin): U[6i + j] for j = 0..5, each a [Cin][32] panel
-  // at u + j * stride.
-  void (*winograd_weights)(const float* g, int64_t cin, int64_t p0, int i, float* u, int64_t stride);
+  // Winograd weights U = G g G^T of one panel (columns p0 .. p0 + 32) and
+  // input channels [c0, c1), from 3x3 weights packed in panels (rows
+  // (ky, kx, ci), k = 9 Cin): U[e] for e = 0..35, each [c1 - c0][32] at
+  // u + e * stride.
+  void (*winograd_weights)(const float* g, int64_t cin, int64_t p0, int64_t c0, int64_t c1, float* u, int64_t stride);
   // Winograd F(4x4, 3x3) transforms of one block of tile rows.
   void (*winograd_input)(const WinogradBlock& b);
   void (*winograd_output)(const WinogradBlock& b);
