@@ -380,19 +380,58 @@ void add_bias(float* dst, int64_t ds, const float* src, int64_t ss, const float*
 
 // ------------------------------------------------------------- depthwise
 
-// Per output pixel, the taps inside the map (or wrapped) are listed once; then
-// each block of kW channels sums them in a register and is stored once, with
-// bias and activation.
+// Per output pixel, the taps inside the map (or wrapped) are listed once;
+// then each block of kW channels sums them in a register and is stored once,
+// with bias and activation. Pixels whose whole window lies inside the map
+// (most of them) take every tap at a fixed offset from the window's corner.
+inline void depthwise_pixel(const DepthwiseParams& d, const float* const* in_tap, const float* const* w_tap, int taps,
+                            float* op) {
+  const int64_t c = d.c;
+  int64_t k = 0;
+  for (; k + kW <= c; k += kW) {
+    V acc = load(d.bias + k);
+    for (int t = 0; t < taps; ++t) acc += load(in_tap[t] + k) * load(w_tap[t] + k);
+    store(op + k, act_v(acc, d.act));
+  }
+  if (k < c) {
+    float a[kW] = {};
+    for (int64_t l = 0; l < c - k; ++l) {
+      float sum = d.bias[k + l];
+      for (int t = 0; t < taps; ++t) sum += in_tap[t][k + l] * w_tap[t][k + l];
+      a[l] = sum;
+    }
+    store(a, act_v(load(a), d.act));
+    for (int64_t l = 0; l < c - k; ++l) op[k + l] = a[l];
+  }
+}
+
 void depthwise_rows(const DepthwiseParams& d, int64_t y0, int64_t y1) {
   const int64_t c = d.c;
   constexpr int kMaxTaps = 64;  // kernels up to 8 x 8 (EfficientNet's are 3 x 3 and 5 x 5)
   const float* in_tap[kMaxTaps];
   const float* w_tap[kMaxTaps];
-  for (int64_t y = y0; y < y1; ++y)
+  int64_t offset[kMaxTaps];  // tap (ky, kx) from the window's corner
+  const int all = d.kh * d.kw;
+  for (int t = 0; t < all; ++t) offset[t] = (t / d.kw * d.w + t % d.kw) * c;
+  // Outputs [xa, xb) read columns inside the map only.
+  int64_t xa = 0;
+  while (xa < d.wo && xa * d.stride - d.pad_left < 0) ++xa;
+  int64_t xb = xa;
+  while (xb < d.wo && xb * d.stride - d.pad_left + d.kw <= d.w) ++xb;
+  for (int64_t y = y0; y < y1; ++y) {
+    const int64_t iy0 = y * d.stride - d.pad_top;
+    const bool inner_row = iy0 >= 0 && iy0 + d.kh <= d.h;
     for (int64_t xo = 0; xo < d.wo; ++xo) {
+      float* op = d.out + (y * d.wo + xo) * c;
+      if (inner_row && xo >= xa && xo < xb) {
+        const float* corner = d.in + (iy0 * d.w + xo * d.stride - d.pad_left) * c;
+        for (int t = 0; t < all; ++t) in_tap[t] = corner + offset[t], w_tap[t] = d.weights + t * c;
+        depthwise_pixel(d, in_tap, w_tap, all, op);
+        continue;
+      }
       int taps = 0;
       for (int ky = 0; ky < d.kh; ++ky) {
-        const int64_t iy = y * d.stride - d.pad_top + ky;
+        const int64_t iy = iy0 + ky;
         if (iy < 0 || iy >= d.h) continue;
         for (int kx = 0; kx < d.kw; ++kx) {
           int64_t ix = xo * d.stride - d.pad_left + kx;
@@ -405,24 +444,9 @@ void depthwise_rows(const DepthwiseParams& d, int64_t y0, int64_t y1) {
           ++taps;
         }
       }
-      float* op = d.out + (y * d.wo + xo) * c;
-      int64_t k = 0;
-      for (; k + kW <= c; k += kW) {
-        V acc = load(d.bias + k);
-        for (int t = 0; t < taps; ++t) acc += load(in_tap[t] + k) * load(w_tap[t] + k);
-        store(op + k, act_v(acc, d.act));
-      }
-      if (k < c) {
-        float a[kW] = {};
-        for (int64_t l = 0; l < c - k; ++l) {
-          float sum = d.bias[k + l];
-          for (int t = 0; t < taps; ++t) sum += in_tap[t][k + l] * w_tap[t][k + l];
-          a[l] = sum;
-        }
-        store(a, act_v(load(a), d.act));
-        for (int64_t l = 0; l < c - k; ++l) op[k + l] = a[l];
-      }
+      depthwise_pixel(d, in_tap, w_tap, taps, op);
     }
+  }
 }
 
 // -------------------------------------------------------------- Winograd
