@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -84,6 +85,7 @@ TrackerOptions before_issue_17() {
   o.reset_after = 5;
   o.manoeuvre_share = o.cruise_noise = 1;  // one white-noise motion model
   o.manoeuvre_accel = 0;
+  o.estimate = TrackerOptions::Estimate::Mode;  // the point estimate before the geometric median
   return o;
 }
 
@@ -139,8 +141,8 @@ TEST_CASE("tracking recovery: a short drive of issue 17 stays within bounds that
           "[tracking]") {
   // 8 seeds x 80 frames of the benchmark's issue regime (20 % wrong, 15 % ambiguous maps, 6 m GNSS),
   // on 256-cell maps; the first 10 frames not counted. Bounds: max under 12 m, at most 2 % of frames over
-  // 5 m, the truth within 2 std_m in 95 % of frames (9.1 m, 0.9 %, 99.8 %); the old filter over
-  // 20 m (23.1 m; 1.25 % of frames over 5 m).
+  // 5 m, the truth within 2 std_m in 95 % of frames (8.10 m, 0.54 %, 99.8 %; 8.22 m with the
+  // main mode as the estimate); the old filter over 20 m (74.8 m; 3.75 % of frames over 5 m).
   sim::DriveParams p;
   p.frames = 80;
   p.grid = kCells;
@@ -214,6 +216,38 @@ TEST_CASE("tracking recovery: a fix where the crop's false blob lies does not ca
   for (int k = 2; k < 20; ++k) CHECK(errors[k] < 1.0);
 }
 
+TEST_CASE("tracking recovery: a false blob in the coasting cloud's tail does not carry the estimate", "[tracking]") {
+  // East at 10 m/s with good maps for frames 0-11; frames 12-15 without a map (blank heatmaps, ignored),
+  // so the cloud coasts and spreads along the road (held accelerations); frame 16 a wrong map: one sharp
+  // blob 12 m ahead of the truth, its heading 110 deg off, in the cloud's tail; good maps from frame 17.
+  // The blob takes a minority of the weight into one compact block, which the main mode (the estimate
+  // before) jumps to, 11.7-12.0 m off (tracker seeds 1-3); the geometric median stays with the
+  // majority (0.7-1.9 m).
+  std::vector<Scene> scenes;
+  for (int k = 0; k < 22; ++k) {
+    const double x = 100 + 10.0 * k;
+    Scene s{x, 50, 90, {sim::Blob{x, 50, 1.0, 90}}};
+    if (k >= 12 && k <= 15) s.blobs.clear();
+    if (k == 16) s.blobs = {sim::Blob{x + 12, 50, 1.0, 200}};
+    scenes.push_back(s);
+  }
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    TrackerOptions median, mode;
+    median.seed = mode.seed = seed;
+    mode.estimate = TrackerOptions::Estimate::Mode;
+    std::vector<TrackStatus> status;
+    const std::vector<double> e = run(scenes, median, &status), old = run(scenes, mode);
+    std::string trace;
+    for (int k = 10; k < 22; ++k) trace += " " + std::to_string(k) + ": " + std::to_string(e[k]) + "/" + std::to_string(old[k]);
+    INFO("seed " << seed << ", errors, median / main mode:" << trace);
+    for (int k = 2; k < 12; ++k) CHECK(e[k] < 1.0);
+    CHECK(e[16] < 3.0);
+    CHECK(old[16] > 8.0);
+    CHECK(status[16] != TrackStatus::Tracking);  // the posterior is split: the status says so
+    for (int k = 17; k < 22; ++k) CHECK(e[k] < 1.5);
+  }
+}
+
 TEST_CASE("tracking recovery: bad fixes are errors, sigma 0 is ignored", "[tracking]") {
   PoseTracker t;
   CHECK_THROWS_WITH(t.update_fix(NAN, 0, 5), Contains("tracker fix: position"));
@@ -239,4 +273,10 @@ TEST_CASE("tracking recovery: bad fixes are errors, sigma 0 is ignored", "[track
   o = TrackerOptions{};
   o.inject_weight = 0;
   CHECK_THROWS_WITH(PoseTracker(o), Contains("inject_weight"));
+  o = TrackerOptions{};
+  o.median_iterations = 0;
+  CHECK_THROWS_WITH(PoseTracker(o), Contains("median_iterations"));
+  o = TrackerOptions{};
+  o.median_tolerance_m = 0;
+  CHECK_THROWS_WITH(PoseTracker(o), Contains("median_tolerance_m"));
 }

@@ -9,7 +9,7 @@
 //                     [--inject-max F] [--inject-weight W] [--accel-std A]
 //                     [--inject-speed-std V] [--fix-dof D] [--manoeuvre-share F] [--cruise-noise F]
 //                     [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] [--heading-floor F]
-//                     [--reset-after N]
+//                     [--reset-after N] [--estimate median|mode]
 //
 // Regimes (then overridden by the options given):
 //   easy   5 % wrong, 5 % ambiguous, 3 m GNSS
@@ -24,7 +24,8 @@
 // --inject-speed-std, --fix-dof, --manoeuvre-share, --cruise-noise, --manoeuvre-accel,
 // --manoeuvre-rate, --yaw-accel-std, --heading-floor, --reset-after: those TrackerOptions
 // (default: TrackerOptions' defaults; --manoeuvre-share 1 --cruise-noise 1 --manoeuvre-accel 0
-// --reset-after 5 is the motion model and vote before the two-model motion).
+// --reset-after 5 is the motion model and vote before the two-model motion); --estimate:
+// TrackerOptions::estimate (median, the default, or mode, the main mode: the estimate before).
 // Prints, over all seeds' frames after the first K (--skip, default 10):
 // median, mean, p95, max error and the share of frames over 5 m, for the
 // single-frame arg-max and the filter; the range of p95 and max over seeds;
@@ -52,7 +53,7 @@ using namespace ccvpe;
                "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
                "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D] "
                "[--manoeuvre-share F] [--cruise-noise F] [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] "
-               "[--heading-floor F] [--reset-after N]\n",
+               "[--heading-floor F] [--reset-after N] [--estimate median|mode]\n",
                why.c_str());
   std::exit(2);
 }
@@ -139,6 +140,11 @@ int main(int argc, char** argv) {
     else if (a == "--manoeuvre-accel") base.manoeuvre_accel = number(0, 10);
     else if (a == "--manoeuvre-rate") base.manoeuvre_rate = number(0, 10);
     else if (a == "--heading-floor") base.heading_floor = number(0, 1);
+    else if (a == "--estimate") {
+      const std::string e = v;
+      if (e != "median" && e != "mode") usage("--estimate: expected median or mode, got " + e);
+      base.estimate = e == "mode" ? TrackerOptions::Estimate::Mode : TrackerOptions::Estimate::Median;
+    }
     else if (a == "--reset-after") base.reset_after = static_cast<int>(number(0, 1e6));
     else if (a == "--manoeuvre-share") base.manoeuvre_share = number(0, 1);
     else if (a == "--cruise-noise") base.cruise_noise = number(0, 1);

@@ -143,7 +143,8 @@
 // the fix is ignored. Before the first map it does nothing.
 //
 // Status (TrackState::status), from the state after the last update:
-//   lost       the main mode holds less than lost_mass of the weight, or the
+//   lost       the particles within estimate_radius_m of the estimate hold
+//              less than lost_mass of the weight (mass), or the
 //              particles' RMS distance from it (std_m) exceeds lost_std_m, or
 //              the last lost_after maps in a row had evidence under
 //              reset_evidence (they saw almost none of their mass on the cloud);
@@ -194,7 +195,11 @@ struct TrackerOptions {
   double odom_yaw_noise_deg = 1.0;
   double odom_yaw_noise_fraction = 0.1;
   // point estimate
-  double estimate_radius_m = 3.0;  // TrackState: the main mode's window
+  double estimate_radius_m = 3.0;  // TrackState: the window of mass and heading, and the main mode's cells
+  enum class Estimate { Median, Mode };
+  Estimate estimate = Estimate::Median;  // TrackState's (x, y): see TrackState
+  int median_iterations = 50;            // >= 1: Weiszfeld steps at most (Median)
+  double median_tolerance_m = 0.005;     // > 0: they stop once a step moves less
   // lost track
   double reset_evidence = 0.01;
   int reset_after = 0;  // 0: never (see Initialisation)
@@ -239,16 +244,42 @@ struct Particle {
   double weight = 0;       // the weights sum to 1
 };
 
-// The point estimate is the posterior's main mode, not its mean: after a
-// wrong or ambiguous frame a few per cent of the weight may sit on particles
-// spread far away (the floor keeps them), which would pull a mean off by
-// metres. The particles are binned on square cells of estimate_radius_m,
+// The point estimate (TrackerOptions::estimate) is the posterior's weighted
+// geometric median (Median, the default): the point that minimises the
+// expected distance to the vehicle, sum w |p - (x, y)|, i.e. the Bayes
+// estimate for the error that the benchmark and the issue's targets measure
+// (the mean of the posterior minimises the squared error, its mode the 0-1
+// loss). Why not the mode (Mode, the estimate before): after two to four
+// frames without a map that tells (wrong or ambiguous maps in a row) the
+// cloud has spread over 10-15 m along the road, and a wrong map's sharp blob
+// in its tail can gather 40-50 % of the weight into one compact block while
+// the rest stays spread; the mode then jumps the whole way to the blob (the
+// issue's worst frames, 12-14 m), while the median stays inside the
+// majority, and goes with the blob only once it holds most of the weight.
+// Why not the mean: a few per cent of the weight may sit on particles far
+// away (the floor keeps them, recovery re-draws some from each map), which
+// would pull a mean off by metres; the median moves by at most about that
+// share times the distance (it is robust, breakdown point 1/2). When the
+// posterior has one mode the median lies in it, near the mode. Computation:
+// the main mode (the particles binned on square cells of estimate_radius_m,
 // the 3 x 3 block of cells holding the most weight picked, and from that
-// block's weighted mean two mean-shift steps taken (the weighted mean of the
-// particles within estimate_radius_m).
+// block's weighted mean two mean-shift steps taken, the weighted mean of the
+// particles within estimate_radius_m), then Weiszfeld's iteration from it
+// (each step the mean of the particles weighed by w / distance; the sum
+// descends at every step) until a step moves less than median_tolerance_m or
+// after median_iterations (it adds about 0.12 ms to state() at 4096 particles). mass and the
+// heading are those of the particles within estimate_radius_m of (x, y). What
+// the median does not do: a capture that takes most of the weight (a sharp
+// blob with the track's heading after frames without maps) still moves it,
+// since the posterior itself went there (issue regime: max 10.5 m on seeds
+// 1-20, 11.5 and 13.5 m on 21-40 and 41-60, against 12.2, 13.0, 14.4 m with
+// the mode); a point estimate that waits for a second map before leaving its
+// mode was tried again (an anchor carried by its velocity, switched when the
+// challenger holds 80 % or a second map supports it) and was worse (22.8 m:
+// the anchor coasted on a stale speed after a stop).
 struct TrackState {
   bool initialized = false;
-  double x = 0, y = 0;             // the main mode, metres
+  double x = 0, y = 0;             // the estimate, metres (the geometric median, or the main mode: see above)
   double heading_deg = 0;          // circular mean of the particles within the radius of (x, y), [0, 360)
   double mass = 0;                 // weight of the particles within the radius of (x, y)
   double std_m = 0;                // RMS distance of all particles from (x, y): sqrt(sum w |p - (x, y)|^2)

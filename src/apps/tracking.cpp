@@ -71,6 +71,9 @@ PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
   check_option(nonneg(o.reset_evidence), "reset_evidence " + std::to_string(o.reset_evidence) + " is not >= 0");
   check_option(std::isfinite(o.estimate_radius_m) && o.estimate_radius_m > 0,
                "estimate_radius_m " + std::to_string(o.estimate_radius_m) + " is not positive");
+  check_option(o.median_iterations >= 1, "median_iterations " + std::to_string(o.median_iterations) + " is not >= 1");
+  check_option(std::isfinite(o.median_tolerance_m) && o.median_tolerance_m > 0,
+               "median_tolerance_m " + std::to_string(o.median_tolerance_m) + " is not positive");
   check_option(o.reset_after >= 0, "reset_after " + std::to_string(o.reset_after) + " is negative");
   auto unit_open = [](double v) { return v > 0 && v <= 1; };  // (0, 1], NaN fails
   check_option(unit_open(o.recovery_fast) && unit_open(o.recovery_slow),
@@ -409,6 +412,28 @@ TrackState PoseTracker::state() const {
       s.mass += p.weight;
       hc += p.weight * std::cos(p.heading_deg * kRadPerDeg), hs += p.weight * std::sin(p.heading_deg * kRadPerDeg);
     }
+  if (options_.estimate == TrackerOptions::Estimate::Median) {
+    // The weighted geometric median (see TrackState): Weiszfeld's iteration from the main mode. Each
+    // step is the mean of the particles weighed by w / distance; it descends sum w |p - (x, y)|.
+    for (int it = 0; it < options_.median_iterations; ++it) {
+      double nx = 0, ny = 0, nw = 0;
+      for (const Particle& p : particles_) {
+        const double dx = p.x - cx, dy = p.y - cy;
+        const double a = p.weight / std::max(1e-3, std::sqrt(dx * dx + dy * dy));
+        nx += a * p.x, ny += a * p.y, nw += a;
+      }
+      if (!(nw > 0)) break;
+      const double step = std::hypot(nx / nw - cx, ny / nw - cy);
+      cx = nx / nw, cy = ny / nw;
+      if (step < options_.median_tolerance_m) break;
+    }
+    s.mass = hc = hs = 0;  // the weight and heading of the particles within the radius of the median
+    for (const Particle& p : particles_)
+      if (within(p)) {
+        s.mass += p.weight;
+        hc += p.weight * std::cos(p.heading_deg * kRadPerDeg), hs += p.weight * std::sin(p.heading_deg * kRadPerDeg);
+      }
+  }
   s.x = cx, s.y = cy;
   s.heading_deg = wrap360((s.mass > 0 ? std::atan2(hs, hc) : std::atan2(ss, sc)) / kRadPerDeg);
   double var = 0;
