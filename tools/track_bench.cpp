@@ -30,7 +30,7 @@
 // median, mean, p95, max error and the share of frames over 5 m, for the
 // single-frame arg-max and the filter; the range of p95 and max over seeds;
 // the share of frames whose truth lies within 2 std_m of the estimate; the
-// share of frames per status and their errors; and the median and p99 time
+// share of frames per status, their errors and that share (coverage); and the median and p99 time
 // of one filter step (predict + update + update_fix + state).
 #include <algorithm>
 #include <chrono>
@@ -166,7 +166,7 @@ int main(int argc, char** argv) {
               use_fix ? "on" : "off", skip);
   std::vector<double> single, filtered, step_ms, seed_mean, seed_p95, seed_max, seed_over5;
   std::vector<double> by_status[3];
-  int covered = 0;
+  int covered = 0, covered_by_status[3] = {0, 0, 0};
   Tensor heatmap, orientation;
   for (int seed = seed_offset + 1; seed <= seed_offset + seeds; ++seed) {
     const sim::SyntheticDrive drive(p, static_cast<uint64_t>(seed));
@@ -203,6 +203,7 @@ int main(int argc, char** argv) {
       filtered.push_back(ef);
       errors.push_back(ef);
       covered += ef <= 2 * s.std_m;
+      covered_by_status[static_cast<int>(s.status)] += ef <= 2 * s.std_m;
       by_status[static_cast<int>(s.status)].push_back(ef);
     }
     const Summary ss = summarize(errors);
@@ -229,8 +230,9 @@ int main(int argc, char** argv) {
   const char* names[3] = {"tracking", "uncertain", "lost"};
   for (int i = 0; i < 3; ++i) {
     const Summary s = summarize(by_status[i]);
-    std::printf("status %-9s: %5.1f %% of frames, error median %.2f m, p95 %.2f m, max %.2f m\n", names[i],
-                100.0 * by_status[i].size() / filtered.size(), s.median, s.p95, s.max);
+    std::printf("status %-9s: %5.1f %% of frames, error median %.2f m, p95 %.2f m, max %.2f m, truth within 2 std_m "
+                "%.1f %%\n", names[i], 100.0 * by_status[i].size() / filtered.size(), s.median, s.p95, s.max,
+                by_status[i].empty() ? 100.0 : 100.0 * covered_by_status[i] / by_status[i].size());
   }
   std::printf("filter step (predict + update + update_fix + state), %d particles: median %.3f ms, p99 %.3f ms\n",
               particles, quantile(step_ms, 0.5), quantile(step_ms, 0.99));

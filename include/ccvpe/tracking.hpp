@@ -258,8 +258,9 @@ struct Particle {
 // majority, and goes with the blob only once it holds most of the weight.
 // Why not the mean: a few per cent of the weight may sit on particles far
 // away (the floor keeps them, recovery re-draws some from each map), which
-// would pull a mean off by metres; the median moves by at most about that
-// share times the distance (it is robust, breakdown point 1/2). When the
+// would pull a mean off by metres (by that share times their distance); they
+// move the median by a bounded amount however far they are, of the order of
+// that share times the cloud's own spread (breakdown point 1/2). When the
 // posterior has one mode the median lies in it, near the mode. Computation:
 // the main mode (the particles binned on square cells of estimate_radius_m,
 // the 3 x 3 block of cells holding the most weight picked, and from that
@@ -267,8 +268,9 @@ struct Particle {
 // particles within estimate_radius_m), then Weiszfeld's iteration from it
 // (each step the mean of the particles weighed by w / distance; the sum
 // descends at every step) until a step moves less than median_tolerance_m or
-// after median_iterations (it adds about 0.12 ms to state() at 4096 particles). mass and the
-// heading are those of the particles within estimate_radius_m of (x, y). What
+// after median_iterations (about 0.12 ms more per state() at 4096 particles).
+// mass and the heading are those of the particles within estimate_radius_m
+// of (x, y). What
 // the median does not do: a capture that takes most of the weight (a sharp
 // blob with the track's heading after frames without maps) still moves it,
 // since the posterior itself went there (issue regime: max 10.5 m on seeds
