@@ -9,7 +9,7 @@
 //                     [--inject-max F] [--inject-weight W] [--accel-std A]
 //                     [--inject-speed-std V] [--fix-dof D] [--manoeuvre-share F] [--cruise-noise F]
 //                     [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] [--heading-floor F]
-//                     [--reset-after N]
+//                     [--reset-after N] [--estimate median|mode]
 //
 // Regimes (then overridden by the options given):
 //   easy   5 % wrong, 5 % ambiguous, 3 m GNSS
@@ -24,12 +24,13 @@
 // --inject-speed-std, --fix-dof, --manoeuvre-share, --cruise-noise, --manoeuvre-accel,
 // --manoeuvre-rate, --yaw-accel-std, --heading-floor, --reset-after: those TrackerOptions
 // (default: TrackerOptions' defaults; --manoeuvre-share 1 --cruise-noise 1 --manoeuvre-accel 0
-// --reset-after 5 is the motion model and vote before the two-model motion).
+// --reset-after 5 is the motion model and vote before the two-model motion); --estimate:
+// TrackerOptions::estimate (median, the default, or mode, the main mode: the estimate before).
 // Prints, over all seeds' frames after the first K (--skip, default 10):
 // median, mean, p95, max error and the share of frames over 5 m, for the
 // single-frame arg-max and the filter; the range of p95 and max over seeds;
 // the share of frames whose truth lies within 2 std_m of the estimate; the
-// share of frames per status and their errors; and the median and p99 time
+// share of frames per status, their errors and that share (coverage); and the median and p99 time
 // of one filter step (predict + update + update_fix + state).
 #include <algorithm>
 #include <chrono>
@@ -52,7 +53,7 @@ using namespace ccvpe;
                "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
                "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D] "
                "[--manoeuvre-share F] [--cruise-noise F] [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] "
-               "[--heading-floor F] [--reset-after N]\n",
+               "[--heading-floor F] [--reset-after N] [--estimate median|mode]\n",
                why.c_str());
   std::exit(2);
 }
@@ -139,6 +140,11 @@ int main(int argc, char** argv) {
     else if (a == "--manoeuvre-accel") base.manoeuvre_accel = number(0, 10);
     else if (a == "--manoeuvre-rate") base.manoeuvre_rate = number(0, 10);
     else if (a == "--heading-floor") base.heading_floor = number(0, 1);
+    else if (a == "--estimate") {
+      const std::string e = v;
+      if (e != "median" && e != "mode") usage("--estimate: expected median or mode, got " + e);
+      base.estimate = e == "mode" ? TrackerOptions::Estimate::Mode : TrackerOptions::Estimate::Median;
+    }
     else if (a == "--reset-after") base.reset_after = static_cast<int>(number(0, 1e6));
     else if (a == "--manoeuvre-share") base.manoeuvre_share = number(0, 1);
     else if (a == "--cruise-noise") base.cruise_noise = number(0, 1);
@@ -160,7 +166,7 @@ int main(int argc, char** argv) {
               use_fix ? "on" : "off", skip);
   std::vector<double> single, filtered, step_ms, seed_mean, seed_p95, seed_max, seed_over5;
   std::vector<double> by_status[3];
-  int covered = 0;
+  int covered = 0, covered_by_status[3] = {0, 0, 0};
   Tensor heatmap, orientation;
   for (int seed = seed_offset + 1; seed <= seed_offset + seeds; ++seed) {
     const sim::SyntheticDrive drive(p, static_cast<uint64_t>(seed));
@@ -197,6 +203,7 @@ int main(int argc, char** argv) {
       filtered.push_back(ef);
       errors.push_back(ef);
       covered += ef <= 2 * s.std_m;
+      covered_by_status[static_cast<int>(s.status)] += ef <= 2 * s.std_m;
       by_status[static_cast<int>(s.status)].push_back(ef);
     }
     const Summary ss = summarize(errors);
@@ -223,8 +230,9 @@ int main(int argc, char** argv) {
   const char* names[3] = {"tracking", "uncertain", "lost"};
   for (int i = 0; i < 3; ++i) {
     const Summary s = summarize(by_status[i]);
-    std::printf("status %-9s: %5.1f %% of frames, error median %.2f m, p95 %.2f m, max %.2f m\n", names[i],
-                100.0 * by_status[i].size() / filtered.size(), s.median, s.p95, s.max);
+    std::printf("status %-9s: %5.1f %% of frames, error median %.2f m, p95 %.2f m, max %.2f m, truth within 2 std_m "
+                "%.1f %%\n", names[i], 100.0 * by_status[i].size() / filtered.size(), s.median, s.p95, s.max,
+                by_status[i].empty() ? 100.0 : 100.0 * covered_by_status[i] / by_status[i].size());
   }
   std::printf("filter step (predict + update + update_fix + state), %d particles: median %.3f ms, p99 %.3f ms\n",
               particles, quantile(step_ms, 0.5), quantile(step_ms, 0.99));
