@@ -1,6 +1,7 @@
 #include "ccvpe/model.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <future>
 #include <cmath>
@@ -34,13 +35,17 @@ ConvTranspose2x2 deconv(const WeightFile& w, const std::string& name) {
   return up;
 }
 
-// Threads for a stage running beside `partner`: `share` while the partner
-// runs, `all` once it is done (or when there is none).
+// Threads for one of two stages running side by side: `share` while the
+// other runs, `all` once it is done (or when there is none), whichever ends
+// first. The partner is a std::async stage, or a flag the caller's stage sets.
 template <class T>
 ThreadCount all_once_done(const std::future<T>& partner, int all, int share) {
   return [&partner, all, share] {
     return partner.valid() && partner.wait_for(std::chrono::seconds(0)) != std::future_status::ready ? share : all;
   };
+}
+ThreadCount all_once_done(const std::atomic<bool>& partner_done, int all, int share) {
+  return [&partner_done, all, share] { return partner_done.load() ? all : share; };
 }
 
 void require_input(const Tensor& x, int64_t h, int64_t w, const char* what) {
@@ -288,11 +293,12 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
     return field;
   };
   const int ori_threads = threads / 2;
-  Context ori_ctx = ctx.beside([ori_threads] { return ori_threads; });
+  std::atomic<bool> localization_done{false};  // outlives the orientation stage (its future waits on destruction)
+  Context ori_ctx = ctx.beside(all_once_done(localization_done, threads, ori_threads));
   std::future<Tensor> concurrent;
   if (threads >= 2) concurrent = std::async(std::launch::async, orientation, std::ref(ori_ctx));
-  // The localisation decoder is the longer one (wider convs, matching at
-  // every level): once the orientation decoder is done it takes all threads.
+  // Whichever decoder ends first leaves all threads to the other (with two
+  // threads side by side they slow each other down, so either may be last).
   // Every kernel splits its work independently of the thread count, so the
   // result does not depend on when that happens.
   Context loc_ctx = ctx.beside(all_once_done(concurrent, threads, threads - ori_threads));
@@ -319,6 +325,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
     if (l < 3 && loc_trace[l]) *loc_trace[l] = x;
   }
   out.logits = std::move(x);
+  localization_done = true;
   ctx.add_time("matching", matching_s);
   ctx.add_time("localization_decoder", localization_s);
   out.orientation = concurrent.valid() ? concurrent.get() : orientation(ctx);
@@ -341,14 +348,16 @@ Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const
   const int threads = ctx.threads();
   // The encoders side by side: the ground one (the smaller in every family;
   // Oxford's input is a tenth of its aerial one) on half the threads, the
-  // aerial one on the rest, and on all of them once the ground one is done.
+  // aerial one on the rest, and whichever ends first leaves all of them to
+  // the other.
   // Whole encoders side by side waste less than each layer split over two
   // threads.
   const int ground_threads = threads / 2;
   GroundEncoding g;
   AerialEncoding a;
   {  // the encoders' contexts, and so their scratch, end before the decoders start (peak RSS)
-    Context ground_ctx = ctx.beside([ground_threads] { return ground_threads; });
+    std::atomic<bool> aerial_done{false};
+    Context ground_ctx = ctx.beside(all_once_done(aerial_done, threads, ground_threads));
     auto ground_encoding = [&] {
       const auto t0 = Clock::now();
       GroundEncoding e = encode_ground(ground_input(ground, o), ground_ctx);
@@ -360,6 +369,7 @@ Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const
     Context aerial_ctx = ctx.beside(all_once_done(ground_future, threads, threads - ground_threads));
     const auto t0 = Clock::now();
     a = encode_aerial(aerial_input(aerial), aerial_ctx);
+    aerial_done = true;
     ctx.add_time("aerial_encoder", seconds_since(t0));
     g = ground_future.valid() ? ground_future.get() : ground_encoding();
   }
