@@ -1,5 +1,5 @@
-// Narrower stride-1, zero-padded convs (the decoders' conv6 on 16 x 16): one
-// GEMM per tap on a zero-padded copy of a band of input rows, with no im2col
+// Narrower stride-1, zero-padded convs (no layer of the three model families
+// since conv6 went to Winograd; kept for the layer set's shapes): one GEMM per tap on a zero-padded copy of a band of input rows, with no im2col
 // buffer. In the copy, rows are Wp = W + left + right pixels wide; output
 // (y, x) at flat index y * Wp + x reads padded pixel (y + ky, x + kx) at flat
 // index y * Wp + x + ky * Wp + kx, so tap (ky, kx) is one
@@ -19,7 +19,7 @@ Tensor Conv2d::forward_shifted(const Tensor& x, Context& ctx) const {
   Tensor out = Tensor::uninitialized({ho, wo, co});
   ctx.count_flops(2 * ho * wo * co * kh_ * kw_ * ci);
   // Bands of >= 2048 padded pixels, so each tap's weights stream once for a
-  // small map (conv6: 16 x 16, 1344 -> 640); threads share out blocks of 256
+  // small map (e.g. 16 x 16, 1344 -> 640); threads share out blocks of 256
   // output channels as well. Neither split depends on the thread count.
   const int64_t rows = std::min(ho, (2048 + wp - 1) / wp), bands = (ho + rows - 1) / rows;
   constexpr int64_t kColumns = 256;  // a multiple of the packed panels' 32
