@@ -1,5 +1,6 @@
 // Narrower stride-1, zero-padded convs (no layer of the three model families
-// since conv6 went to Winograd; kept for the layer set's shapes): one GEMM per tap on a zero-padded copy of a band of input rows, with no im2col
+// since conv6 went to Winograd; kept for the layer set's shapes): one GEMM
+// per tap on a zero-padded copy of a band of input rows, with no im2col
 // buffer. In the copy, rows are Wp = W + left + right pixels wide; output
 // (y, x) at flat index y * Wp + x reads padded pixel (y + ky, x + kx) at flat
 // index y * Wp + x + ky * Wp + kx, so tap (ky, kx) is one
