@@ -406,12 +406,6 @@ TrackState PoseTracker::state() const {
     if (!(nw > 0)) break;  // the window lost every particle: keep the block's mean
     cx = nx / nw, cy = ny / nw;
   }
-  double hc = 0, hs = 0;
-  for (const Particle& p : particles_)
-    if (within(p)) {
-      s.mass += p.weight;
-      hc += p.weight * std::cos(p.heading_deg * kRadPerDeg), hs += p.weight * std::sin(p.heading_deg * kRadPerDeg);
-    }
   if (options_.estimate == TrackerOptions::Estimate::Median) {
     // The weighted geometric median (see TrackState): Weiszfeld's iteration from the main mode. Each
     // step is the mean of the particles weighed by w / distance; it descends sum w |p - (x, y)|.
@@ -427,13 +421,13 @@ TrackState PoseTracker::state() const {
       cx = nx / nw, cy = ny / nw;
       if (step < options_.median_tolerance_m) break;
     }
-    s.mass = hc = hs = 0;  // the weight and heading of the particles within the radius of the median
-    for (const Particle& p : particles_)
-      if (within(p)) {
-        s.mass += p.weight;
-        hc += p.weight * std::cos(p.heading_deg * kRadPerDeg), hs += p.weight * std::sin(p.heading_deg * kRadPerDeg);
-      }
   }
+  double hc = 0, hs = 0;  // the weight and heading of the particles within the radius of the estimate
+  for (const Particle& p : particles_)
+    if (within(p)) {
+      s.mass += p.weight;
+      hc += p.weight * std::cos(p.heading_deg * kRadPerDeg), hs += p.weight * std::sin(p.heading_deg * kRadPerDeg);
+    }
   s.x = cx, s.y = cy;
   s.heading_deg = wrap360((s.mass > 0 ? std::atan2(hs, hc) : std::atan2(ss, sc)) / kRadPerDeg);
   double var = 0;

@@ -135,7 +135,7 @@ Model::Model(const ModelFile& file) : config_(file.config) {
     // GEMM: with one or two outputs Winograd's transforms cost more than they
     // save.
     for (Conv2d* c : {&loc_[l].conv.first, &loc_[l].conv.second, &ori_[l].conv.first, &ori_[l].conv.second})
-        if (c->cout() >= 16) c->use_winograd();
+      if (c->cout() >= 16) c->use_winograd();
   }
 }
 
