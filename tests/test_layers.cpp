@@ -836,6 +836,16 @@ TEST_CASE("layers: ConvTranspose2x2 matches the reference on odd sizes") {
             tally.check(compare(gt, got, name.str() + " threads=" + std::to_string(t) + " vs threads=1"), true);
             if (!bit_identical(gt, got)) tally.not_bit_identical();
           }
+        // Beside a skip of 1 or 7 channels: cat(up(x), skip), written in place.
+        for (int cs : {1, 7}) {
+          const Input skip = random_input(cs, 2 * h, 2 * w, 13300 + idx + cs);
+          const ref::Tensor want_cat = ref::concat_channels({&want, &skip.chw});
+          for (int t : {1, 2}) {
+            ccvpe::Context ctx(t);
+            tally.check(compare(up.forward(in.hwc, skip.hwc, ctx), want_cat,
+                                name.str() + " beside a skip of " + std::to_string(cs) + ", threads=" + std::to_string(t)));
+          }
+        }
       } catch (const std::exception& e) {
         Comparison c;
         c.ok = false;
@@ -844,6 +854,10 @@ TEST_CASE("layers: ConvTranspose2x2 matches the reference on odd sizes") {
       }
     }
   tally.finish();
+  const ccvpe::ConvTranspose2x2 up(random_vec(12, 13400).data(), nullptr, 3, 1);
+  ccvpe::Context ctx(1);
+  CHECK_NOTHROW(up.forward(make_hwc(4, 5, 3), make_hwc(8, 10, 2), ctx));
+  CHECK_THROWS_AS(up.forward(make_hwc(4, 5, 3), make_hwc(8, 9, 2), ctx), ccvpe::Error);  // skip not [2H, 2W, S]
 }
 
 TEST_CASE("layers: Linear forward and apply match the reference") {
@@ -992,6 +1006,16 @@ TEST_CASE("layers: softmax over the whole map") {
   check_softmax(random_input(3, 5, 7, 17001, 3.0f), "softmax 5x7x3 (all channels together)");
   check_softmax(random_input(1, 1, 1, 17002), "softmax 1x1x1");
   {
+    // 97 x 89 = 8633 elements: three blocks of 4096, the last short; 2 threads give the same bits as 1.
+    const Input in = random_input(1, 97, 89, 17007, 8.0f);
+    check_softmax(in, "softmax 97x89x1 logits in [-8,8)");
+    ccvpe::Tensor one = in.hwc, two = in.hwc;
+    ccvpe::Context c1(1), c2(2);
+    ccvpe::softmax_all_inplace(one, c1);
+    ccvpe::softmax_all_inplace(two, c2);
+    tally.check(compare(two, one, "softmax 97x89x1, 2 vs 1 thread", 0.0), true);
+  }
+  {
     // Large-magnitude logits, 1e3 apart: {-3000 .. 3000}; the maximum occurs 3 times.
     Input in = random_input(1, 17, 33, 17003);
     Lcg g(17004);
@@ -1066,6 +1090,15 @@ TEST_CASE("layers: per-pixel L2 normalisation over channels") {
       if (got.rank() == 3 && got.size() == in.hwc.size())
         for (int ci = 0; ci < c; ++ci) CHECK(got.at(0, 0, ci) == 0.0f);
     }
+  // 71 x 67 = 4757 pixels: two jobs of 4096, the second short; 2 threads
+  // give the same bits as 1.
+  for (int c : {3, 40}) {
+    const Input in = random_input(c, 71, 67, 18100 + c);
+    ccvpe::Context one(1), two(2);
+    const ccvpe::Tensor got = ccvpe::l2_normalize_channels(in.hwc, two);
+    tally.check(compare(got, ref::l2_normalize_channels(in.chw), "l2_normalize_channels 71x67x" + std::to_string(c)));
+    tally.check(compare(got, ccvpe::l2_normalize_channels(in.hwc, one), "l2_normalize_channels 2 vs 1 thread", 0.0), true);
+  }
   tally.finish();
 }
 

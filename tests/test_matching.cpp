@@ -3,6 +3,7 @@
 // zero-window guard, and the max over a subset of orientations.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -70,14 +71,34 @@ TEST_CASE("matching: rolled cosine scores equal the naive reference", "[matching
   }
 }
 
-TEST_CASE("matching: max over all or a subset of orientations", "[matching]") {
-  Tensor s({2, 3, 4});
-  for (int64_t i = 0; i < s.size(); ++i) s[i] = static_cast<float>((i * 7) % 11) - 5;
-  const Tensor all = max_over_channels(s);
-  const Tensor some = max_over_channels(s, {0, 2});
-  for (int64_t p = 0; p < 6; ++p) {
-    CHECK(all[p] == std::max({s[p * 4], s[p * 4 + 1], s[p * 4 + 2], s[p * 4 + 3]}));
-    CHECK(some[p] == std::max(s[p * 4], s[p * 4 + 2]));
+TEST_CASE("matching: the localisation input, max over all or a subset of orientations beside the normalised map",
+          "[matching]") {
+  // 37 x 29 = 1073 pixels: two jobs of 1024, the second short.
+  std::mt19937 rng(31);
+  std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+  Tensor s({37, 29, 4}), map({37, 29, 7});
+  for (int64_t i = 0; i < s.size(); ++i) s[i] = u(rng);
+  for (int64_t i = 0; i < map.size(); ++i) map[i] = u(rng);
+  for (int64_t k = 0; k < 7; ++k) map.at(36, 28, k) = 0.0f;  // the last pixel: 0 / 1e-12 = 0
+  for (const std::vector<int>& channels : {std::vector<int>{}, std::vector<int>{0, 2}}) {
+    Tensor want({37, 29, 8});
+    for (int64_t p = 0; p < 37 * 29; ++p) {
+      float m = -INFINITY;
+      for (int64_t r = 0; r < 4; ++r)
+        if (channels.empty() || std::find(channels.begin(), channels.end(), r) != channels.end())
+          m = std::max(m, s[p * 4 + r]);
+      double n2 = 0;
+      for (int64_t k = 0; k < 7; ++k) n2 += double(map[p * 7 + k]) * map[p * 7 + k];
+      want[p * 8] = m;
+      for (int64_t k = 0; k < 7; ++k) want[p * 8 + 1 + k] = float(map[p * 7 + k] / std::max(std::sqrt(n2), 1e-12));
+    }
+    for (int threads : {1, 2}) {
+      INFO("channels " << channels.size() << ", threads " << threads);
+      Context ctx(threads);
+      CHECK_CLOSE_TENSOR(localization_input(s, channels, map, ctx), want, 0, 1e-7);
+    }
   }
-  CHECK_THROWS_AS(max_over_channels(s, {4}), Error);
+  Context ctx(1);
+  CHECK_THROWS_AS(localization_input(s, {4}, map, ctx), Error);
+  CHECK_THROWS_AS(localization_input(s, {}, Tensor({37, 28, 7}), ctx), Error);
 }

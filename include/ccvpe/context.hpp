@@ -43,9 +43,10 @@ class Context {
   // The thread count for the layer starting now (>= 1).
   int threads() const;
 
-  // body(i, scratch) for every i in [0, n) on up to threads() threads (work
-  // taken one index at a time); scratch is the running worker's own. Returns
-  // when all calls have returned; the first exception thrown is rethrown.
+  // body(i, scratch) for every i in [0, n) on up to threads() threads, each
+  // taking a contiguous share of the indices; scratch is the running
+  // worker's own. Returns when all calls have returned; the first exception
+  // thrown is rethrown.
   void parallel_for(int64_t n, const std::function<void(int64_t, Scratch&)>& body);
 
   // Multiply-adds count 2 FLOP; direct-convolution counts for Winograd layers.

@@ -143,10 +143,14 @@ class ConvTranspose2x2 {
   ConvTranspose2x2() = default;
   ConvTranspose2x2(const float* weight, const float* bias /* nullable */, int cin, int cout);
   Tensor forward(const Tensor& x, Context& ctx) const;  // [H, W, Cin] -> [2H, 2W, Cout]
+  // cat(forward(x), skip) along channels, written in place (the decoders'
+  // skip connections): [H, W, Cin], [2H, 2W, S] -> [2H, 2W, Cout + S].
+  Tensor forward(const Tensor& x, const Tensor& skip, Context& ctx) const;
   int cin() const { return cin_; }
   int cout() const { return cout_; }
 
  private:
+  Tensor up(const Tensor& x, const Tensor* skip, Context& ctx) const;
   int cin_ = 0, cout_ = 0;
   PackedMatrix packed_;  // [Cin, 4 * Cout], columns ordered (dy, dx, o)
   std::vector<float> bias_;  // [2 * Cout]: the bias of each (dx, o)
@@ -161,11 +165,17 @@ void sigmoid_inplace(Tensor& x);
 // y += x element by element (same shape; the encoder's residual connections).
 void add_inplace(Tensor& y, const Tensor& x);
 
-// Softmax over every element of x (the whole map at once), in place.
+// Softmax over every element of x (the whole map at once), in place; sums
+// in double, by blocks of a fixed size, so any thread count gives the same bits.
 void softmax_all_inplace(Tensor& x);
+void softmax_all_inplace(Tensor& x, Context& ctx);
 
 // Per-pixel L2 normalisation over the last (channel) axis: x / max(||x||, 1e-12).
 Tensor l2_normalize_channels(const Tensor& x);
+Tensor l2_normalize_channels(const Tensor& x, Context& ctx);
+// The same for `pixels` rows of c floats, pixel p's result at out + p * out_stride
+// (into a wider tensor, e.g. beside other channels).
+void l2_normalize_pixels(const float* x, int64_t pixels, int64_t c, float* out, int64_t out_stride);
 
 // Concatenates [H, W, C_i] tensors along channels, in the order given.
 Tensor concat_channels(const std::vector<const Tensor*>& parts);

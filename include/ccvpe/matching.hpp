@@ -20,7 +20,9 @@ namespace ccvpe {
 Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int orientations, int roll_step,
                         MatchingWindow window, Context& ctx, int64_t* zero_windows = nullptr);
 
-// [N, M, R] -> [N, M, 1]: max over the listed channels (all when empty).
-Tensor max_over_channels(const Tensor& scores, const std::vector<int>& channels = {});
+// The localisation decoder's input at each level, in one pass:
+// scores [N, M, R], map [N, M, C] -> [N, M, 1 + C] =
+// cat(max over the listed channels of the scores (all when empty), l2_normalize_channels(map)).
+Tensor localization_input(const Tensor& scores, const std::vector<int>& channels, const Tensor& map, Context& ctx);
 
 }  // namespace ccvpe

@@ -8,6 +8,7 @@
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/gemm.hpp"
+#include "ccvpe/layers.hpp"
 
 namespace ccvpe {
 
@@ -70,22 +71,29 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
   return out;
 }
 
-Tensor max_over_channels(const Tensor& scores, const std::vector<int>& channels) {
-  if (scores.rank() != 3) throw Error("max_over_channels: expected [N, M, R], got " + shape_string(scores.shape()));
-  const int64_t pixels = scores.dim(0) * scores.dim(1), r = scores.dim(2);
+Tensor localization_input(const Tensor& scores, const std::vector<int>& channels, const Tensor& map, Context& ctx) {
+  if (scores.rank() != 3 || map.rank() != 3 || scores.dim(0) != map.dim(0) || scores.dim(1) != map.dim(1))
+    throw Error("localization_input: scores " + shape_string(scores.shape()) + " and map " +
+                shape_string(map.shape()) + " are not [N, M, R] and [N, M, C]");
+  const int64_t pixels = scores.dim(0) * scores.dim(1), r = scores.dim(2), c = map.dim(2);
   for (int ch : channels)
-    if (ch < 0 || ch >= r) throw Error("max_over_channels: channel " + std::to_string(ch) + " not in [0, " +
+    if (ch < 0 || ch >= r) throw Error("localization_input: channel " + std::to_string(ch) + " not in [0, " +
                                        std::to_string(r) + ")");
-  Tensor out = Tensor::uninitialized({scores.dim(0), scores.dim(1), 1});
-  for (int64_t p = 0; p < pixels; ++p) {
-    const float* s = scores.data() + p * r;
-    float m = -std::numeric_limits<float>::infinity();
-    if (channels.empty())
-      for (int64_t k = 0; k < r; ++k) m = std::max(m, s[k]);
-    else
-      for (int ch : channels) m = std::max(m, s[ch]);
-    out[p] = m;
-  }
+  Tensor out = Tensor::uninitialized({scores.dim(0), scores.dim(1), 1 + c});
+  constexpr int64_t kPixels = 1024;  // per job; fixed, so results do not depend on threads
+  ctx.parallel_for((pixels + kPixels - 1) / kPixels, [&](int64_t b, Scratch&) {
+    const int64_t p0 = b * kPixels, p1 = std::min(pixels, p0 + kPixels);
+    for (int64_t p = p0; p < p1; ++p) {
+      const float* s = scores.data() + p * r;
+      float m = -std::numeric_limits<float>::infinity();
+      if (channels.empty())
+        for (int64_t k = 0; k < r; ++k) m = std::max(m, s[k]);
+      else
+        for (int ch : channels) m = std::max(m, s[ch]);
+      out[p * (1 + c)] = m;
+    }
+    l2_normalize_pixels(map.data() + p0 * c, p1 - p0, c, out.data() + p0 * (1 + c) + 1, 1 + c);
+  });
   return out;
 }
 

@@ -259,9 +259,8 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   // exists: the 512 x 512 levels are 16 MB a tensor (peak RSS).
   auto run_level = [&](const Level& level, Tensor in, int l, Context& c) {
     if (l == 5) return last_level_by_bands(level.up, level.conv.first, level.conv.second, in, c);
-    Tensor x = level.up.forward(in, c);
+    Tensor x = level.up.forward(in, *skips[l], c);  // cat(up(in), skip)
     in = Tensor();
-    if (l < 5) x = concat_channels({&x, skips[l]});
     x = level.conv.first.forward(x, c);
     return level.conv.second.forward(x, c);
   };
@@ -280,7 +279,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   // the localisation decoder, each with half the threads.
   auto orientation = [&](Context& c) {
     const auto t_ori = Clock::now();
-    const Tensor norm1 = l2_normalize_channels(a.descriptor_map);
+    const Tensor norm1 = l2_normalize_channels(a.descriptor_map, c);
     Tensor y = concat_channels({&scores1, &norm1});
     Tensor* ori_trace[3] = {nullptr, nullptr, nullptr};
     if (trace) ori_trace[0] = &trace->conv6_ori, ori_trace[1] = &trace->conv5_ori, ori_trace[2] = &trace->conv4_ori;
@@ -288,7 +287,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
       y = run_level(ori_[l], std::move(y), l, c);
       if (l < 3 && ori_trace[l]) *ori_trace[l] = y;
     }
-    Tensor field = l2_normalize_channels(y);
+    Tensor field = l2_normalize_channels(y, c);
     c.add_time("orientation_decoder", seconds_since(t_ori));
     return field;
   };
@@ -312,9 +311,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
     Tensor input;  // cat(max_r M_k, l2norm(A_k)); the matching volume and A_k are dropped before the convs
     {
       Tensor m = l == 0 ? scores1 : match(x, l, loc_ctx);
-      const Tensor best = max_over_channels(m, prior);
-      const Tensor norm = l2_normalize_channels(x);
-      input = concat_channels({&best, &norm});
+      input = localization_input(m, prior, x, loc_ctx);
       if (trace) trace->scores[l] = std::move(m);
     }
     x = Tensor();
@@ -416,7 +413,7 @@ Estimate Model::finish(const GroundEncoding& g, const AerialEncoding& a, int aer
                            (tied == d.logits.size() ? " (the heatmap is flat)" : "") +
                            "; the first in row-major order is reported");
   Tensor heatmap = d.logits;
-  softmax_all_inplace(heatmap);
+  softmax_all_inplace(heatmap, ctx);
   const int64_t best = std::max_element(heatmap.data(), heatmap.data() + heatmap.size()) - heatmap.data();
   const int64_t grid = heatmap.dim(1);
   if (heatmap[best] == 1.0f)

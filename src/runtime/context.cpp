@@ -44,7 +44,12 @@ void Context::parallel_for(int64_t n, const std::function<void(int64_t, Scratch&
 #pragma omp parallel num_threads(team)
   {
     Scratch& scratch = *workers_[static_cast<std::size_t>(omp_get_thread_num())];
-#pragma omp for schedule(dynamic, 1)
+    // Contiguous shares, the same every call: consecutive layers split a map
+    // alike, so each core mostly reads rows it wrote itself. Taken one index
+    // at a time, half of every tensor moved between the cores (a 16 -> 16
+    // Winograd band on 2 threads: 0.65-0.79 ms, as slow as on one; 0.43-0.56
+    // ms now).
+#pragma omp for schedule(static)
     for (int64_t i = 0; i < n; ++i) {
       try {
         body(i, scratch);

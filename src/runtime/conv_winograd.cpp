@@ -65,16 +65,21 @@ Tensor Conv2d::forward_winograd(const Tensor& x, Context& ctx) const {
   const int64_t cmax = std::max(ci, co);
   // Tile scratch r [6, 6, max(Cin, Cout)] and the four outputs of a tile row [4, Cout].
   const std::size_t tile_scratch = 36 * cmax + 4 * co;
+  // V[e] and M[e] 16 floats apart from a multiple of 4 KiB: nt is often a
+  // multiple of 64 tiles, and 36 streams 4 KiB apart would share one L1 set.
+  auto padded = [](int64_t n) { return (n + 1023) / 1024 * 1024 + 16; };
   auto block = [&](int64_t ty0, int64_t ty1, int64_t nt, int64_t t0, float* v, float* m, float* r) {
-    return kernels::WinogradBlock{x.data(), zeros.data(), h, w, ci, co, tiles_x, ty0, ty1, nt, t0, v, m, r,
-                                  r + 36 * cmax, out.data(), bias_.data(), detail::act_kind(act_)};
+    return kernels::WinogradBlock{x.data(), zeros.data(), h, w, ci, co, tiles_x, ty0, ty1, nt, t0, v, m,
+                                  padded(nt * ci), padded(nt * co), r, r + 36 * cmax, out.data(), bias_.data(),
+                                  detail::act_kind(act_)};
   };
 
   if (!PackedMatrix::columns_for(co) && ci * co > tiles * (ci + co)) {
     // V [36, tiles, Cin] and M [36, tiles, Cout] of the whole map; transforms by tile row.
-    Tensor vm = Tensor::uninitialized({36 * tiles * (ci + co)});
+    const int64_t vs = padded(tiles * ci), ms = padded(tiles * co);
+    Tensor vm = Tensor::uninitialized({36 * (vs + ms)});
     float* v = vm.data();
-    float* m = v + 36 * tiles * ci;
+    float* m = v + 36 * vs;
     ctx.parallel_for(tiles_y, [&](int64_t ty, Scratch& scratch) {
       kt.winograd_input(block(ty, ty + 1, tiles, 0, v, m, scratch.floats(tile_scratch)));
     });
@@ -88,8 +93,8 @@ Tensor Conv2d::forward_winograd(const Tensor& x, Context& ctx) const {
         const int64_t kc = std::min(kernels::kDepth, ci - k0), us = kc * kernels::kPanel + 16;
         kt.winograd_weights(packed_[0].data(), ci, p0, k0, k0 + kc, u, us);
         for (int e = 0; e < 36; ++e)
-          PackedMatrix::multiply(u + e * us, kc, kernels::kPanel, tiles, v + e * tiles * ci + k0, ci,
-                                 m + e * tiles * co + p0, co, k0 > 0, 0, -1, 0, nc);
+          PackedMatrix::multiply(u + e * us, kc, kernels::kPanel, tiles, v + e * vs + k0, ci, m + e * ms + p0, co,
+                                 k0 > 0, 0, -1, 0, nc);
       }
     });
     ctx.parallel_for(tiles_y, [&](int64_t ty, Scratch& scratch) {
@@ -107,13 +112,13 @@ Tensor Conv2d::forward_winograd(const Tensor& x, Context& ctx) const {
   const int64_t blocks = (tiles_y + band - 1) / band;
   ctx.parallel_for(blocks, [&](int64_t b, Scratch& scratch) {
     const int64_t ty0 = b * band, ty1 = std::min(tiles_y, ty0 + band), nt = (ty1 - ty0) * tiles_x;
-    // V [36, nt, Cin], M [36, nt, Cout], then the tile scratch.
-    const std::size_t v_size = 36 * nt * ci, m_size = 36 * nt * co;
+    // V [36][nt, Cin], M [36][nt, Cout], then the tile scratch.
+    const std::size_t v_size = 36 * padded(nt * ci), m_size = 36 * padded(nt * co);
     float* v = scratch.floats(v_size + m_size + tile_scratch);
     const kernels::WinogradBlock blk = block(ty0, ty1, nt, ty0 * tiles_x, v, v + v_size, v + v_size + m_size);
     kt.winograd_input(blk);
     for (int e = 0; e < 36; ++e)
-      PackedMatrix::multiply(weights.data() + e * ue, ci, co, nt, blk.v + e * nt * ci, ci, blk.m + e * nt * co, co, false);
+      PackedMatrix::multiply(weights.data() + e * ue, ci, co, nt, blk.v + e * blk.vs, ci, blk.m + e * blk.ms, co, false);
     kt.winograd_output(blk);
   });
   return out;

@@ -27,11 +27,21 @@ ConvTranspose2x2::ConvTranspose2x2(const float* weight, const float* bias, int c
   if (bias) std::copy_n(bias, cout, bias_.begin()), std::copy_n(bias, cout, bias_.begin() + cout);
 }
 
-Tensor ConvTranspose2x2::forward(const Tensor& x, Context& ctx) const {
+Tensor ConvTranspose2x2::forward(const Tensor& x, Context& ctx) const { return up(x, nullptr, ctx); }
+
+Tensor ConvTranspose2x2::forward(const Tensor& x, const Tensor& skip, Context& ctx) const {
+  if (x.rank() != 3 || skip.rank() != 3 || skip.dim(0) != 2 * x.dim(0) || skip.dim(1) != 2 * x.dim(1))
+    throw Error("ConvTranspose2x2: skip " + shape_string(skip.shape()) + " does not match the output of input " +
+                shape_string(x.shape()));
+  return up(x, &skip, ctx);
+}
+
+Tensor ConvTranspose2x2::up(const Tensor& x, const Tensor* skip, Context& ctx) const {
   detail::require_hwc(x, cin_, "ConvTranspose2x2");
   LayerTimer timer(ctx, "deconv.2x2");
   const int64_t h = x.dim(0), w = x.dim(1), n = 4 * static_cast<int64_t>(cout_);
-  Tensor out = Tensor::uninitialized({2 * h, 2 * w, cout_});
+  const int64_t cs = skip ? skip->dim(2) : 0, ct = cout_ + cs;  // output channels: ours, then the skip's
+  Tensor out = Tensor::uninitialized({2 * h, 2 * w, ct});
   ctx.count_flops(2 * h * w * cin_ * n);
   // Row tiles as in Conv2d. A small map (deconv6: 8x8 in, D+1 -> 4 x 1024)
   // is one row tile split over blocks of 512 output columns instead (a
@@ -47,17 +57,22 @@ Tensor ConvTranspose2x2::forward(const Tensor& x, Context& ctx) const {
     const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;
     float* prod = scratch.floats(static_cast<std::size_t>(pixels * (c1 - c0)));
     packed_.multiply(pixels, x.data() + y0 * w * cin_, cin_, prod, c1 - c0, false, 0, -1, c0, c1 - c0);
-    // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o], columns c0..c1 of the product: for each
-    // input row and dy, the (dx, o) columns of its pixels are output row 2y+dy, contiguous.
-    const int64_t half = 2 * static_cast<int64_t>(cout_);
+    // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o], columns c0..c1 of the product. Without a skip,
+    // for each input row and dy the (dx, o) columns of its pixels are output row 2y+dy, contiguous;
+    // beside a skip, each (dy, dx) is a row of Cout floats per pixel, 2 Ct apart.
+    const int64_t half = 2 * static_cast<int64_t>(cout_), parts = skip ? 4 : 2, part = skip ? cout_ : half;
     for (int64_t y = y0; y < y1; ++y)
-      for (int64_t dy = 0; dy < 2; ++dy) {
-        const int64_t lo = std::max(c0, dy * half), hi = std::min(c1, (dy + 1) * half);
+      for (int64_t q = 0; q < parts; ++q) {
+        const int64_t lo = std::max(c0, q * part), hi = std::min(c1, (q + 1) * part);
         if (lo >= hi) continue;
-        float* dst = out.data() + (2 * y + dy) * w * half + (lo - dy * half);
-        kt.add_bias(dst, half, prod + (y - y0) * w * (c1 - c0) + (lo - c0), c1 - c0, bias_.data() + (lo - dy * half),
-                    hi - lo, w);
+        const int64_t dy = q * part / half, dx = skip ? q % 2 : 0;
+        float* dst = out.data() + ((2 * y + dy) * 2 * w + dx) * ct + (lo - q * part);
+        kt.add_bias(dst, skip ? 2 * ct : half, prod + (y - y0) * w * (c1 - c0) + (lo - c0), c1 - c0,
+                    bias_.data() + (lo - q * part), hi - lo, w);
       }
+    if (skip && c0 == 0)  // the skip's channels of output rows 2 y0 .. 2 y1
+      for (int64_t p = 2 * y0 * 2 * w; p < 2 * y1 * 2 * w; ++p)
+        std::copy_n(skip->data() + p * cs, cs, out.data() + p * ct + cout_);
   });
   return out;
 }

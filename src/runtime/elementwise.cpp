@@ -2,6 +2,7 @@
 // concatenation, padding.
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "layer_util.hpp"
 
@@ -18,27 +19,75 @@ void add_inplace(Tensor& y, const Tensor& x) {
   kernels::active().add(y.data(), x.data(), y.size());
 }
 
+namespace {
+constexpr int64_t kBlock = 4096;  // elements or pixels per job; fixed, so results do not depend on threads
+}
+
 void softmax_all_inplace(Tensor& x) {
+  Context ctx(1);
+  softmax_all_inplace(x, ctx);
+}
+
+void softmax_all_inplace(Tensor& x, Context& ctx) {
   if (x.empty()) return;
   float* p = x.data();
-  const float m = *std::max_element(p, p + x.size());
+  const int64_t n = x.size(), blocks = (n + kBlock - 1) / kBlock;
+  std::vector<float> block_max(static_cast<std::size_t>(blocks));
+  std::vector<double> block_sum(static_cast<std::size_t>(blocks));
+  ctx.parallel_for(blocks, [&](int64_t b, Scratch&) {
+    block_max[b] = *std::max_element(p + b * kBlock, p + std::min(n, (b + 1) * kBlock));
+  });
+  const float m = *std::max_element(block_max.begin(), block_max.end());
+  // Per block in order, then the blocks' sums in order.
+  ctx.parallel_for(blocks, [&](int64_t b, Scratch&) {
+    double sum = 0.0;
+    for (int64_t i = b * kBlock, e = std::min(n, (b + 1) * kBlock); i < e; ++i)
+      sum += std::exp(static_cast<double>(p[i]) - m);
+    block_sum[b] = sum;
+  });
   double sum = 0.0;
-  for (int64_t i = 0; i < x.size(); ++i) sum += std::exp(static_cast<double>(p[i]) - m);
-  for (int64_t i = 0; i < x.size(); ++i) p[i] = static_cast<float>(std::exp(static_cast<double>(p[i]) - m) / sum);
+  for (double s : block_sum) sum += s;
+  ctx.parallel_for(blocks, [&](int64_t b, Scratch&) {
+    for (int64_t i = b * kBlock, e = std::min(n, (b + 1) * kBlock); i < e; ++i)
+      p[i] = static_cast<float>(std::exp(static_cast<double>(p[i]) - m) / sum);
+  });
+}
+
+void l2_normalize_pixels(const float* x, int64_t pixels, int64_t c, float* out, int64_t out_stride) {
+  // Each pixel's sum of squares in double, in channel order, kGroup pixels
+  // at a time: independent sums, so the adds overlap instead of waiting on
+  // each other.
+  constexpr int64_t kGroup = 8;
+  for (int64_t p0 = 0; p0 < pixels; p0 += kGroup) {
+    const int64_t n = std::min(kGroup, pixels - p0);
+    double norm2[kGroup] = {};
+    for (int64_t k = 0; k < c; ++k)
+      for (int64_t j = 0; j < n; ++j) {
+        const double v = x[(p0 + j) * c + k];
+        norm2[j] += v * v;
+      }
+    for (int64_t j = 0; j < n; ++j) {
+      const float inv = static_cast<float>(1.0 / std::max(std::sqrt(norm2[j]), 1e-12));
+      const float* v = x + (p0 + j) * c;
+      float* o = out + (p0 + j) * out_stride;
+      for (int64_t k = 0; k < c; ++k) o[k] = v[k] * inv;
+    }
+  }
 }
 
 Tensor l2_normalize_channels(const Tensor& x) {
+  Context ctx(1);
+  return l2_normalize_channels(x, ctx);
+}
+
+Tensor l2_normalize_channels(const Tensor& x, Context& ctx) {
   if (x.rank() != 3) throw Error("l2_normalize_channels: expected [H, W, C], got " + shape_string(x.shape()));
   Tensor out = Tensor::uninitialized(x.shape());
   const int64_t c = x.dim(2), pixels = x.dim(0) * x.dim(1);
-  for (int64_t p = 0; p < pixels; ++p) {
-    const float* v = x.data() + p * c;
-    double norm2 = 0.0;
-    for (int64_t k = 0; k < c; ++k) norm2 += static_cast<double>(v[k]) * v[k];
-    const float inv = static_cast<float>(1.0 / std::max(std::sqrt(norm2), 1e-12));
-    float* o = out.data() + p * c;
-    for (int64_t k = 0; k < c; ++k) o[k] = v[k] * inv;
-  }
+  ctx.parallel_for((pixels + kBlock - 1) / kBlock, [&](int64_t b, Scratch&) {
+    const int64_t p0 = b * kBlock;
+    l2_normalize_pixels(x.data() + p0 * c, std::min(kBlock, pixels - p0), c, out.data() + p0 * c, c);
+  });
   return out;
 }
 

@@ -523,7 +523,7 @@ void winograd_weights(const float* g, int64_t ci, int64_t p0, int64_t c0, int64_
 }
 
 void winograd_input(const WinogradBlock& b) {
-  const int64_t ci = b.cin, cmax = max64(b.cin, b.cout), nt = b.nt;
+  const int64_t ci = b.cin, cmax = max64(b.cin, b.cout);
   const float* in[6];
   float* dst[6];
   for (int64_t ty = b.ty0; ty < b.ty1; ++ty)
@@ -544,7 +544,7 @@ void winograd_input(const WinogradBlock& b) {
       for (int i = 0; i < 6; ++i) {
         for (int j = 0; j < 6; ++j) {
           in[j] = b.r + (i * 6 + j) * cmax;
-          dst[j] = b.v + ((i * 6 + j) * nt + t) * ci;
+          dst[j] = b.v + (i * 6 + j) * b.vs + t * ci;
         }
         input_transform(in, dst, ci);
       }
@@ -552,7 +552,7 @@ void winograd_input(const WinogradBlock& b) {
 }
 
 void winograd_output(const WinogradBlock& b) {
-  const int64_t co = b.cout, cmax = max64(b.cin, b.cout), nt = b.nt;
+  const int64_t co = b.cout, cmax = max64(b.cin, b.cout);
   const bool relu = b.act == kActReLU, fused = relu || b.act == kActNone;
   const float* mk[6];
   float* ok[4];
@@ -561,7 +561,7 @@ void winograd_output(const WinogradBlock& b) {
       const int64_t t = ty * b.tiles_x + tx - b.t0;
       // Columns j: r[i][j] = (A^T m)[i] over the rows of M[e][t].
       for (int j = 0; j < 6; ++j) {
-        for (int i = 0; i < 6; ++i) mk[i] = b.m + ((i * 6 + j) * nt + t) * co;
+        for (int i = 0; i < 6; ++i) mk[i] = b.m + (i * 6 + j) * b.ms + t * co;
         for (int i = 0; i < 4; ++i) ok[i] = b.r + (i * 6 + j) * cmax;
         output_transform<false, false>(mk, ok, nullptr, co);
       }

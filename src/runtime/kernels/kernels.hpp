@@ -49,8 +49,9 @@ struct WinogradBlock {
   int64_t h, w, cin, cout, tiles_x;
   int64_t ty0, ty1;  // tile rows of this block
   int64_t nt, t0;    // v and m hold nt tiles, row t for tile ty * tiles_x + tx = t0 + t
-  float* v;          // [36, nt, Cin]   transformed input
-  float* m;          // [36, nt, Cout]  products
+  float* v;          // [36][nt, Cin]   transformed input, V[e] at v + e * vs
+  float* m;          // [36][nt, Cout]  products, M[e] at m + e * ms
+  int64_t vs, ms;    // >= nt * Cin, nt * Cout: padded off multiples of 4 KiB (36 streams in one cache set)
   float* r;          // [36, max(Cin, Cout)] tile scratch
   float* row;        // [4, Cout] outputs falling outside the map
   float* out;        // [H, W, Cout]
