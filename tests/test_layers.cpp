@@ -15,6 +15,8 @@
 #include <catch2/catch.hpp>
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -22,7 +24,9 @@
 #include <cstring>
 #include <limits>
 #include <sstream>
+#include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "ccvpe/error.hpp"
@@ -376,6 +380,47 @@ void run_conv_case(const ConvCase& cc, uint64_t seed, Tally& tally, bool winogra
 
 // ===========================================================================
 // The comparison helper itself, and proof that the tests can fail.
+
+TEST_CASE("context: parallel_for runs every index once, on at most threads() workers, and rethrows") {
+  for (int threads : {1, 2, 3, 5})
+    for (int64_t n : {1, 2, 3, 7, 100}) {
+      INFO("threads " << threads << ", n " << n);
+      ccvpe::Context ctx(threads);
+      std::vector<std::atomic<int>> runs(static_cast<std::size_t>(n));
+      std::vector<const ccvpe::Scratch*> worker(static_cast<std::size_t>(n));
+      ctx.parallel_for(n, [&](int64_t i, ccvpe::Scratch& s) {
+        ++runs[i];
+        worker[i] = &s;
+      });
+      for (int64_t i = 0; i < n; ++i) CHECK(runs[i] == 1);
+      std::sort(worker.begin(), worker.end());
+      CHECK(std::unique(worker.begin(), worker.end()) - worker.begin() <= std::min<int64_t>(n, threads));
+      // The first exception is rethrown; every index runs at most once.
+      std::vector<std::atomic<int>> tries(static_cast<std::size_t>(n));
+      CHECK_THROWS_WITH(ctx.parallel_for(n, [&](int64_t i, ccvpe::Scratch&) {
+        ++tries[i];
+        if (i == n / 2) throw std::runtime_error("index " + std::to_string(i));
+      }), "index " + std::to_string(n / 2));
+      CHECK(tries[n / 2] == 1);
+      for (int64_t i = 0; i < n; ++i) CHECK(tries[i] <= 1);
+    }
+}
+
+TEST_CASE("context: a worker stalled on its first index does not hold up the rest of its share") {
+  // Two threads, shares [0, 5) and [5, 10): while index 0 sleeps, the other
+  // thread finishes its share and takes 1 .. 4.
+  ccvpe::Context ctx(2);
+  std::atomic<int> order{0};
+  std::vector<int> finished(10, -1);
+  ctx.parallel_for(10, [&](int64_t i, ccvpe::Scratch&) {
+    if (i == 0) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    finished[static_cast<std::size_t>(i)] = order++;
+  });
+  for (int i = 1; i < 10; ++i) {
+    INFO("index " << i << " finished " << finished[i] << "th, index 0 " << finished[0] << "th");
+    CHECK(finished[i] < finished[0]);
+  }
+}
 
 TEST_CASE("layers: comparison helper names the first differing (c,h,w) index") {
   const Input in = random_input(3, 4, 5, 11);

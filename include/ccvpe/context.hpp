@@ -46,7 +46,7 @@ class Context {
   // body(i, scratch) for every i in [0, n) on up to threads() threads, each
   // taking a contiguous share of the indices; scratch is the running
   // worker's own. Returns when all calls have returned; the first exception
-  // thrown is rethrown.
+  // thrown is rethrown, and no index starts after it.
   void parallel_for(int64_t n, const std::function<void(int64_t, Scratch&)>& body);
 
   // Multiply-adds count 2 FLOP; direct-convolution counts for Winograd layers.

@@ -39,23 +39,40 @@ void Context::parallel_for(int64_t n, const std::function<void(int64_t, Scratch&
     for (int64_t i = 0; i < n; ++i) body(i, *workers_[0]);
     return;
   }
+  // Each thread starts on its own contiguous share of the indices, the same
+  // every call: consecutive layers split a map alike, so each core mostly
+  // reads rows it wrote itself (taken one index at a time, half of every
+  // tensor moved between the cores: a 16 -> 16 Winograd band on 2 threads
+  // took 0.65-0.79 ms, as long as on one; 0.43-0.56 ms by shares). A thread
+  // whose share is done takes what is left of the others', so one that
+  // starts late (a VM's vCPU descheduled) does not hold the call up.
+  struct Share {
+    alignas(64) std::atomic<int64_t> next;
+    int64_t end;
+  };
+  const std::unique_ptr<Share[]> shares(new Share[static_cast<std::size_t>(team)]);
+  for (int t = 0; t < team; ++t) {
+    shares[t].next = n * t / team;
+    shares[t].end = n * (t + 1) / team;
+  }
   std::exception_ptr error;
   std::mutex error_mutex;
+  std::atomic<bool> failed{false};
 #pragma omp parallel num_threads(team)
   {
-    Scratch& scratch = *workers_[static_cast<std::size_t>(omp_get_thread_num())];
-    // Contiguous shares, the same every call: consecutive layers split a map
-    // alike, so each core mostly reads rows it wrote itself. Taken one index
-    // at a time, half of every tensor moved between the cores (a 16 -> 16
-    // Winograd band on 2 threads: 0.65-0.79 ms, as slow as on one; 0.43-0.56
-    // ms now).
-#pragma omp for schedule(static)
-    for (int64_t i = 0; i < n; ++i) {
-      try {
-        body(i, scratch);
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(error_mutex);
-        if (!error) error = std::current_exception();
+    const int me = omp_get_thread_num();
+    Scratch& scratch = *workers_[static_cast<std::size_t>(me)];
+    for (int k = 0; k < team; ++k) {
+      Share& share = shares[(me + k) % team];
+      for (int64_t i; !failed.load(std::memory_order_relaxed) &&
+                      (i = share.next.fetch_add(1, std::memory_order_relaxed)) < share.end;) {
+        try {
+          body(i, scratch);
+        } catch (...) {
+          std::lock_guard<std::mutex> lock(error_mutex);
+          if (!error) error = std::current_exception();
+          failed = true;
+        }
       }
     }
   }
