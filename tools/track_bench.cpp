@@ -9,7 +9,7 @@
 //                     [--inject-max F] [--inject-weight W] [--accel-std A]
 //                     [--inject-speed-std V] [--fix-dof D] [--manoeuvre-share F] [--cruise-noise F]
 //                     [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] [--heading-floor F]
-//                     [--reset-after N] [--estimate median|mode]
+//                     [--heading-sigma D] [--reset-after N] [--estimate median|mode]
 //
 // Regimes (then overridden by the options given):
 //   easy   5 % wrong, 5 % ambiguous, 3 m GNSS
@@ -22,7 +22,7 @@
 // K+1 .. K+N (a check on seeds no option was picked on); --trace: print every
 // frame of that seed's run; --inject-max, --inject-weight, --accel-std,
 // --inject-speed-std, --fix-dof, --manoeuvre-share, --cruise-noise, --manoeuvre-accel,
-// --manoeuvre-rate, --yaw-accel-std, --heading-floor, --reset-after: those TrackerOptions
+// --manoeuvre-rate, --yaw-accel-std, --heading-floor, --heading-sigma (heading_sigma_deg), --reset-after: those TrackerOptions
 // (default: TrackerOptions' defaults; --manoeuvre-share 1 --cruise-noise 1 --manoeuvre-accel 0
 // --reset-after 5 is the motion model and vote before the two-model motion); --estimate:
 // TrackerOptions::estimate (median, the default, or mode, the main mode: the estimate before).
@@ -53,7 +53,7 @@ using namespace ccvpe;
                "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
                "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D] "
                "[--manoeuvre-share F] [--cruise-noise F] [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] "
-               "[--heading-floor F] [--reset-after N] [--estimate median|mode]\n",
+               "[--heading-floor F] [--heading-sigma D] [--reset-after N] [--estimate median|mode]\n",
                why.c_str());
   std::exit(2);
 }
@@ -140,6 +140,7 @@ int main(int argc, char** argv) {
     else if (a == "--manoeuvre-accel") base.manoeuvre_accel = number(0, 10);
     else if (a == "--manoeuvre-rate") base.manoeuvre_rate = number(0, 10);
     else if (a == "--heading-floor") base.heading_floor = number(0, 1);
+    else if (a == "--heading-sigma") base.heading_sigma_deg = number(0.1, 180);
     else if (a == "--estimate") {
       const std::string e = v;
       if (e != "median" && e != "mode") usage("--estimate: expected median or mode, got " + e);
