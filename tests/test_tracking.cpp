@@ -243,13 +243,14 @@ TEST_CASE("tracking: odometry tightens the track", "[tracking]") {
 }
 
 // The ablations below are of the filter without recovery (TrackerOptions::recovery,
-// issue 17) and with its earlier smooth-driving accel_std: they show what the floor and
+// issue 17) and with its earlier smooth-driving accel_std and heading_sigma_deg: they show what the floor and
 // the motion model do on their own; recovery re-draws particles from the maps, which
 // would hide that.
 TrackerOptions without_recovery() {
   TrackerOptions o;
   o.recovery = false;
   o.accel_std = 0.8;
+  o.heading_sigma_deg = 15;  // the default before the maps' headings were weighed at 10 deg
   return o;
 }
 

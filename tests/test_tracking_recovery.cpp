@@ -82,6 +82,7 @@ TrackerOptions before_issue_17() {
   TrackerOptions o;
   o.recovery = false;
   o.accel_std = 0.8;
+  o.heading_sigma_deg = 15;  // the default before the maps' headings were weighed at 10 deg
   o.reset_after = 5;
   o.manoeuvre_share = o.cruise_noise = 1;  // one white-noise motion model
   o.manoeuvre_accel = 0;
@@ -279,4 +280,40 @@ TEST_CASE("tracking recovery: bad fixes are errors, sigma 0 is ignored", "[track
   o = TrackerOptions{};
   o.median_tolerance_m = 0;
   CHECK_THROWS_WITH(PoseTracker(o), Contains("median_tolerance_m"));
+}
+
+TEST_CASE("tracking recovery: a false blob whose heading is 35 deg off the track's does not carry it", "[tracking]") {
+  // East at 10 m/s with good maps for frames 0-11; frames 12-13 without a map (blank heatmaps, ignored),
+  // so the cloud coasts and spreads along the road; frame 14 a wrong map: one sharp blob 10 m ahead of
+  // the truth in the cloud's tail, its heading 35 deg off the track's (a side road); good maps from
+  // frame 15. With heading_sigma_deg 15 (the default before) the field's heading there still weighs the
+  // blob's particles at 0.12 of a matching one (against 0.05 at 10 deg, the heading floor), the blob takes
+  // most of the weight and the estimate goes there (6.9-9.0 m off, tracker seeds 1-12); at 10 deg it
+  // stays nearer the majority (2.4-6.8 m, median 3.7 m) and every seed errs less than with 15.
+  std::vector<Scene> scenes;
+  for (int k = 0; k < 20; ++k) {
+    const double x = 100 + 10.0 * k;
+    Scene s{x, 50, 90, {sim::Blob{x, 50, 1.0, 90}}};
+    if (k >= 12 && k <= 13) s.blobs.clear();
+    if (k == 14) s.blobs = {sim::Blob{x + 10, 50, 1.0, 125}};
+    scenes.push_back(s);
+  }
+  std::vector<double> now, before;
+  for (uint64_t seed = 1; seed <= 12; ++seed) {
+    TrackerOptions o, old;
+    o.seed = old.seed = seed;
+    old.heading_sigma_deg = 15;
+    const std::vector<double> e = run(scenes, o), eo = run(scenes, old);
+    std::string trace;
+    for (int k = 10; k < 20; ++k) trace += " " + std::to_string(k) + ": " + std::to_string(e[k]) + "/" + std::to_string(eo[k]);
+    INFO("seed " << seed << ", errors, default / heading_sigma_deg 15:" << trace);
+    for (int k = 2; k < 12; ++k) CHECK(e[k] < 1.0);
+    CHECK(e[14] < eo[14]);
+    for (int k = 17; k < 20; ++k) CHECK(e[k] < 1.5);
+    now.push_back(e[14]), before.push_back(eo[14]);
+  }
+  std::sort(now.begin(), now.end()), std::sort(before.begin(), before.end());
+  INFO("errors at frame 14, default: " << now[0] << " .. " << now[11] << ", 15 deg: " << before[0] << " .. " << before[11]);
+  CHECK(0.5 * (now[5] + now[6]) < 5.0);     // the median over the seeds
+  CHECK(0.5 * (before[5] + before[6]) > 7.0);
 }

@@ -78,6 +78,27 @@
 // whose mass lies far from every particle (weighted mean q << floor) leaves
 // the weights almost as they were, while a sharp map near the prediction
 // (q >> 1) dominates.
+// heading_sigma_deg is 10 (15 before): by position alone, a wrong map's
+// blob in the tail of a cloud that has spread (frames without a telling
+// map) weighs as much as a right one would there, and the field's heading
+// is what tells them apart (a wrong map's heading is anyone's). At 15 deg a
+// blob 35 deg off the particles' heading still weighs 0.12 of a matching
+// one, at 10 deg 0.05 (the heading floor), and the kernel's half-height
+// width falls from +-18.5 to +-12.3 deg, so a false blob with a random
+// heading agrees with the track a third less often. Picked on
+// ccvpe-track-bench seeds 1-20, issue regime (max error 10.54 m at 15 deg;
+// 9.28, 9.15, 9.17, 9.08, 9.36 m at 12, 10, 8, 7, 5: a flat range, 10 taken
+// from its middle rather than its best), checked on seeds 21-60 and the
+// easy and harsh regimes (the max lower in all nine, the median, p95 and
+// share over 5 m no higher, the 2 std_m coverage no lower). The
+// benchmark's field errs by 5 deg (std); a network's errs more at times,
+// which heading_floor keeps from ruling the truth out (a right position
+// with a wrong heading still weighs heading_floor of a match). Tried and
+// not kept: q H tempered (raised to a power alpha < 1) when the map's
+// evidence falls short of what a right map would give the predicted cloud
+// (from the map's own sharpness and the cloud's covariance): it slows the
+// return after the cloud has drifted as much as it damps a wrong map
+// (max 13.0-13.9 m on seeds 1-20).
 // Systematic resampling when the effective sample size falls under
 // resample_fraction * particles. A map with no positive finite cell is
 // ignored (the weights stay as they were).
@@ -170,7 +191,7 @@ struct TrackerOptions {
   uint64_t seed = 1;
   // measurement
   double floor = 0.3;             // [0, 1): weight of "this map says nothing" (see Measurement)
-  double heading_sigma_deg = 15;  // spread of the field's heading around the truth
+  double heading_sigma_deg = 10;  // spread of the field's heading around the truth (see Measurement)
   double heading_floor = 0.05;    // [0, 1]: the field's heading may be wrong where the position is right
   double resample_fraction = 0.5;
   // motion without odometry
@@ -273,10 +294,10 @@ struct Particle {
 // of (x, y). What
 // the median does not do: a capture that takes most of the weight (a sharp
 // blob with the track's heading after frames without maps) still moves it,
-// since the posterior itself went there (issue regime: max 10.5 m on seeds
-// 1-20, 11.5 and 13.5 m on 21-40 and 41-60, against 12.2, 13.0, 14.4 m with
-// the mode); a point estimate that waits for a second map before leaving its
-// mode was tried again (an anchor carried by its velocity, switched when the
+// since the posterior itself went there (issue regime, heading_sigma_deg 15:
+// max 10.5 m on seeds 1-20, 11.5 and 13.5 m on 21-40 and 41-60, against
+// 12.2, 13.0, 14.4 m with the mode; 9.2, 11.3, 12.0 m at 10 deg); a point
+// estimate that waits for a second map before leaving its mode was tried again (an anchor carried by its velocity, switched when the
 // challenger holds 80 % or a second map supports it) and was worse (22.8 m:
 // the anchor coasted on a stale speed after a stop).
 struct TrackState {
