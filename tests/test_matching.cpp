@@ -46,6 +46,7 @@ TEST_CASE("matching: rolled cosine scores equal the naive reference", "[matching
   };
   const Case cases[] = {
       {8, 8, 1280, 1280, 20, 64, false},  // VIGOR level 1
+      {40, 30, 40, 40, 20, 2, false},     // VIGOR level 6 (the descriptor spans the map: one norm a pixel), two tiles
       {3, 5, 32, 32, 16, 8, false},       // KITTI level 6: 16 rolls of 8 over 32 channels repeat 4 times
       {7, 4, 40, 7, 20, 2, true},         // Oxford level 6: centre window 16 .. 22
       {5, 3, 33, 9, 7, 5, true},          // odd channel count, odd window

@@ -29,19 +29,26 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
   //   dots  = X [P, C] x Gr [C, R],   Gr[(start + k + r * step) mod C, r] = g[k]
   //   norms = X.^2     x Mask [C, R], Mask = 1 where Gr has an entry
   // (within one r the window's channels are distinct, as g_len <= C).
-  Tensor gr({c, orientations}), mask({c, orientations});
+  // When the descriptor spans all C channels (VIGOR panoramas, at every
+  // level), every window holds every channel, so a pixel's R window norms are
+  // one: the sum of its squares, a product with a column of ones instead of
+  // R columns of the mask.
+  const bool whole = g_len == c;
+  Tensor gr({c, orientations}), mask({c, whole ? 1 : orientations});
   double g_norm2 = 0.0;
   for (int64_t k = 0; k < g_len; ++k) g_norm2 += static_cast<double>(g[k]) * g[k];
   for (int r = 0; r < orientations; ++r)
     for (int64_t k = 0; k < g_len; ++k) {
       const int64_t ch = (start + k + static_cast<int64_t>(r) * roll_step) % c;
       gr[ch * orientations + r] = g[k];
-      mask[ch * orientations + r] = 1.0f;
+      if (!whole) mask[ch * orientations + r] = 1.0f;
     }
+  if (whole) std::fill_n(mask.data(), c, 1.0f);
   const float inv_g = g_norm2 > 0 ? static_cast<float>(1.0 / std::sqrt(g_norm2)) : 0.0f;
 
   const int64_t pixels = rows * cols, r = orientations;
-  const PackedMatrix gr_packed(gr.data(), c, r, r), mask_packed(mask.data(), c, r, r);
+  const int64_t nr = whole ? 1 : r;  // norms per pixel
+  const PackedMatrix gr_packed(gr.data(), c, r, r), mask_packed(mask.data(), c, nr, nr);
   constexpr int64_t kTile = 1024;  // pixels per GEMM; fixed, so results do not depend on threads
   Tensor out = Tensor::uninitialized({rows, cols, r});
   const int64_t tiles = (pixels + kTile - 1) / kTile;
@@ -50,17 +57,17 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
   ctx.parallel_for(tiles, [&](int64_t t, Scratch& scratch) {
     const int64_t p0 = t * kTile, n = std::min(kTile, pixels - p0);
     const float* x = map.data() + p0 * c;
-    // [n, C] squares, then the [n, R] dots and window norms
-    float* sq = scratch.floats(static_cast<std::size_t>(n * c + 2 * n * r));
+    // [n, C] squares, then the [n, R] dots and the [n, R] (or [n, 1]) window norms
+    float* sq = scratch.floats(static_cast<std::size_t>(n * c + n * r + n * nr));
     float* dots = sq + n * c;
     float* norms = dots + n * r;
     for (int64_t i = 0; i < n * c; ++i) sq[i] = x[i] * x[i];
     gr_packed.multiply(n, x, c, dots, r, false);
-    mask_packed.multiply(n, sq, c, norms, r, false);
+    mask_packed.multiply(n, sq, c, norms, nr, false);
     float* o = out.data() + p0 * r;
     int64_t z = 0;
     for (int64_t i = 0; i < n * r; ++i) {
-      const float w2 = norms[i];
+      const float w2 = whole ? norms[i / r] : norms[i];
       const bool defined = w2 > 0.0f && w2 <= std::numeric_limits<float>::max() && inv_g > 0.0f;
       o[i] = defined ? dots[i] / std::sqrt(w2) * inv_g : 0.0f;
       z += !defined;
