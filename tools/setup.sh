@@ -11,17 +11,7 @@ packages=(cmake g++ ninja-build pkg-config python3 zlib1g-dev libeigen3-dev libo
           # the Python module (CCVPE_PYTHON) and its tests; pip, setuptools, wheel, venv: pip install ./python
           pybind11-dev python3-dev python3-numpy python3-pytest python3-pil
           python3-pip python3-setuptools python3-wheel python3-venv)
-missing=()
-for p in "${packages[@]}"; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
-done
-if [ ${#missing[@]} -gt 0 ]; then
-  sudo=""
-  [ "$(id -u)" -eq 0 ] || sudo="sudo"
-  echo "setup: installing ${missing[*]}"
-  $sudo apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
-fi
+tools/install-packages.sh "${packages[@]}"
 
 # Debian's python3 (the one the packages above serve) builds and tests the module.
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DCCVPE_PYTHON=ON -DPython3_EXECUTABLE=/usr/bin/python3 \

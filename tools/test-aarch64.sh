@@ -48,18 +48,7 @@ for c in "${cases[@]:1}"; do
   [ -f "${c#*:}" ] || { echo "test-aarch64: weight file ${c#*:} not found" >&2; exit 2; }
 done
 
-need=()
-for p in g++-aarch64-linux-gnu qemu-user zlib1g-dev:arm64; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || need+=("$p")
-done
-if [ ${#need[@]} -gt 0 ]; then
-  sudo=""
-  [ "$(id -u)" -eq 0 ] || sudo="sudo"
-  echo "test-aarch64: installing ${need[*]}"
-  dpkg --print-foreign-architectures | grep -qx arm64 || $sudo dpkg --add-architecture arm64
-  $sudo apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
-fi
+tools/install-packages.sh g++-aarch64-linux-gnu qemu-user zlib1g-dev:arm64
 
 python=/usr/bin/python3
 [ -x "$python" ] || python=python3
