@@ -32,6 +32,22 @@ struct Scene {
   std::vector<sim::Blob> blobs;
 };
 
+// East at 10 m/s from x = 100 with a good map (a 1 m blob at the truth, heading 90) each frame, except
+// frames [blank_from, blank_to] without a map (blank heatmaps, ignored) and frame `wrong` whose map is one
+// sharp blob `ahead_m` ahead of the truth with heading `wrong_heading_deg`.
+std::vector<Scene> east_drive(int frames, int blank_from, int blank_to, int wrong, double ahead_m,
+                              double wrong_heading_deg) {
+  std::vector<Scene> scenes;
+  for (int k = 0; k < frames; ++k) {
+    const double x = 100 + 10.0 * k;
+    Scene s{x, 50, 90, {sim::Blob{x, 50, 1.0, 90}}};
+    if (k >= blank_from && k <= blank_to) s.blobs.clear();
+    if (k == wrong) s.blobs = {sim::Blob{x + ahead_m, 50, 1.0, wrong_heading_deg}};
+    scenes.push_back(s);
+  }
+  return scenes;
+}
+
 // Errors of the estimate per frame (1 s apart), with fixes at the truth + fix_offset when fix_sigma > 0.
 std::vector<double> run(const std::vector<Scene>& scenes, const TrackerOptions& o, std::vector<TrackStatus>* status = nullptr,
                         double fix_sigma = 0, const std::vector<double>& fix_offset_x = {}) {
@@ -224,14 +240,7 @@ TEST_CASE("tracking recovery: a false blob in the coasting cloud's tail does not
   // The blob takes a minority of the weight into one compact block, which the main mode (the estimate
   // before) jumps to, 11.7-12.0 m off (tracker seeds 1-3); the geometric median stays with the
   // majority (0.7-1.9 m).
-  std::vector<Scene> scenes;
-  for (int k = 0; k < 22; ++k) {
-    const double x = 100 + 10.0 * k;
-    Scene s{x, 50, 90, {sim::Blob{x, 50, 1.0, 90}}};
-    if (k >= 12 && k <= 15) s.blobs.clear();
-    if (k == 16) s.blobs = {sim::Blob{x + 12, 50, 1.0, 200}};
-    scenes.push_back(s);
-  }
+  const std::vector<Scene> scenes = east_drive(22, 12, 15, 16, 12, 200);
   for (uint64_t seed = 1; seed <= 3; ++seed) {
     TrackerOptions median, mode;
     median.seed = mode.seed = seed;
@@ -290,14 +299,7 @@ TEST_CASE("tracking recovery: a false blob whose heading is 35 deg off the track
   // blob's particles at 0.12 of a matching one (against 0.05 at 10 deg, the heading floor), the blob takes
   // most of the weight and the estimate goes there (6.9-9.0 m off, tracker seeds 1-12); at 10 deg it
   // stays nearer the majority (2.4-6.8 m, median 3.7 m) and every seed errs less than with 15.
-  std::vector<Scene> scenes;
-  for (int k = 0; k < 20; ++k) {
-    const double x = 100 + 10.0 * k;
-    Scene s{x, 50, 90, {sim::Blob{x, 50, 1.0, 90}}};
-    if (k >= 12 && k <= 13) s.blobs.clear();
-    if (k == 14) s.blobs = {sim::Blob{x + 10, 50, 1.0, 125}};
-    scenes.push_back(s);
-  }
+  const std::vector<Scene> scenes = east_drive(20, 12, 13, 14, 10, 125);
   std::vector<double> now, before;
   for (uint64_t seed = 1; seed <= 12; ++seed) {
     TrackerOptions o, old;
