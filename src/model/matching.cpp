@@ -66,11 +66,24 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
     mask_packed.multiply(n, sq, c, norms, nr, false);
     float* o = out.data() + p0 * r;
     int64_t z = 0;
-    for (int64_t i = 0; i < n * r; ++i) {
-      const float w2 = whole ? norms[i / r] : norms[i];
-      const bool defined = w2 > 0.0f && w2 <= std::numeric_limits<float>::max() && inv_g > 0.0f;
-      o[i] = defined ? dots[i] / std::sqrt(w2) * inv_g : 0.0f;
-      z += !defined;
+    // cos = dot / |window| / |g|; one square root a pixel when its windows share a norm
+    for (int64_t p = 0; p < n; ++p, o += r, dots += r, norms += nr) {
+      if (whole) {
+        const float w2 = norms[0];
+        if (!(w2 > 0.0f && w2 <= std::numeric_limits<float>::max() && inv_g > 0.0f)) {
+          std::fill_n(o, r, 0.0f), z += r;
+          continue;
+        }
+        const float w = std::sqrt(w2);
+        for (int64_t k = 0; k < r; ++k) o[k] = dots[k] / w * inv_g;
+        continue;
+      }
+      for (int64_t k = 0; k < r; ++k) {
+        const float w2 = norms[k];
+        const bool defined = w2 > 0.0f && w2 <= std::numeric_limits<float>::max() && inv_g > 0.0f;
+        o[k] = defined ? dots[k] / std::sqrt(w2) * inv_g : 0.0f;
+        z += !defined;
+      }
     }
     zeros[static_cast<std::size_t>(t)] = z;
   });
