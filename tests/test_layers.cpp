@@ -633,6 +633,71 @@ TEST_CASE("layers: conv2d with every activation on one shape per path") {
   tally.finish();
 }
 
+TEST_CASE("layers: forward_expanded (1x1 then depthwise by bands) equals the two convs, bit for bit, and the reference") {
+  // An MBConv block's expand 1x1 + depthwise conv, with bands of 1, 2, 3 and
+  // 5 output rows (each band recomputing the expanded rows it shares with the
+  // next) and the automatic split, at 1 and 2 threads.
+  Tally tally("conv2d forward_expanded");
+  struct E {
+    int h, w, cin, c, k, stride;
+  };
+  const E cases[] = {
+      {15, 7, 5, 12, 3, 1},  {17, 33, 9, 24, 5, 2}, {16, 16, 8, 16, 3, 2},
+      {9, 20, 3, 17, 5, 1},  {1, 9, 4, 8, 3, 1},    {2, 3, 6, 33, 5, 2},
+  };
+  int idx = 0;
+  for (const E& e : cases)
+    for (ccvpe::PadMode mode : {ccvpe::PadMode::Zero, ccvpe::PadMode::CircularW}) {
+      ++idx;
+      tally.combo();
+      ConvCase ex{};
+      ex.h = e.h, ex.w = e.w, ex.cin = e.cin, ex.cout = e.c, ex.kh = ex.kw = 1, ex.stride = 1, ex.groups = 1;
+      ex.pad = make_pad(0, 0, 0, 0);
+      ex.mode = mode;
+      ex.act = ccvpe::Activation::Swish;
+      ex.bias = true;
+      ConvCase dw{};
+      dw.h = e.h, dw.w = e.w, dw.cin = dw.cout = dw.groups = e.c, dw.kh = dw.kw = e.k, dw.stride = e.stride;
+      dw.pad = ccvpe::static_same_padding(e.k, e.stride);
+      dw.mode = mode;
+      dw.act = kActs[idx % 4];
+      dw.bias = idx % 3 != 0;
+      const Input in = random_input(e.cin, e.h, e.w, 13000 + idx);
+      const ConvData dx = conv_data(ex, 13100 + idx), dd = conv_data(dw, 13200 + idx);
+      const ref::Tensor want = ref_conv(dw, dd, ref_conv(ex, dx, in.chw));
+      const ccvpe::Conv2d expand = build_conv(ex, dx), depthwise = build_conv(dw, dd);
+      ccvpe::Context one(1);
+      const ccvpe::Tensor two_calls = depthwise.forward(expand.forward(in.hwc, one), one);
+      for (int64_t rows : {0, 1, 2, 3, 5})
+        for (int threads : {1, 2}) {
+          const std::string name =
+              dw.name("expand 1x1 -> depthwise") + " Cin'=" + std::to_string(e.cin) + " rows/band=" +
+              std::to_string(rows) + " threads=" + std::to_string(threads);
+          ccvpe::Context ctx(threads);
+          const ccvpe::Tensor got = depthwise.forward_expanded(expand, in.hwc, ctx, rows);
+          tally.check(compare(got, want, name));
+          if (!bit_identical(got, two_calls)) {
+            Comparison c = compare(got, two_calls, name + " vs the two calls");
+            c.ok = false;
+            c.message += " (not bit-identical)";
+            tally.check(c);
+          }
+        }
+    }
+  tally.finish();
+  // Only a depthwise conv after a 1x1, stride-1 conv to its channels.
+  const ccvpe::Conv2d one_by_one(std::vector<float>(8 * 4, 0.1f).data(), nullptr, 4, 8, 1, 1, 1, make_pad(0, 0, 0, 0));
+  const ccvpe::Conv2d dw8(std::vector<float>(8 * 9, 0.1f).data(), nullptr, 8, 8, 3, 3, 1, make_pad(1, 1, 1, 1), 8);
+  const ccvpe::Conv2d dw6(std::vector<float>(6 * 9, 0.1f).data(), nullptr, 6, 6, 3, 3, 1, make_pad(1, 1, 1, 1), 6);
+  ccvpe::Context ctx(1);
+  const ccvpe::Tensor x = random_input(4, 5, 5, 1).hwc;
+  CHECK(dw8.forward_expanded(one_by_one, x, ctx).shape() == ccvpe::Shape{5, 5, 8});
+  CHECK_THROWS_WITH(dw6.forward_expanded(one_by_one, x, ctx), Catch::Contains("4 -> 8 (1x1) before 6 -> 6"));
+  CHECK_THROWS_WITH(one_by_one.forward_expanded(one_by_one, x, ctx), Catch::Contains("needs a depthwise conv"));
+  CHECK_THROWS_WITH(dw8.forward_expanded(dw8, x, ctx), Catch::Contains("8 -> 8 (3x3)"));
+  CHECK_THROWS_WITH(dw8.forward_expanded(one_by_one, random_input(3, 5, 5, 1).hwc, ctx), Catch::Contains("forward_expanded"));
+}
+
 TEST_CASE("layers: 1x1 conv (GEMM path) on many channel counts") {
   Tally tally("conv2d 1x1");
   const int sizes[][2] = {{1, 1}, {15, 7}, {7, 15}, {17, 33}, {33, 9}, {16, 16}};

@@ -72,6 +72,16 @@ class Conv2d {
   // [H, W, Cin] -> [H', W', Cout]
   Tensor forward(const Tensor& x, Context& ctx) const;
 
+  // forward(expand.forward(x)) for this depthwise conv after `expand`, a 1x1,
+  // stride 1, unpadded conv to this conv's channels (an MBConv block's first
+  // two layers), by bands of output rows: each band's expanded rows, with the
+  // rows its windows share with the next band, are made in scratch, so the
+  // expanded map, the block's largest tensor, never exists whole (peak RSS
+  // with both encoders side by side). The same bits as the two calls.
+  // rows_per_band 0: bands of about 1M expanded floats, at least 4 bands.
+  // [H, W, Cin'] -> [H', W', C]
+  Tensor forward_expanded(const Conv2d& expand, const Tensor& x, Context& ctx, int64_t rows_per_band = 0) const;
+
   int cin() const { return cin_; }
   int cout() const { return cout_; }
   int kernel_h() const { return kh_; }
@@ -87,6 +97,10 @@ class Conv2d {
   Tensor forward_implicit(const Tensor& x, Context& ctx) const;
   Tensor forward_shifted(const Tensor& x, Context& ctx) const;
   bool depthwise() const { return groups_ > 1 && groups_ == cin_ && groups_ == cout_; }
+  bool pointwise() const {
+    return kh_ == 1 && kw_ == 1 && stride_ == 1 && groups_ == 1 && pad_.top == 0 && pad_.bottom == 0 &&
+           pad_.left == 0 && pad_.right == 0;
+  }
   // Output rows (axis 0) or columns (axis 1) for input x; throws when x is smaller than the kernel.
   int64_t output_extent(const Tensor& x, int axis) const;
   static constexpr int64_t kImplicitMinWidth = 64;  // output columns

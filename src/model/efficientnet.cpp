@@ -32,6 +32,8 @@ Conv2d conv_bn(const WeightFile& w, const std::string& conv, const std::string& 
   return c;
 }
 
+constexpr int64_t kExpandedBandFloats = int64_t{2} << 20;  // 8 MiB
+
 }  // namespace
 
 EfficientNetB0::EfficientNetB0(const WeightFile& w, const std::string& prefix, PadMode mode) {
@@ -69,8 +71,13 @@ Tensor EfficientNetB0::forward(const Tensor& image, Context& ctx, std::vector<Te
   Tensor x = stem_.forward(image, ctx);
   for (std::size_t i = 0; i < blocks_.size(); ++i) {
     const Block& blk = blocks_[i];
-    Tensor y = blk.has_expand ? blk.expand.forward(x, ctx) : Tensor();
-    y = blk.depthwise.forward(blk.has_expand ? y : x, ctx);
+    // The expanded maps of the first stages (up to 25 MB at 256 x 256 x 96)
+    // go band by band straight into the depthwise conv; smaller ones whole,
+    // where the rows bands would share cost more than they save.
+    const bool large = blk.has_expand && x.dim(0) * x.dim(1) * blk.expand.cout() >= kExpandedBandFloats;
+    Tensor y = large            ? blk.depthwise.forward_expanded(blk.expand, x, ctx)
+               : blk.has_expand ? blk.depthwise.forward(blk.expand.forward(x, ctx), ctx)
+                                : blk.depthwise.forward(x, ctx);
     blk.se.apply(y, ctx);
     y = blk.project.forward(y, ctx);
     if (blk.residual) add_inplace(y, x);

@@ -11,8 +11,7 @@ Tensor Conv2d::forward_gemm(const Tensor& x, Context& ctx) const {
   const int64_t ho = output_extent(x, 0), wo = output_extent(x, 1);
   const int64_t cin_g = cin_ / groups_, cout_g = cout_ / groups_;
   const int64_t k = static_cast<int64_t>(kh_) * kw_ * cin_g;
-  const bool pointwise = kh_ == 1 && kw_ == 1 && stride_ == 1 && groups_ == 1 && pad_.top == 0 &&
-                         pad_.bottom == 0 && pad_.left == 0 && pad_.right == 0;
+  const bool pointwise = this->pointwise();
   LayerTimer timer(ctx, pointwise ? "conv.1x1" : "conv.im2col");
   Tensor out = Tensor::uninitialized({ho, wo, cout_});
   ctx.count_flops(2 * ho * wo * cout_ * k);

@@ -424,7 +424,7 @@ void depthwise_rows(const DepthwiseParams& d, int64_t y0, int64_t y1) {
     for (int64_t xo = 0; xo < d.wo; ++xo) {
       float* op = d.out + (y * d.wo + xo) * c;
       if (inner_row && xo >= xa && xo < xb) {
-        const float* corner = d.in + (iy0 * d.w + xo * d.stride - d.pad_left) * c;
+        const float* corner = d.in + ((iy0 - d.row0) * d.w + xo * d.stride - d.pad_left) * c;
         for (int t = 0; t < all; ++t) in_tap[t] = corner + offset[t], w_tap[t] = d.weights + t * c;
         depthwise_pixel(d, in_tap, w_tap, all, op);
         continue;
@@ -439,7 +439,7 @@ void depthwise_rows(const DepthwiseParams& d, int64_t y0, int64_t y1) {
             if (!d.circular) continue;
             ix = ((ix % d.w) + d.w) % d.w;
           }
-          in_tap[taps] = d.in + (iy * d.w + ix) * c;
+          in_tap[taps] = d.in + ((iy - d.row0) * d.w + ix) * c;
           w_tap[taps] = d.weights + (static_cast<int64_t>(ky) * d.kw + kx) * c;
           ++taps;
         }

@@ -33,7 +33,7 @@ constexpr int64_t kColumnsMax = 4;
 enum Act : int { kActNone = 0, kActReLU = 1, kActSwish = 2, kActSigmoid = 3 };
 
 struct DepthwiseParams {
-  const float* in;       // [H, W, C]
+  const float* in;       // input rows row0 .. of [H, W, C] (all H rows when row0 = 0)
   const float* weights;  // [KH * KW, C]
   const float* bias;     // [C]
   float* out;            // [HO, WO, C]
@@ -41,6 +41,7 @@ struct DepthwiseParams {
   int kh, kw, stride, pad_top, pad_left;
   bool circular;  // wrap W (else zeros)
   int act;
+  int64_t row0;  // the input row `in` starts at; outputs read rows from row0 on only
 };
 
 struct WinogradBlock {
