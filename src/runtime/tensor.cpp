@@ -51,15 +51,17 @@ void unpoison(const void*, std::size_t) {}
 // gigabyte of activations, and fresh pages from the OS cost a page fault each.
 //
 // Small blocks (64 KiB .. 1 MiB) wait in a cache of freed blocks (best fit,
-// at most twice the request, 16 MiB in all). Large blocks are whole pages of
-// their own mappings, and freed ones go to a page pool (192 MiB at most): a
-// request takes the best-fitting pooled piece (its unused tail stays pooled)
-// or, when no piece is large enough, a new address range into which pooled
-// pieces are moved with mremap (their pages move, nothing is copied or
-// faulted) and fresh pages fill the rest. Resident memory then stays near the
-// largest set of live tensors, whatever the mix of sizes. Large sizes round
-// up to 2 MiB: memory put together from smaller moved pieces writes slower (a
-// page-table effect; README "Speed").
+// at most twice the request, 16 MiB in all). Large blocks are whole pages,
+// and freed ones go to a page pool (192 MiB at most) of free address ranges,
+// each merged with the free ranges it touches: a request takes the
+// best-fitting range (its unused tail stays free) or, when none is large
+// enough, a new address range into which free pieces are moved with mremap
+// (their pages move, nothing is copied or faulted) and fresh pages fill the
+// rest. A range may span several mappings; it records them as pieces, since
+// mremap moves one mapping's pages at a time. Resident memory then stays near
+// the largest set of live tensors, whatever the mix of sizes. Large sizes
+// round up to 2 MiB: memory put together from smaller moved pieces writes
+// slower (a page-table effect; README "Speed").
 class BlockCache {
  public:
   static constexpr std::size_t kMinCached = std::size_t{1} << 16;
@@ -126,84 +128,171 @@ class BlockCache {
   }
 
  private:
-  using Piece = std::pair<char*, std::size_t>;  // lies within one mapping, so mremap can move it
+  // A piece of a range lies within one mapping (mremap can move it); `id`
+  // names that mapping, so neighbouring pieces of the same one merge.
+  struct Piece {
+    char* p;
+    std::size_t n;
+    uint64_t id;
+  };
+  using Pieces = std::vector<Piece>;  // in address order, tiling a range
 
   void* take_pages(std::size_t n) {
-    auto it = pool_.lower_bound(n);
-    if (it != pool_.end()) {  // best fit; the tail stays pooled
-      char* p = it->second;
-      const std::size_t size = it->first;
-      pool_.erase(it);
-      pooled_ -= size;
-      if (size > n) put(p + n, size - n);
+    auto best = by_size_.lower_bound(n);  // best fit: the smallest free range that holds n
+    if (best != by_size_.end()) {
+      char* p = best->second;
+      Pieces pieces = std::move(free_[p]);
+      const std::size_t size = best->first;
+      erase_free(p, size);
+      Pieces tail = split(pieces, n);
+      if (size > n) insert_free(p + n, size - n, std::move(tail));
+      live_.emplace(p, std::move(pieces));
       return p;
     }
-    // Assemble: reserve n bytes of addresses, move pooled pieces in (largest first), fill the rest fresh.
+    // None: reserve n bytes of addresses, move free pieces in (largest range
+    // first; their pages move, nothing is copied or faulted), fill the rest fresh.
     void* r = mmap(nullptr, n, PROT_NONE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
     if (r == MAP_FAILED) throw std::bad_alloc();
     char* base = static_cast<char*>(r);
-    std::vector<Piece> pieces;
+    Pieces pieces;
     std::size_t off = 0;
-    while (off < n && !pool_.empty()) {
-      auto last = std::prev(pool_.end());
-      char* p = last->second;
-      const std::size_t size = last->first, k = std::min(size, n - off);
-      pool_.erase(last);
-      pooled_ -= size;
-      if (mremap(p, k, k, MREMAP_MAYMOVE | MREMAP_FIXED, base + off) == MAP_FAILED) {
-        put(p, size);
-        break;  // the rest comes fresh
+    bool failed = false;
+    while (off < n && !failed && !by_size_.empty()) {
+      auto largest = std::prev(by_size_.end());
+      char* p = largest->second;
+      const std::size_t size = largest->first;
+      Pieces from = std::move(free_[p]);
+      erase_free(p, size);
+      std::size_t used = 0;  // bytes of this range moved
+      for (Piece& q : from) {
+        if (off == n) break;
+        const std::size_t k = std::min(q.n, n - off);
+        if (mremap(q.p, k, k, MREMAP_MAYMOVE | MREMAP_FIXED, base + off) == MAP_FAILED) {
+          failed = true;  // the rest comes fresh
+          break;
+        }
+        unpoison(q.p, k);  // the range is unmapped now; whatever is mapped there next starts clean
+        pieces.push_back({base + off, k, next_id_++});
+        off += k;
+        used += k;
+        if (k < q.n) break;
       }
-      unpoison(p, k);  // the range is unmapped now; whatever is mapped there next starts clean
-      if (size > k) put(p + k, size - k);
-      pieces.emplace_back(base + off, k);
-      off += k;
+      Pieces rest = split(from, used);  // what was not moved stays free (the moved part is unmapped)
+      if (used < size) insert_free(p + used, size - used, std::move(rest));
     }
     if (off < n) {
       if (mmap(base + off, n - off, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_FIXED, -1, 0) ==
           MAP_FAILED) {
-        for (const Piece& q : pieces) put(q.first, q.second);
+        for (const Piece& q : pieces) insert_free(q.p, q.n, Pieces{q});
         unpoison(base + off, n - off);
         munmap(base + off, n - off);
         throw std::bad_alloc();
       }
-      pieces.emplace_back(base + off, n - off);
+      pieces.push_back({base + off, n - off, next_id_++});
     }
-    if (pieces.size() > 1) assembled_.emplace(base, std::move(pieces));
+    live_.emplace(base, std::move(pieces));
     return base;
   }
 
-  void give_pages(void* block, std::size_t n) {
+  // A freed block merges with the free ranges beside it: a forward pass asks
+  // for the same sizes each time, so after the first few its blocks come out
+  // of ranges without moving anything (breaking blocks back into their
+  // pieces on every free and moving them again cost 4-5 % of an estimate in
+  // mremap's page-table updates).
+  void give_pages(void* block, std::size_t) {
     char* p = static_cast<char*>(block);
-    auto it = assembled_.find(p);
-    if (it == assembled_.end()) {
-      put(p, n);
-    } else {
-      for (const Piece& q : it->second) put(q.first, q.second);
-      assembled_.erase(it);
-    }
-    while (pooled_ > kMaxPooled) {  // over the cap: unmap the largest pieces
-      auto last = std::prev(pool_.end());
-      unpoison(last->second, last->first);
-      munmap(last->second, last->first);
-      pooled_ -= last->first;
-      pool_.erase(last);
+    auto it = live_.find(p);
+    std::size_t size = 0;
+    for (const Piece& q : it->second) size += q.n;
+    insert_free(p, size, std::move(it->second));
+    live_.erase(it);
+    while (pooled_ > kMaxPooled) {  // over the cap: unmap the largest range (munmap spans mappings)
+      auto last = std::prev(by_size_.end());
+      char* q = last->second;
+      const std::size_t n = last->first;
+      erase_free(q, n);
+      unpoison(q, n);
+      munmap(q, n);
     }
   }
 
-  void put(char* p, std::size_t n) {
+  // pieces -> the first n bytes; returns the rest (a piece cut in two keeps its id in both halves).
+  static Pieces split(Pieces& pieces, std::size_t n) {
+    std::size_t off = 0, i = 0;
+    while (i < pieces.size() && off + pieces[i].n <= n) off += pieces[i++].n;  // wholly within the first n
+    Pieces rest;
+    if (i < pieces.size() && off < n) {  // pieces[i] straddles n
+      Piece& cut = pieces[i++];
+      rest.push_back({cut.p + (n - off), cut.n - (n - off), cut.id});
+      cut.n = n - off;
+    }
+    rest.insert(rest.end(), pieces.begin() + static_cast<std::ptrdiff_t>(i), pieces.end());
+    pieces.resize(i);
+    return rest;
+  }
+
+  // A free range [p, p + n), merged with free neighbours that touch it.
+  void insert_free(char* p, std::size_t n, Pieces pieces) {
     poison(p, n);  // a use after free or an overflow into pooled pages is reported
-    pool_.emplace(n, p);
+    auto next = free_.lower_bound(p);
+    if (next != free_.end() && next->first == p + n) {
+      const std::size_t m = range_size(next);
+      Pieces after = std::move(next->second);
+      erase_free(next->first, m);
+      append(pieces, after);
+      n += m;
+    }
+    auto prev = free_.lower_bound(p);
+    if (prev != free_.begin() && (prev = std::prev(prev), prev->first + range_size(prev) == p)) {
+      char* q = prev->first;
+      const std::size_t m = range_size(prev);
+      Pieces before = std::move(prev->second);
+      erase_free(q, m);
+      append(before, pieces);
+      pieces = std::move(before);
+      p = q;
+      n += m;
+    }
+    free_.emplace(p, std::move(pieces));
+    by_size_.emplace(n, p);
     pooled_ += n;
+  }
+
+  static void append(Pieces& a, const Pieces& b) {
+    for (const Piece& q : b) {
+      if (!a.empty() && a.back().id == q.id && a.back().p + a.back().n == q.p)
+        a.back().n += q.n;
+      else
+        a.push_back(q);
+    }
+  }
+
+  static std::size_t range_size(std::map<char*, Pieces>::const_iterator it) {
+    std::size_t n = 0;
+    for (const Piece& q : it->second) n += q.n;
+    return n;
+  }
+
+  void erase_free(char* p, std::size_t n) {
+    auto range = by_size_.equal_range(n);
+    for (auto it = range.first; it != range.second; ++it)
+      if (it->second == p) {
+        by_size_.erase(it);
+        break;
+      }
+    free_.erase(p);
+    pooled_ -= n;
   }
 
   std::mutex mutex_;
   std::multimap<std::size_t, void*> small_;
   std::size_t small_bytes_ = 0;
-  std::multimap<std::size_t, char*> pool_;          // free pieces by size
-  std::size_t pooled_ = 0;
-  std::map<char*, std::vector<Piece>> assembled_;
-  std::size_t colour_ = 0;  // live blocks made of several pieces
+  std::map<char*, Pieces> free_;              // free ranges by address
+  std::multimap<std::size_t, char*> by_size_;  // the same by size
+  std::size_t pooled_ = 0;                     // bytes in them
+  std::map<char*, Pieces> live_;               // large blocks in use
+  uint64_t next_id_ = 0;                       // mappings made so far
+  std::size_t colour_ = 0;  // the next large block's offset into its first page
 };
 
 }  // namespace
