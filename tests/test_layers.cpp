@@ -955,6 +955,22 @@ TEST_CASE("layers: ConvTranspose2x2 matches the reference on odd sizes") {
             tally.check(compare(up.forward(in.hwc, skip.hwc, ctx), want_cat,
                                 name.str() + " beside a skip of " + std::to_string(cs) + ", threads=" + std::to_string(t)));
           }
+          // Input rows [r0, r1): output rows [2 r0, 2 r1) of the whole, bit for bit, with and without the skip.
+          ccvpe::Context ctx(2);
+          const ccvpe::Tensor whole = up.forward(in.hwc, ctx), whole_cat = up.forward(in.hwc, skip.hwc, ctx);
+          for (const auto& [r0, r1] : {std::pair{0, h}, std::pair{h / 3, h - h / 3}, std::pair{h - 1, h}}) {
+            if (r1 <= r0) continue;
+            for (const ccvpe::Tensor* full : {&whole, &whole_cat}) {
+              const bool cat = full == &whole_cat;
+              const ccvpe::Tensor got = up.forward_rows(in.hwc, r0, r1, cat ? &skip.hwc : nullptr, ctx);
+              ccvpe::Tensor want_rows = ccvpe::Tensor::uninitialized({2 * (r1 - r0), 2 * w, full->dim(2)});
+              std::copy_n(full->data() + 2 * r0 * want_rows.dim(1) * want_rows.dim(2), want_rows.size(), want_rows.data());
+              Comparison c = compare(got, want_rows, name.str() + " input rows [" + std::to_string(r0) + ", " +
+                                                         std::to_string(r1) + ")" + (cat ? " beside a skip" : ""));
+              if (!bit_identical(got, want_rows)) c.ok = false, c.message += " (not bit-identical)";
+              tally.check(c);
+            }
+          }
         }
       } catch (const std::exception& e) {
         Comparison c;
@@ -968,6 +984,10 @@ TEST_CASE("layers: ConvTranspose2x2 matches the reference on odd sizes") {
   ccvpe::Context ctx(1);
   CHECK_NOTHROW(up.forward(make_hwc(4, 5, 3), make_hwc(8, 10, 2), ctx));
   CHECK_THROWS_AS(up.forward(make_hwc(4, 5, 3), make_hwc(8, 9, 2), ctx), ccvpe::Error);  // skip not [2H, 2W, S]
+  CHECK(up.forward_rows(make_hwc(4, 5, 3), 1, 3, nullptr, ctx).shape() == ccvpe::Shape{4, 10, 1});
+  CHECK_THROWS_WITH(up.forward_rows(make_hwc(4, 5, 3), 3, 3, nullptr, ctx), Catch::Contains("rows [3, 3) of input [4, 5, 3]"));
+  CHECK_THROWS_WITH(up.forward_rows(make_hwc(4, 5, 3), 2, 5, nullptr, ctx), Catch::Contains("rows [2, 5)"));
+  CHECK_THROWS_WITH(up.forward_rows(make_hwc(4, 5, 3), -1, 2, nullptr, ctx), Catch::Contains("rows [-1, 2)"));
 }
 
 TEST_CASE("layers: Linear forward and apply match the reference") {

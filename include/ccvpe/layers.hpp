@@ -160,11 +160,16 @@ class ConvTranspose2x2 {
   // cat(forward(x), skip) along channels, written in place (the decoders'
   // skip connections): [H, W, Cin], [2H, 2W, S] -> [2H, 2W, Cout + S].
   Tensor forward(const Tensor& x, const Tensor& skip, Context& ctx) const;
+  // Output rows [2 r0, 2 r1) only, from input rows [r0, r1) (and the skip's
+  // rows [2 r0, 2 r1) beside them when skip is given): a level made by bands
+  // of rows. [H, W, Cin] -> [2 (r1 - r0), 2W, Cout (+ S)]
+  Tensor forward_rows(const Tensor& x, int64_t r0, int64_t r1, const Tensor* skip, Context& ctx) const;
   int cin() const { return cin_; }
   int cout() const { return cout_; }
 
  private:
-  Tensor up(const Tensor& x, const Tensor* skip, Context& ctx) const;
+  // rows of [rows, w, Cin] at x -> [2 rows, 2 w, Cout (+ cs)], beside skip's [2 rows, 2 w, cs]
+  Tensor up(const float* x, int64_t rows, int64_t w, const float* skip, int64_t cs, Context& ctx) const;
   int cin_ = 0, cout_ = 0;
   PackedMatrix packed_;  // [Cin, 4 * Cout], columns ordered (dy, dx, o)
   std::vector<float> bias_;  // [2 * Cout]: the bias of each (dx, o)

@@ -76,22 +76,22 @@ void require_finite(const Tensor& x, const std::string& what) { require_finite(x
 // tensors never exist whole (peak RSS with both decoders side by side) and
 // each band stays in cache between the three layers. A band's output rows
 // [r0, r1) need the first conv's rows [r0 - 1, r1 + 1), so the deconv makes
-// rows from r0 - 2 to r1 + 2 (rounded out to whole input rows); the rows at a
-// band's cut edges, which saw zero padding in place of their neighbours, lie
-// outside what is kept. Fixed bands: the result does not depend on threads.
+// rows from r0 - 2 to r1 + 2 (rounded out to whole input rows, read in place
+// by forward_rows); the rows at a band's cut edges, which saw zero padding in
+// place of their neighbours, lie outside what is kept. Fixed bands: the
+// result does not depend on threads. (The 256 x 256 level by bands as well
+// was measured: no lower peak RSS, 1 % faster at 1 thread, none at 2.)
 Tensor last_level_by_bands(const ConvTranspose2x2& up, const Conv2d& first, const Conv2d& second, const Tensor& in,
                            Context& ctx) {
   constexpr int64_t kBand = 64;
-  const int64_t h = in.dim(0), w = in.dim(1), c = in.dim(2), oh = 2 * h, ow = 2 * w;
+  const int64_t h = in.dim(0), w = in.dim(1), oh = 2 * h, ow = 2 * w;
   Tensor out = Tensor::uninitialized({oh, ow, second.cout()});
   const int64_t row = ow * second.cout();
   for (int64_t r0 = 0; r0 < oh; r0 += kBand) {
     const int64_t r1 = std::min(oh, r0 + kBand);
     const int64_t i0 = std::max<int64_t>(0, r0 - 2) / 2, i1 = std::min(h, (r1 + 3) / 2);  // input rows
-    Tensor band = Tensor::uninitialized({i1 - i0, w, c});
-    std::copy_n(in.data() + i0 * w * c, band.size(), band.data());
-    // [2 (i1 - i0), ow, 16] -> [2 (i1 - i0), ow, outputs]: global rows from 2 i0
-    const Tensor y = second.forward(first.forward(up.forward(band, ctx), ctx), ctx);
+    // [2 (i1 - i0), ow, outputs]: global rows from 2 i0
+    const Tensor y = second.forward(first.forward(up.forward_rows(in, i0, i1, nullptr, ctx), ctx), ctx);
     std::copy_n(y.data() + (r0 - 2 * i0) * row, (r1 - r0) * row, out.data() + r0 * row);
   }
   return out;

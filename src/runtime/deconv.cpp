@@ -27,20 +27,31 @@ ConvTranspose2x2::ConvTranspose2x2(const float* weight, const float* bias, int c
   if (bias) std::copy_n(bias, cout, bias_.begin()), std::copy_n(bias, cout, bias_.begin() + cout);
 }
 
-Tensor ConvTranspose2x2::forward(const Tensor& x, Context& ctx) const { return up(x, nullptr, ctx); }
-
-Tensor ConvTranspose2x2::forward(const Tensor& x, const Tensor& skip, Context& ctx) const {
-  if (x.rank() != 3 || skip.rank() != 3 || skip.dim(0) != 2 * x.dim(0) || skip.dim(1) != 2 * x.dim(1))
-    throw Error("ConvTranspose2x2: skip " + shape_string(skip.shape()) + " does not match the output of input " +
-                shape_string(x.shape()));
-  return up(x, &skip, ctx);
+Tensor ConvTranspose2x2::forward(const Tensor& x, Context& ctx) const {
+  detail::require_hwc(x, cin_, "ConvTranspose2x2");
+  return up(x.data(), x.dim(0), x.dim(1), nullptr, 0, ctx);
 }
 
-Tensor ConvTranspose2x2::up(const Tensor& x, const Tensor* skip, Context& ctx) const {
+Tensor ConvTranspose2x2::forward(const Tensor& x, const Tensor& skip, Context& ctx) const {
+  return forward_rows(x, 0, x.rank() == 3 ? x.dim(0) : 0, &skip, ctx);
+}
+
+Tensor ConvTranspose2x2::forward_rows(const Tensor& x, int64_t r0, int64_t r1, const Tensor* skip,
+                                      Context& ctx) const {
   detail::require_hwc(x, cin_, "ConvTranspose2x2");
+  if (r0 < 0 || r1 <= r0 || r1 > x.dim(0))
+    throw Error("ConvTranspose2x2: rows [" + std::to_string(r0) + ", " + std::to_string(r1) + ") of input " +
+                shape_string(x.shape()));
+  if (skip && (skip->rank() != 3 || skip->dim(0) != 2 * x.dim(0) || skip->dim(1) != 2 * x.dim(1)))
+    throw Error("ConvTranspose2x2: skip " + shape_string(skip->shape()) + " does not match the output of input " +
+                shape_string(x.shape()));
+  const int64_t w = x.dim(1), cs = skip ? skip->dim(2) : 0;
+  return up(x.data() + r0 * w * cin_, r1 - r0, w, skip ? skip->data() + 2 * r0 * 2 * w * cs : nullptr, cs, ctx);
+}
+
+Tensor ConvTranspose2x2::up(const float* x, int64_t h, int64_t w, const float* skip, int64_t cs, Context& ctx) const {
   LayerTimer timer(ctx, "deconv.2x2");
-  const int64_t h = x.dim(0), w = x.dim(1), n = 4 * static_cast<int64_t>(cout_);
-  const int64_t cs = skip ? skip->dim(2) : 0, ct = cout_ + cs;  // output channels: ours, then the skip's
+  const int64_t n = 4 * static_cast<int64_t>(cout_), ct = cout_ + cs;  // output channels: ours, then the skip's
   Tensor out = Tensor::uninitialized({2 * h, 2 * w, ct});
   ctx.count_flops(2 * h * w * cin_ * n);
   // Row tiles as in Conv2d. A small map (deconv6: 8x8 in, D+1 -> 4 x 1024)
@@ -56,7 +67,7 @@ Tensor ConvTranspose2x2::up(const Tensor& x, const Tensor* skip, Context& ctx) c
     const int64_t t = job / col_blocks, c0 = job % col_blocks * cols, c1 = std::min(n, c0 + cols);
     const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;
     float* prod = scratch.floats(static_cast<std::size_t>(pixels * (c1 - c0)));
-    packed_.multiply(pixels, x.data() + y0 * w * cin_, cin_, prod, c1 - c0, false, 0, -1, c0, c1 - c0);
+    packed_.multiply(pixels, x + y0 * w * cin_, cin_, prod, c1 - c0, false, 0, -1, c0, c1 - c0);
     // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o], columns c0..c1 of the product. Without a skip,
     // for each input row and dy the (dx, o) columns of its pixels are output row 2y+dy, contiguous;
     // beside a skip, each (dy, dx) is a row of Cout floats per pixel, 2 Ct apart.
@@ -72,7 +83,7 @@ Tensor ConvTranspose2x2::up(const Tensor& x, const Tensor* skip, Context& ctx) c
       }
     if (skip && c0 == 0)  // the skip's channels of output rows 2 y0 .. 2 y1
       for (int64_t p = 2 * y0 * 2 * w; p < 2 * y1 * 2 * w; ++p)
-        std::copy_n(skip->data() + p * cs, cs, out.data() + p * ct + cout_);
+        std::copy_n(skip + p * cs, cs, out.data() + p * ct + cout_);
   });
   return out;
 }
