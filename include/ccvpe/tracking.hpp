@@ -50,7 +50,24 @@
 //       (equally likely) at manoeuvre_rate per second, so that braking for a
 //       stop or speeding up to a new cruise is a state the cloud keeps through
 //       frames without maps, not a run of unlikely noise draws; braking ends
-//       at a standstill (speed 0).
+//       at a standstill (speed 0). Tried and not kept (issue 17, track3;
+//       median / p95 / max on seeds 1-20, then 21-40): a held acceleration
+//       that starts at a rate and ends at another (mostly cruising, as the
+//       benchmark's vehicle: +-2 m/s^2 starting at 0.08/s and ending at
+//       0.33/s, 0.55 / 1.90 / 10.67 m, 0.57 / 2.07 / 18.83 m; +-1.5 m/s^2,
+//       0.1/s and 0.33/s, 0.56 / 1.94 / 9.27, 0.57 / 2.08 / 18.46 m; +-1 m/s^2,
+//       0.1/s and 0.2/s, 0.57 / 1.97 / 10.31, 0.58 / 2.17 / 11.94 m) and held
+//       accelerations of 0, +-1 and +-2 m/s^2 (0.56 / 2.03 / 10.15, 0.58 /
+//       2.14 / 18.92 m), against 0.57 / 2.03 / 9.15, 0.58 / 2.17 / 11.33 m:
+//       a cloud that can hold 2 m/s^2 follows the benchmark's starts but runs
+//       ahead of the vehicle once it stops speeding up (seed 36: 17 m/s
+//       against 10 after two wrong maps, where an ambiguous map's second blob
+//       then takes it, 18.8 m), and the tighter cruise trades one worst seed
+//       for another; a set speed per particle instead of an acceleration
+//       (re-drawn at 0.1-0.2/s as the speed + N(0, 3-6 m/s), reached at 2
+//       m/s^2 and then held, as the benchmark's vehicle drives): p95 1.87-1.94
+//       and 2.02-2.11 m, max 9.40-12.37 and 11.95-18.61 m (seed 36 again:
+//       two fixes 11.6 and 17.5 m ahead draw the cloud to 15 m/s).
 //     - Planar: constant velocity in the plane whatever the heading (a camera
 //       at any angle to the travel), x += vx dt + a dt^2 / 2, v += a dt per
 //       axis, the heading random-walks by N(0, (heading_rate_std_deg dt)^2).
@@ -299,7 +316,25 @@ struct Particle {
 // 12.2, 13.0, 14.4 m with the mode; 9.2, 11.3, 12.0 m at 10 deg); a point
 // estimate that waits for a second map before leaving its mode was tried again (an anchor carried by its velocity, switched when the
 // challenger holds 80 % or a second map supports it) and was worse (22.8 m:
-// the anchor coasted on a stale speed after a stop).
+// the anchor coasted on a stale speed after a stop). Tried a third time
+// without an anchor (issue 17, track3): when a map moved the median more than
+// 3 m from the prediction's, and the prediction was confident (mass >= 0.6
+// within estimate_radius_m, spread <= 3 m), the particles nearer the old
+// median than the new were tagged incumbent and the estimate was their median
+// (they move with their own velocities) until a second map weighed the others
+// 3 times more, the incumbents fell under 5 % or came back to 80 % of the
+// weight, or 5 maps had passed. Max 9.00, 11.33, 12.00, 12.28, 11.16 m on
+// seeds 1-20 .. 81-100 against 9.15, 11.33, 12.00, 12.28, 11.16 m, p95 up by
+// 0-0.09 m and the share over 5 m by up to 0.1 point (without the confidence
+// test it held the wrong side too: the good map that ends a capture is a jump
+// as well, seed 15 frame 107 12.61 m against 0.77 m), and the worst frames of
+// seeds 21-100 are not captures of a confident track at all: the truth
+// speeding up at 2 m/s^2 through two or three maps that say nothing while the
+// cloud follows at the held 1 m/s^2 (seeds 36, 77), four wrong maps in a row
+// with fixes 11-15 m off (seed 100), a wrong blob taking a cloud already
+// spread 5.6 m (seed 60).
+// With the confidence test at the status's own tracking_mass 0.8 it never
+// fires (the prediction has 0.73 within 3 m at seed 1's capture).
 struct TrackState {
   bool initialized = false;
   double x = 0, y = 0;             // the estimate, metres (the geometric median, or the main mode: see above)
