@@ -1,6 +1,7 @@
 // Model::estimate end to end, from the golden cases' PNG files.
 #include <catch2/catch.hpp>
 
+#include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <thread>
@@ -75,6 +76,30 @@ TEST_CASE("model: estimate from the PNGs matches every golden case", "[model][go
     // Cell centre in the original aerial image.
     CHECK(e.u == Approx((e.col + 0.5) * aerial.cols / 512.0));
     CHECK(e.v == Approx((e.row + 0.5) * aerial.rows / 512.0));
+  }
+}
+
+TEST_CASE("model: every family's estimate is the same, bit for bit, at 1, 2 and 3 threads", "[model][threads]") {
+  // With two threads or more the encoders and then the decoders run side by
+  // side, the localisation decoder's first levels on all threads before the
+  // orientation decoder starts, and whichever of a pair ends first leaves its
+  // threads to the other: none of it may change a bit of the result.
+  for (const std::string c : {"vigor-pano", "kitti", "oxford"}) {
+    INFO("case " << c);
+    const Model& m = cached_model(model_of(c));
+    const cv::Mat ground = read_image(golden_path(c, "ground.png"));
+    const cv::Mat aerial = read_image(golden_path(c, "aerial.png"));
+    const Estimate one = m.estimate(view_of(ground), view_of(aerial), full_output(1));
+    for (int threads : {2, 3}) {
+      INFO(threads << " threads");
+      const Estimate e = m.estimate(view_of(ground), view_of(aerial), full_output(threads));
+      CHECK(e.logits.shape() == one.logits.shape());
+      CHECK(std::memcmp(e.logits.data(), one.logits.data(), sizeof(float) * one.logits.size()) == 0);
+      CHECK(std::memcmp(e.orientation.data(), one.orientation.data(), sizeof(float) * one.orientation.size()) == 0);
+      CHECK(e.row == one.row);
+      CHECK(e.col == one.col);
+      CHECK(e.heading_deg == one.heading_deg);
+    }
   }
 }
 
