@@ -81,9 +81,8 @@ TEST_CASE("model: estimate from the PNGs matches every golden case", "[model][go
 
 TEST_CASE("model: every family's estimate is the same, bit for bit, at 1, 2 and 3 threads", "[model][threads]") {
   // With two threads or more the encoders and then the decoders run side by
-  // side, the localisation decoder's first levels on all threads before the
-  // orientation decoder starts, and whichever of a pair ends first leaves its
-  // threads to the other: none of it may change a bit of the result.
+  // side, and whichever of a pair ends first leaves its threads to the other:
+  // none of it may change a bit of the result.
   for (const std::string c : {"vigor-pano", "kitti", "oxford"}) {
     INFO("case " << c);
     const Model& m = cached_model(model_of(c));

@@ -137,7 +137,6 @@ class Model {
   std::array<float, 6> ground_row_bias_{};
   Linear aerial_projector_;                           // 5120 -> D
   std::array<Level, 6> loc_, ori_;                    // index 0 = deconv6/conv6 ... 5 = deconv1/conv1
-  int localization_lead_ = 0;  // localisation levels run on all threads before the decoders go side by side
 };
 
 }  // namespace ccvpe

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <cstdlib>
 #include <future>
 #include <cmath>
 #include <limits>
@@ -137,23 +136,6 @@ Model::Model(const ModelFile& file) : config_(file.config) {
     // save.
     for (Conv2d* c : {&loc_[l].conv.first, &loc_[l].conv.second, &ori_[l].conv.first, &ori_[l].conv.second})
       if (c->cout() >= 16) c->use_winograd();
-  }
-  // Multiplies of decoder level l (the deconv and the two 3x3 convs), per
-  // pixel of A_1: its map is 2^l times A_1's on a side.
-  auto level_macs = [](const Level& v, int l) {
-    const int64_t px = int64_t{1} << (2 * l);
-    return px * v.up.cin() * 4 * v.up.cout() +
-           4 * px * 9 * (int64_t{v.conv.first.cin()} * v.conv.first.cout() + int64_t{v.conv.second.cin()} * v.conv.second.cout());
-  };
-  int64_t loc = 0, ori = 0;
-  for (int l = 0; l < 6; ++l) loc += level_macs(loc_[l], l), ori += level_macs(ori_[l], l);
-  // The localisation decoder is the longer one (wider levels, a matching at
-  // each): its first levels run on all threads until what is left of it is
-  // closest to the orientation decoder, and then the two run side by side.
-  for (int l = 0; l < 6; ++l) {
-    const int64_t rest = loc - level_macs(loc_[l], l);
-    if (std::llabs(rest - ori) >= std::llabs(loc - ori)) break;
-    loc = rest, localization_lead_ = l + 1;
   }
 }
 
@@ -294,13 +276,7 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
 
   // Orientation: cat(M_1 with all R channels, l2norm(A_1)), then up without
   // matching. It needs only M_1, so with two threads or more it runs beside
-  // the localisation decoder, each with half the threads, from the
-  // localisation level localization_lead_ on. The levels before it (VIGOR:
-  // the 16 x 16 one, many channels, products that split over threads well)
-  // run on all threads first, so that the two side by side take about as
-  // long and little is left for the large maps at the end, which split over
-  // threads less well (a timeline: the orientation decoder ended 23 ms before
-  // the localisation one, whose last levels then gained 1.3-1.7x on two threads).
+  // the localisation decoder, each with half the threads.
   auto orientation = [&](Context& c) {
     const auto t_ori = Clock::now();
     const Tensor norm1 = l2_normalize_channels(a.descriptor_map, c);
@@ -318,7 +294,8 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   const int ori_threads = threads / 2;
   std::atomic<bool> localization_done{false};  // outlives the orientation stage (its future waits on destruction)
   Context ori_ctx = ctx.beside(all_once_done(localization_done, threads, ori_threads));
-  std::future<Tensor> concurrent;  // started below, at level localization_lead_
+  std::future<Tensor> concurrent;
+  if (threads >= 2) concurrent = std::async(std::launch::async, orientation, std::ref(ori_ctx));
   // Whichever decoder ends first leaves all threads to the other (with two
   // threads side by side they slow each other down, so either may be last).
   // Every kernel splits its work independently of the thread count, so the
@@ -330,7 +307,6 @@ DecoderOutput Model::decode(const GroundEncoding& g, const AerialEncoding& a, co
   if (trace) loc_trace[0] = &trace->conv6, loc_trace[1] = &trace->conv5, loc_trace[2] = &trace->conv4;
   Tensor x = a.descriptor_map;
   for (int l = 0; l < 6; ++l) {
-    if (threads >= 2 && l == localization_lead_) concurrent = std::async(std::launch::async, orientation, std::ref(ori_ctx));
     t0 = Clock::now();
     Tensor input;  // cat(max_r M_k, l2norm(A_k)); the matching volume and A_k are dropped before the convs
     {
