@@ -67,22 +67,17 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
     float* o = out.data() + p0 * r;
     int64_t z = 0;
     // cos = dot / |window| / |g|; one square root a pixel when its windows share a norm
+    auto defined = [inv_g](float w2) { return w2 > 0.0f && w2 <= std::numeric_limits<float>::max() && inv_g > 0.0f; };
     for (int64_t p = 0; p < n; ++p, o += r, dots += r, norms += nr) {
-      if (whole) {
-        const float w2 = norms[0];
-        if (!(w2 > 0.0f && w2 <= std::numeric_limits<float>::max() && inv_g > 0.0f)) {
-          std::fill_n(o, r, 0.0f), z += r;
-          continue;
-        }
-        const float w = std::sqrt(w2);
+      if (whole && defined(norms[0])) {
+        const float w = std::sqrt(norms[0]);
         for (int64_t k = 0; k < r; ++k) o[k] = dots[k] / w * inv_g;
         continue;
       }
       for (int64_t k = 0; k < r; ++k) {
-        const float w2 = norms[k];
-        const bool defined = w2 > 0.0f && w2 <= std::numeric_limits<float>::max() && inv_g > 0.0f;
-        o[k] = defined ? dots[k] / std::sqrt(w2) * inv_g : 0.0f;
-        z += !defined;
+        const float w2 = norms[whole ? 0 : k];
+        o[k] = defined(w2) ? dots[k] / std::sqrt(w2) * inv_g : 0.0f;
+        z += !defined(w2);
       }
     }
     zeros[static_cast<std::size_t>(t)] = z;
