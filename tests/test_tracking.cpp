@@ -251,6 +251,7 @@ TrackerOptions without_recovery() {
   o.recovery = false;
   o.accel_std = 0.8;
   o.heading_sigma_deg = 15;  // the default before the maps' headings were weighed at 10 deg
+  o.pull_away_rate = 0;      // no pull-aways from a standstill (they came after recovery)
   return o;
 }
 
@@ -381,6 +382,37 @@ TEST_CASE("tracking: a lost track is re-initialised after reset_after frames, or
   for (int k = 11; k < 25; ++k) CHECK(recovered[k] < 1.0);  // ... which the second map at B confirms
 }
 
+TEST_CASE("tracking: a stopped vehicle's cloud pulls away through frames without a map", "[tracking]") {
+  // Parked at P, heading 45 deg (up-right), for 12 maps; then 3 s with none. With pull-aways
+  // (0.3/s at 2 m/s^2) about 1 - exp(-0.6) = 45 % of the standing particles have started within
+  // two seconds and are 6-12 m ahead; without, only the held +1 m/s^2 re-drawn at 0.2/3 per
+  // second and the speed noise (1.5 m/s a step for 30 % of them) move them that far.
+  const GridPlacement g{0, 0, 0.15};
+  const double px = 38, py = 38, h = 45;
+  auto share_ahead = [&](double pull_away_rate) {
+    TrackerOptions o;
+    o.pull_away_rate = pull_away_rate;
+    PoseTracker t(o);
+    Tensor heat, ori;
+    draw({Blob{px, py, 1.0, 1.0, h}}, g, kConv, heat, ori);
+    for (int k = 0; k < 12; ++k) {
+      if (k > 0) t.predict(1.0);
+      t.update(heat, ori, g, kConv);
+    }
+    for (int k = 0; k < 3; ++k) t.predict(1.0);
+    double ahead = 0;  // weight more than 4 m ahead of P along the heading
+    for (const Particle& q : t.particles())
+      if ((q.x - px) * std::sin(h * kDeg) - (q.y - py) * std::cos(h * kDeg) > 4) ahead += q.weight;
+    return ahead;
+  };
+  const double with = share_ahead(0.3), without = share_ahead(0);
+  INFO("weight over 4 m ahead after 3 s: with pull-aways " << with << ", without " << without);
+  CHECK(with > 0.35);
+  CHECK(with < 0.6);
+  CHECK(without < 0.3);
+  CHECK(with > without + 0.15);
+}
+
 TEST_CASE("tracking: runs are reproducible from the seed", "[tracking]") {
   auto final_state = [](uint64_t seed) {
     TrackerOptions o;
@@ -416,6 +448,12 @@ TEST_CASE("tracking: bad input is an error naming it", "[tracking]") {
   o = TrackerOptions{};
   o.floor = 1;
   CHECK_THROWS_WITH(PoseTracker(o), Contains("floor"));
+  o = TrackerOptions{};
+  o.pull_away_rate = -0.1;
+  CHECK_THROWS_WITH(PoseTracker(o), Contains("pull_away_accel and pull_away_rate"));
+  o = TrackerOptions{};
+  o.pull_away_accel = NAN;
+  CHECK_THROWS_WITH(PoseTracker(o), Contains("pull_away_accel and pull_away_rate"));
   // A map without a positive cell carries no information: ignored.
   t.update(Tensor({64, 64, 1}), ori, g, {});
   CHECK_FALSE(t.initialized());

@@ -102,6 +102,7 @@ TrackerOptions before_issue_17() {
   o.reset_after = 5;
   o.manoeuvre_share = o.cruise_noise = 1;  // one white-noise motion model
   o.manoeuvre_accel = 0;
+  o.pull_away_rate = 0;  // no pull-aways from a standstill
   o.estimate = TrackerOptions::Estimate::Mode;  // the point estimate before the geometric median
   return o;
 }

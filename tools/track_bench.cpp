@@ -5,7 +5,8 @@
 //   ccvpe-track-bench [--regime easy|issue|harsh] [--seeds 20] [--frames F] [--dt S]
 //                     [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R]
 //                     [--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K]
-//                     [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K]
+//                     [--no-recovery] [--no-fix] [--oracle] [--fix-sigma M] [--trace SEED] [--seed-offset K]
+//                     [--filter-seed-offset K] [--pull-away-accel A] [--pull-away-rate R]
 //                     [--inject-max F] [--inject-weight W] [--accel-std A]
 //                     [--inject-speed-std V] [--fix-dof D] [--manoeuvre-share F] [--cruise-noise F]
 //                     [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] [--heading-floor F]
@@ -17,18 +18,27 @@
 //   harsh  30 % wrong, 15 % ambiguous, 10 m GNSS
 // all: 240 frames at 1 s, turns up to 9 deg/s, one stop a minute at 2 m/s^2.
 // --no-recovery: TrackerOptions::recovery off (the filter as before issue 17);
-// --no-fix: update_fix is not called; --fix-sigma: the sigma given to
+// --no-fix: update_fix is not called; --oracle: the filter is told which maps
+// are wrong (it is not given them, but for a first frame's, which starts it) and
+// the ambiguous frames come as good ones (the true blob alone), on the same
+// drives: what the motion model and the fixes leave when no map misleads (a
+// bound on what telling maps apart can gain); --fix-sigma: the sigma given to
 // update_fix (default: the regime's GNSS sigma); --seed-offset K: run seeds
-// K+1 .. K+N (a check on seeds no option was picked on); --trace: print every
+// K+1 .. K+N (a check on seeds no option was picked on); --filter-seed-offset K:
+// the filter's own random draws from TrackerOptions::seed = seed + K instead of
+// seed, same drives (the max over 20 seeds moves by 1-2 m with them alone, so
+// a change to the max is worth as much as it holds over several K); --trace: print every
 // frame of that seed's run; --inject-max, --inject-weight, --accel-std,
 // --inject-speed-std, --fix-dof, --manoeuvre-share, --cruise-noise, --manoeuvre-accel,
-// --manoeuvre-rate, --yaw-accel-std, --heading-floor, --heading-sigma (heading_sigma_deg), --reset-after: those TrackerOptions
+// --manoeuvre-rate, --pull-away-accel, --pull-away-rate, --yaw-accel-std, --heading-floor, --heading-sigma (heading_sigma_deg), --reset-after: those TrackerOptions
 // (default: TrackerOptions' defaults; --manoeuvre-share 1 --cruise-noise 1 --manoeuvre-accel 0
-// --reset-after 5 is the motion model and vote before the two-model motion); --estimate:
+// --pull-away-rate 0 --reset-after 5 is the motion model and vote before the two-model motion;
+// --pull-away-rate 0 alone the filter before pull-aways); --estimate:
 // TrackerOptions::estimate (median, the default, or mode, the main mode: the estimate before).
 // Prints, over all seeds' frames after the first K (--skip, default 10):
 // median, mean, p95, max error and the share of frames over 5 m, for the
 // single-frame arg-max and the filter; the range of p95 and max over seeds;
+// the filter's frames over 8 and over 10 m;
 // the share of frames whose truth lies within 2 std_m of the estimate; the
 // share of frames per status, their errors and that share (coverage); and the median and p99 time
 // of one filter step (predict + update + update_fix + state).
@@ -51,8 +61,8 @@ using namespace ccvpe;
   std::fprintf(stderr,
                "ccvpe-track-bench: %s\nusage: ccvpe-track-bench [--regime easy|issue|harsh] [--seeds N] "
                "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
-               "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D] "
-               "[--manoeuvre-share F] [--cruise-noise F] [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] "
+               "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--oracle] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--filter-seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D] "
+               "[--manoeuvre-share F] [--cruise-noise F] [--manoeuvre-accel A] [--manoeuvre-rate R] [--pull-away-accel A] [--pull-away-rate R] [--yaw-accel-std D] "
                "[--heading-floor F] [--heading-sigma D] [--reset-after N] [--estimate median|mode]\n",
                why.c_str());
   std::exit(2);
@@ -92,9 +102,10 @@ int main(int argc, char** argv) {
   sim::DriveParams p;
   std::string regime = "issue";
   int seeds = 20, skip = 10, particles = 4096;
-  bool recovery = true, use_fix = true;
+  bool recovery = true, use_fix = true, oracle = false;
   double fix_sigma = -1;
   int trace_seed = 0, seed_offset = 0;
+  uint64_t filter_seed_offset = 0;
   TrackerOptions base;
   // The regime first, so that the other options override it.
   for (int i = 1; i + 1 < argc; ++i)
@@ -110,6 +121,7 @@ int main(int argc, char** argv) {
     const std::string a = argv[i];
     if (a == "--no-recovery") { recovery = false; continue; }
     if (a == "--no-fix") { use_fix = false; continue; }
+    if (a == "--oracle") { oracle = true; continue; }
     if (i + 1 >= argc) usage("missing value after " + a);
     const char* v = argv[++i];
     auto number = [&](double lo, double hi) {
@@ -139,6 +151,8 @@ int main(int argc, char** argv) {
     else if (a == "--fix-dof") base.fix_dof = number(1e-3, 1e6);
     else if (a == "--manoeuvre-accel") base.manoeuvre_accel = number(0, 10);
     else if (a == "--manoeuvre-rate") base.manoeuvre_rate = number(0, 10);
+    else if (a == "--pull-away-accel") base.pull_away_accel = number(0, 10);
+    else if (a == "--pull-away-rate") base.pull_away_rate = number(0, 10);
     else if (a == "--heading-floor") base.heading_floor = number(0, 1);
     else if (a == "--heading-sigma") base.heading_sigma_deg = number(0.1, 180);
     else if (a == "--estimate") {
@@ -153,18 +167,20 @@ int main(int argc, char** argv) {
     else if (a == "--inject-weight") base.inject_weight = number(1e-6, 1);
     else if (a == "--trace") trace_seed = static_cast<int>(number(1, 1e6));
     else if (a == "--seed-offset") seed_offset = static_cast<int>(number(0, 1e6));
+    else if (a == "--filter-seed-offset") filter_seed_offset = static_cast<uint64_t>(number(0, 1e9));
     else usage("unknown option " + a);
   }
   if (p.wrong_fraction + p.ambiguous_fraction > 1) usage("--wrong + --ambiguous exceed 1");
   if (p.min_speed > p.max_speed) usage("--min-speed exceeds --max-speed");
   if (fix_sigma < 0) fix_sigma = p.gnss_sigma_m;
+  if (oracle) p.ambiguous_fraction = 0;  // the same drives; their ambiguous frames drawn with the true blob alone
 
   std::printf("regime %s: %d seeds x %d frames at %.2f s, %.0f %% wrong, %.0f %% ambiguous maps, GNSS %.1f m, "
-              "%.0f-%.0f m/s, turns <= %.1f deg/s, %.1f stops/min at %.1f m/s^2; %d particles, recovery %s, fix %s; "
+              "%.0f-%.0f m/s, turns <= %.1f deg/s, %.1f stops/min at %.1f m/s^2; %d particles, recovery %s, fix %s%s; "
               "the first %d frames not counted\n",
               regime.c_str(), seeds, p.frames, p.dt_s, 100 * p.wrong_fraction, 100 * p.ambiguous_fraction,
               p.gnss_sigma_m, p.min_speed, p.max_speed, p.max_turn_dps, p.stop_rate_per_min, p.accel_mps2, particles, recovery ? "on" : "off",
-              use_fix ? "on" : "off", skip);
+              use_fix ? "on" : "off", oracle ? ", oracle maps" : "", skip);
   std::vector<double> single, filtered, step_ms, seed_mean, seed_p95, seed_max, seed_over5;
   std::vector<double> by_status[3];
   int covered = 0, covered_by_status[3] = {0, 0, 0};
@@ -173,7 +189,7 @@ int main(int argc, char** argv) {
     const sim::SyntheticDrive drive(p, static_cast<uint64_t>(seed));
     TrackerOptions o = base;
     o.particles = particles;
-    o.seed = static_cast<uint64_t>(seed);
+    o.seed = static_cast<uint64_t>(seed) + filter_seed_offset;
     o.recovery = recovery;
     PoseTracker tracker(o);
     std::vector<double> errors;
@@ -182,7 +198,8 @@ int main(int argc, char** argv) {
       drive.draw(k, heatmap, orientation);
       const auto t0 = std::chrono::steady_clock::now();
       if (k > 0) tracker.predict(f.t - drive.frames()[static_cast<std::size_t>(k) - 1].t);
-      tracker.update(heatmap, orientation, f.grid, sim::kConvention);
+      if (!(oracle && f.kind == sim::MapKind::Wrong && tracker.initialized()))
+        tracker.update(heatmap, orientation, f.grid, sim::kConvention);
       if (use_fix) tracker.update_fix(f.fix_x, f.fix_y, fix_sigma);
       const TrackState s = tracker.state();
       step_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
@@ -227,6 +244,8 @@ int main(int argc, char** argv) {
   range("max", seed_max, " m");
   std::printf(" (seed %d),", seed_offset + 1 + static_cast<int>(std::max_element(seed_max.begin(), seed_max.end()) - seed_max.begin()));
   range("> 5 m", seed_over5, " %\n");
+  auto over = [&](double m) { return std::count_if(filtered.begin(), filtered.end(), [m](double e) { return e > m; }); };
+  std::printf("filtered, frames over 8 m: %td, over 10 m: %td\n", over(8), over(10));
   std::printf("truth within 2 std_m: %.1f %% of %zu frames\n", 100.0 * covered / filtered.size(), filtered.size());
   const char* names[3] = {"tracking", "uncertain", "lost"};
   for (int i = 0; i < 3; ++i) {

@@ -68,6 +68,26 @@
 //       m/s^2 and then held, as the benchmark's vehicle drives): p95 1.87-1.94
 //       and 2.02-2.11 m, max 9.40-12.37 and 11.95-18.61 m (seed 36 again:
 //       two fixes 11.6 and 17.5 m ahead draw the cloud to 15 m/s).
+//       A vehicle that stops drives on: a particle at a standstill (under
+//       0.5 m/s, not speeding up) takes the held acceleration
+//       pull_away_accel at pull_away_rate per second, which the re-draws at
+//       manoeuvre_rate end as any other. Before, a stopped cloud pulled away
+//       only at manoeuvre_rate / 3 per second and at manoeuvre_accel, and a
+//       vehicle pulling away at 2 m/s^2 behind two wrong maps left it 12 m
+//       behind (issue 17, seed 77, frames 166-169). 2 m/s^2 is a brisk start
+//       (the benchmark's); 0.3/s a wait of about 3 s (the benchmark's are
+//       2-8 s). Issue regime, seeds 1-100 at three filter seeds
+//       (ccvpe-track-bench --filter-seed-offset 0, 1000, 2000; 69000 frames),
+//       without and with: p95 2.24 / 2.18 m, frames over 5 m 0.80 / 0.75 %,
+//       over 10 m 35 / 29, median 0.586 / 0.585 m; easy p95 1.26 / 1.23 m;
+//       harsh p95 3.48 / 3.33 m, over 10 m 436 / 362. The max of those
+//       69000 frames did not fall (13.0 / 13.5 m): a filter told which maps
+//       are wrong, not given them, and given the ambiguous frames' true blob
+//       alone (ccvpe-track-bench --oracle) reaches 12.2 / 11.6 m, over 10 m
+//       (with) on 9 of the 12 blocks of 20 seeds other than 1-20: what the
+//       motion model and 6 m fixes leave through four or five frames without
+//       a map (a turn or a change of speed begun in the gap) bounds the max,
+//       not the telling of wrong maps from right ones.
 //     - Planar: constant velocity in the plane whatever the heading (a camera
 //       at any angle to the travel), x += vx dt + a dt^2 / 2, v += a dt per
 //       axis, the heading random-walks by N(0, (heading_rate_std_deg dt)^2).
@@ -227,6 +247,10 @@ struct TrackerOptions {
   double cruise_noise = 0.3;         // [0, 1]
   double manoeuvre_accel = 1.0;      // m/s^2, >= 0 (0: no held acceleration)
   double manoeuvre_rate = 0.2;       // per second, >= 0
+  // A particle at a standstill (under 0.5 m/s, not speeding up) takes the held acceleration
+  // pull_away_accel at pull_away_rate per second: a vehicle that stops drives on (see Motion model).
+  double pull_away_accel = 2.0;      // m/s^2, >= 0
+  double pull_away_rate = 0.3;       // per second, >= 0 (0: never)
   // motion with odometry
   double odom_noise_m = 0.2;
   double odom_noise_fraction = 0.1;

@@ -12,6 +12,10 @@
 namespace ccvpe {
 namespace {
 
+// Heading motion: a particle slower than this, forward or back, stands still (the cruise noise
+// moves a stopped particle's speed by about 0.45 m/s a second).
+constexpr double kStandstillMps = 0.5;
+
 // A probability cell as the filter reads it: NaN, inf and negatives are 0.
 double clean(float p) { return std::isfinite(p) && p > 0 ? static_cast<double>(p) : 0.0; }
 
@@ -68,6 +72,8 @@ PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
                "manoeuvre_share and cruise_noise must be in [0, 1]");
   check_option(nonneg(o.manoeuvre_accel) && nonneg(o.manoeuvre_rate),
                "manoeuvre_accel and manoeuvre_rate must be finite and >= 0");
+  check_option(nonneg(o.pull_away_accel) && nonneg(o.pull_away_rate),
+               "pull_away_accel and pull_away_rate must be finite and >= 0");
   check_option(nonneg(o.reset_evidence), "reset_evidence " + std::to_string(o.reset_evidence) + " is not >= 0");
   check_option(std::isfinite(o.estimate_radius_m) && o.estimate_radius_m > 0,
                "estimate_radius_m " + std::to_string(o.estimate_radius_m) + " is not positive");
@@ -100,6 +106,7 @@ void PoseTracker::predict(double dt) {
   const double yaw_noise = options_.yaw_accel_std_deg * dt;
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   const double A = options_.manoeuvre_accel, switch_p = 1 - std::exp(-options_.manoeuvre_rate * dt);
+  const double pull_away_p = 1 - std::exp(-options_.pull_away_rate * dt);
   for (Particle& p : particles_) {
     const double h0 = p.heading_deg;
     const double scale = unit(rng_) < options_.manoeuvre_share ? 1.0 : options_.cruise_noise;
@@ -117,7 +124,11 @@ void PoseTracker::predict(double dt) {
           const double u = unit(rng_);
           p.accel = u < 1.0 / 3 ? -A : u < 2.0 / 3 ? 0.0 : A;
         }
-        double speed = p.vx * std::sin(a0) - p.vy * std::cos(a0) + p.accel * dt + scale * options_.accel_std * dt * n01(rng_);
+        const double v0 = p.vx * std::sin(a0) - p.vy * std::cos(a0);
+        // a vehicle at a standstill pulls away again (see Motion model)
+        if (pull_away_p > 0 && p.accel <= 0 && std::abs(v0) < kStandstillMps && unit(rng_) < pull_away_p)
+          p.accel = options_.pull_away_accel;
+        double speed = v0 + p.accel * dt + scale * options_.accel_std * dt * n01(rng_);
         if (p.accel < 0 && speed < 0) speed = 0, p.accel = 0;  // braking ends at a standstill
         const double mid = std::atan2(std::sin(a0) + std::sin(a1), std::cos(a0) + std::cos(a1));
         p.x += speed * dt * std::sin(mid);
