@@ -76,8 +76,9 @@ Tensor match_descriptor(const Tensor& map, const float* g, int64_t g_len, int or
       }
       for (int64_t k = 0; k < r; ++k) {
         const float w2 = norms[whole ? 0 : k];
-        o[k] = defined(w2) ? dots[k] / std::sqrt(w2) * inv_g : 0.0f;
-        z += !defined(w2);
+        const bool d = defined(w2);
+        o[k] = d ? dots[k] / std::sqrt(w2) * inv_g : 0.0f;
+        z += !d;
       }
     }
     zeros[static_cast<std::size_t>(t)] = z;
