@@ -320,3 +320,29 @@ TEST_CASE("tracking recovery: a false blob whose heading is 35 deg off the track
   CHECK(0.5 * (now[5] + now[6]) < 5.0);     // the median over the seeds
   CHECK(0.5 * (before[5] + before[6]) > 7.0);
 }
+
+TEST_CASE("track bench: the bound of runs of wrong maps follows sharp fixes and is defined only in runs",
+          "[tracking]") {
+  // sim::gap_bound_errors, which ccvpe-track-bench --bound prints: with 0.3 m fixes the weighted paths
+  // must find the truth (0.50 m at worst here; sampling the law alone, unweighted, errs by up to 6.1 m on
+  // these runs), and it is defined exactly on the wrong frames after the first map.
+  sim::DriveParams p;
+  p.frames = 60;
+  p.wrong_fraction = 0.5, p.ambiguous_fraction = 0;
+  p.gnss_sigma_m = 0.3;
+  const sim::SyntheticDrive d(p, 3);
+  const std::vector<double> e = sim::gap_bound_errors(d, 4000, 1);
+  REQUIRE(e.size() == 60);
+  bool seen_map = false;
+  int in_runs = 0;
+  double worst = 0;
+  for (int k = 0; k < p.frames; ++k) {
+    const bool wrong = d.frames()[static_cast<std::size_t>(k)].kind == sim::MapKind::Wrong;
+    seen_map = seen_map || !wrong;
+    INFO("frame " << k);
+    CHECK(std::isfinite(e[static_cast<std::size_t>(k)]) == (wrong && seen_map));
+    if (std::isfinite(e[static_cast<std::size_t>(k)])) ++in_runs, worst = std::max(worst, e[static_cast<std::size_t>(k)]);
+  }
+  CHECK(in_runs >= 20);
+  CHECK(worst < 2.0);
+}

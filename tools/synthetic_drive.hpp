@@ -98,24 +98,62 @@ struct DriveFrame {
   GridPlacement grid;                           // the crop around the fix
 };
 
+// The vehicle's state on its path, hidden timers and targets included.
+struct VehicleState {
+  double x = 0, y = 0, heading_deg = 0, speed = 0, yaw_rate_dps = 0;  // metres, clockwise from up, m/s, deg/s
+  double target_speed = 0, speed_change_in = 0;  // the cruise speed, and seconds until it is re-drawn
+  bool stopping = false;                         // braking for a stop, or waiting in one
+  double stop_wait = -1;                         // seconds still to wait once stopped
+  double target_yaw_dps = 0, yaw_change_in = 0;  // the yaw-rate segment's target, and seconds until the next
+};
+
+// One integration step of h seconds of the path described above (random
+// draws from rng).
+inline void step_vehicle(VehicleState& s, const DriveParams& p, std::mt19937_64& rng, double h) {
+  std::uniform_real_distribution<double> unit(0, 1);
+  // speed: cruise, or a stop (brake, wait, accelerate back)
+  if (!s.stopping && unit(rng) < p.stop_rate_per_min / 60 * h) s.stopping = true, s.stop_wait = 2 + 6 * unit(rng);
+  if ((s.speed_change_in -= h) < 0)
+    s.target_speed = p.min_speed + (p.max_speed - p.min_speed) * unit(rng), s.speed_change_in = 10 + 20 * unit(rng);
+  double goal = s.target_speed;
+  if (s.stopping) {
+    goal = 0;
+    if (s.speed <= 0 && (s.stop_wait -= h) < 0) s.stopping = false;
+  }
+  s.speed = goal > s.speed ? std::min(goal, s.speed + p.accel_mps2 * h) : std::max(goal, s.speed - p.accel_mps2 * h);
+  // yaw rate: segments, followed at 6 deg/s^2, none while stopped
+  if ((s.yaw_change_in -= h) < 0) {
+    s.target_yaw_dps = unit(rng) < 0.6 ? 0.0 : (unit(rng) < 0.5 ? -1 : 1) * (2 + (p.max_turn_dps - 2) * unit(rng));
+    s.yaw_change_in = 3 + 7 * unit(rng);
+  }
+  const double yaw_goal = s.speed > 0.5 ? s.target_yaw_dps : 0.0;
+  s.yaw_rate_dps = yaw_goal > s.yaw_rate_dps ? std::min(yaw_goal, s.yaw_rate_dps + 6 * h)
+                                             : std::max(yaw_goal, s.yaw_rate_dps - 6 * h);
+  const double mid = (s.heading_deg + 0.5 * s.yaw_rate_dps * h) * kDeg;
+  s.x += s.speed * h * std::sin(mid);
+  s.y -= s.speed * h * std::cos(mid);
+  s.heading_deg = std::fmod(s.heading_deg + s.yaw_rate_dps * h + 360, 360);
+}
+
+constexpr double kVehicleStepS = 0.05;  // the path's integration step
+
 class SyntheticDrive {
  public:
   SyntheticDrive(const DriveParams& p, uint64_t seed) : p_(p), seed_(seed) {
     std::mt19937_64 rng(seed);
     std::normal_distribution<double> n01(0, 1);
     std::uniform_real_distribution<double> unit(0, 1);
-    const double h = 0.05;  // integration step, s
-    double x = 0, y = 0, heading = 360 * unit(rng), speed = 0, yaw_rate = 0;
-    double target_speed = p.min_speed + (p.max_speed - p.min_speed) * unit(rng);
-    double speed_change_in = 10 + 20 * unit(rng), stop_wait = -1, target_yaw = 0, yaw_change_in = 0;
-    bool stopping = false;
-    speed = target_speed;
+    VehicleState s;
+    s.heading_deg = 360 * unit(rng);
+    s.target_speed = p.min_speed + (p.max_speed - p.min_speed) * unit(rng);
+    s.speed_change_in = 10 + 20 * unit(rng);
+    s.speed = s.target_speed;
     double t = 0, next_frame = 0;
     while (static_cast<int>(frames_.size()) < p.frames) {
       if (t >= next_frame - 1e-9) {
         DriveFrame f;
-        f.t = t, f.x = x, f.y = y, f.heading_deg = heading;
-        f.fix_x = x + p.gnss_sigma_m * n01(rng), f.fix_y = y + p.gnss_sigma_m * n01(rng);
+        f.t = t, f.x = s.x, f.y = s.y, f.heading_deg = s.heading_deg;
+        f.fix_x = s.x + p.gnss_sigma_m * n01(rng), f.fix_y = s.y + p.gnss_sigma_m * n01(rng);
         const double u = unit(rng);
         f.kind = u < p.wrong_fraction ? MapKind::Wrong
                  : u < p.wrong_fraction + p.ambiguous_fraction ? MapKind::Ambiguous
@@ -123,35 +161,17 @@ class SyntheticDrive {
         const double cell = p.crop_m / p.grid;
         f.grid = GridPlacement{f.fix_x - p.crop_m / 2, f.fix_y - p.crop_m / 2, cell};
         frames_.push_back(f);
+        states_.push_back(s);
         next_frame += p.dt_s;
       }
-      // speed: cruise, or a stop (brake, wait, accelerate back)
-      if (!stopping && unit(rng) < p.stop_rate_per_min / 60 * h) stopping = true, stop_wait = 2 + 6 * unit(rng);
-      if ((speed_change_in -= h) < 0)
-        target_speed = p.min_speed + (p.max_speed - p.min_speed) * unit(rng), speed_change_in = 10 + 20 * unit(rng);
-      double goal = target_speed;
-      if (stopping) {
-        goal = 0;
-        if (speed <= 0 && (stop_wait -= h) < 0) stopping = false;
-      }
-      speed = goal > speed ? std::min(goal, speed + p.accel_mps2 * h) : std::max(goal, speed - p.accel_mps2 * h);
-      // yaw rate: segments, followed at 6 deg/s^2, none while stopped
-      if ((yaw_change_in -= h) < 0) {
-        target_yaw = unit(rng) < 0.6 ? 0.0 : (unit(rng) < 0.5 ? -1 : 1) * (2 + (p.max_turn_dps - 2) * unit(rng));
-        yaw_change_in = 3 + 7 * unit(rng);
-      }
-      const double yaw_goal = speed > 0.5 ? target_yaw : 0.0;
-      yaw_rate = yaw_goal > yaw_rate ? std::min(yaw_goal, yaw_rate + 6 * h) : std::max(yaw_goal, yaw_rate - 6 * h);
-      const double mid = (heading + 0.5 * yaw_rate * h) * kDeg;
-      x += speed * h * std::sin(mid);
-      y -= speed * h * std::cos(mid);
-      heading = std::fmod(heading + yaw_rate * h + 360, 360);
-      t += h;
+      step_vehicle(s, p, rng, kVehicleStepS);
+      t += kVehicleStepS;
     }
   }
 
   const DriveParams& params() const { return p_; }
   const std::vector<DriveFrame>& frames() const { return frames_; }
+  const std::vector<VehicleState>& states() const { return states_; }  // the vehicle at each frame
 
   // Frame k's heatmap [grid, grid, 1] (sum 1) and orientation [grid, grid, 2].
   void draw(int k, Tensor& heatmap, Tensor& orientation) const {
@@ -191,6 +211,98 @@ class SyntheticDrive {
   DriveParams p_;
   uint64_t seed_;
   std::vector<DriveFrame> frames_;
+  std::vector<VehicleState> states_;
 };
+
+// A bound on the error inside runs of wrong maps (frames whose map says
+// nothing true). For each run, an estimator is given the truth's position,
+// heading, speed and yaw rate at the frame before it exactly, and whether the
+// speed and yaw rate were changing then and which way, but not the targets
+// they were changing to nor the timers (re-drawn from their law: a target
+// beyond the current value on that side; a slowing vehicle stopping, with the
+// share of stops among the events that slow it, to drive on at its speed;
+// the timers' residual lives).
+// It samples the generator forward `samples` times, weighs each path by the
+// run's fixes (the true Gaussian of gnss_sigma_m) and takes the weighted
+// geometric median at each frame: about the Bayes estimate of the distance
+// error from more than any filter knows there, so no filter beats it on
+// average over such frames. Returns the error per frame (NaN outside runs,
+// and in a run from frame 0).
+inline std::vector<double> gap_bound_errors(const SyntheticDrive& drive, int samples, uint64_t seed) {
+  const DriveParams& p = drive.params();
+  const auto& frames = drive.frames();
+  const auto& states = drive.states();
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> unit(0, 1);
+  auto residual_life = [&](double lo, double hi) {  // of a renewal process with lives U(lo, hi)
+    for (;;) {
+      const double r = hi * unit(rng);
+      if (unit(rng) < (r < lo ? 1.0 : (hi - r) / (hi - lo))) return r;
+    }
+  };
+  std::vector<double> errors(frames.size(), std::nan(""));
+  std::vector<VehicleState> paths(static_cast<std::size_t>(samples));
+  std::vector<double> log_w(paths.size()), w(paths.size());
+  for (std::size_t a = 1; a < frames.size(); ++a) {
+    if (frames[a].kind != MapKind::Wrong || frames[a - 1].kind == MapKind::Wrong) continue;
+    std::size_t b = a;
+    while (b + 1 < frames.size() && frames[b + 1].kind == MapKind::Wrong) ++b;
+    const VehicleState& s0 = states[a - 1];
+    const double goal = s0.stopping ? 0.0 : s0.target_speed;
+    for (VehicleState& s : paths) {
+      s = s0;
+      s.speed_change_in = residual_life(10, 30), s.yaw_change_in = residual_life(3, 10);
+      if (s0.stopping && s0.speed <= 0) {  // waiting: the wait left hidden
+        s.stop_wait = residual_life(2, 8);
+      } else if (goal > s0.speed) {  // speeding up, to a target above the speed
+        const double lo = std::max(s0.speed, p.min_speed);
+        s.stopping = false, s.target_speed = lo + (p.max_speed - lo) * unit(rng);
+      } else if (goal < s0.speed) {  // slowing: a stop, or a new cruise below the speed
+        const double stops = p.stop_rate_per_min / 60;
+        const double lower = p.max_speed > p.min_speed
+                                 ? std::clamp((s0.speed - p.min_speed) / (p.max_speed - p.min_speed), 0.0, 1.0) / 20
+                                 : 0.0;  // cruise changes come every 20 s on average
+        s.stopping = unit(rng) * (stops + lower) < stops;
+        s.stop_wait = 2 + 6 * unit(rng);
+        s.target_speed = s.stopping ? s0.speed : p.min_speed + (s0.speed - p.min_speed) * unit(rng);
+      }
+      if (s0.speed > 0.5 && s0.target_yaw_dps != s0.yaw_rate_dps)  // turning in or out: a target on that side
+        for (;;) {
+          const double t = unit(rng) < 0.6 ? 0.0 : (unit(rng) < 0.5 ? -1 : 1) * (2 + (p.max_turn_dps - 2) * unit(rng));
+          if ((t - s0.yaw_rate_dps) * (s0.target_yaw_dps - s0.yaw_rate_dps) > 0) {
+            s.target_yaw_dps = t;
+            break;
+          }
+        }
+    }
+    std::fill(log_w.begin(), log_w.end(), 0.0);
+    for (std::size_t k = a; k <= b; ++k) {
+      const int steps = static_cast<int>(std::lround((frames[k].t - frames[k - 1].t) / kVehicleStepS));
+      const double inv2s2 = 1 / (2 * p.gnss_sigma_m * p.gnss_sigma_m);
+      for (std::size_t i = 0; i < paths.size(); ++i) {
+        for (int j = 0; j < steps; ++j) step_vehicle(paths[i], p, rng, kVehicleStepS);
+        const double dx = paths[i].x - frames[k].fix_x, dy = paths[i].y - frames[k].fix_y;
+        log_w[i] -= (dx * dx + dy * dy) * inv2s2;
+      }
+      const double top = *std::max_element(log_w.begin(), log_w.end());
+      double total = 0, mx = 0, my = 0;
+      for (std::size_t i = 0; i < paths.size(); ++i) total += w[i] = std::exp(log_w[i] - top);
+      for (std::size_t i = 0; i < paths.size(); ++i) mx += w[i] / total * paths[i].x, my += w[i] / total * paths[i].y;
+      for (int it = 0; it < 100; ++it) {  // Weiszfeld
+        double sx = 0, sy = 0, sw = 0;
+        for (std::size_t i = 0; i < paths.size(); ++i) {
+          const double d = std::max(1e-6, std::hypot(paths[i].x - mx, paths[i].y - my));
+          sx += w[i] * paths[i].x / d, sy += w[i] * paths[i].y / d, sw += w[i] / d;
+        }
+        const double step = std::hypot(sx / sw - mx, sy / sw - my);
+        mx = sx / sw, my = sy / sw;
+        if (step < 0.002) break;
+      }
+      errors[k] = std::hypot(mx - frames[k].x, my - frames[k].y);
+    }
+    a = b;
+  }
+  return errors;
+}
 
 }  // namespace ccvpe::sim

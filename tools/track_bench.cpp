@@ -10,7 +10,7 @@
 //                     [--inject-max F] [--inject-weight W] [--accel-std A]
 //                     [--inject-speed-std V] [--fix-dof D] [--manoeuvre-share F] [--cruise-noise F]
 //                     [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] [--heading-floor F]
-//                     [--heading-sigma D] [--reset-after N] [--estimate median|mode]
+//                     [--heading-sigma D] [--reset-after N] [--estimate median|mode] [--bound S]
 //
 // Regimes (then overridden by the options given):
 //   easy   5 % wrong, 5 % ambiguous, 3 m GNSS
@@ -34,7 +34,11 @@
 // (default: TrackerOptions' defaults; --manoeuvre-share 1 --cruise-noise 1 --manoeuvre-accel 0
 // --pull-away-rate 0 --reset-after 5 is the motion model and vote before the two-model motion;
 // --pull-away-rate 0 alone the filter before pull-aways); --estimate:
-// TrackerOptions::estimate (median, the default, or mode, the main mode: the estimate before).
+// TrackerOptions::estimate (median, the default, or mode, the main mode: the estimate before);
+// --bound S: also the error of sim::gap_bound_errors (S sampled paths) on the
+// frames inside runs of wrong maps, beside the filter's on the same frames
+// (what the fixes and the drive's own law leave there, from the truth's state
+// before each run).
 // Prints, over all seeds' frames after the first K (--skip, default 10):
 // median, mean, p95, max error and the share of frames over 5 m, for the
 // single-frame arg-max and the filter; the range of p95 and max over seeds;
@@ -77,13 +81,14 @@ double quantile(std::vector<double> v, double q) {  // linear interpolation (num
 }
 
 struct Summary {
-  double median = 0, mean = 0, p95 = 0, max = 0, over5 = 0;
+  double median = 0, mean = 0, p95 = 0, max = 0, over5 = 0;  // over5: the share of errors over 5 m
+  long over8 = 0, over10 = 0;                                 // how many errors are over 8 and 10 m
 };
 
 Summary summarize(const std::vector<double>& e) {
   Summary s;
   if (e.empty()) return s;
-  for (double v : e) s.mean += v, s.max = std::max(s.max, v), s.over5 += v > 5;
+  for (double v : e) s.mean += v, s.max = std::max(s.max, v), s.over5 += v > 5, s.over8 += v > 8, s.over10 += v > 10;
   s.mean /= static_cast<double>(e.size());
   s.over5 /= static_cast<double>(e.size());
   s.median = quantile(e, 0.5);
@@ -104,7 +109,7 @@ int main(int argc, char** argv) {
   int seeds = 20, skip = 10, particles = 4096;
   bool recovery = true, use_fix = true, oracle = false;
   double fix_sigma = -1;
-  int trace_seed = 0, seed_offset = 0;
+  int trace_seed = 0, seed_offset = 0, bound_samples = 0;
   uint64_t filter_seed_offset = 0;
   TrackerOptions base;
   // The regime first, so that the other options override it.
@@ -160,6 +165,7 @@ int main(int argc, char** argv) {
       if (e != "median" && e != "mode") usage("--estimate: expected median or mode, got " + e);
       base.estimate = e == "mode" ? TrackerOptions::Estimate::Mode : TrackerOptions::Estimate::Median;
     }
+    else if (a == "--bound") bound_samples = static_cast<int>(number(1, 1e7));
     else if (a == "--reset-after") base.reset_after = static_cast<int>(number(0, 1e6));
     else if (a == "--manoeuvre-share") base.manoeuvre_share = number(0, 1);
     else if (a == "--cruise-noise") base.cruise_noise = number(0, 1);
@@ -182,7 +188,7 @@ int main(int argc, char** argv) {
               p.gnss_sigma_m, p.min_speed, p.max_speed, p.max_turn_dps, p.stop_rate_per_min, p.accel_mps2, particles, recovery ? "on" : "off",
               use_fix ? "on" : "off", oracle ? ", oracle maps" : "", skip);
   std::vector<double> single, filtered, step_ms, seed_mean, seed_p95, seed_max, seed_over5;
-  std::vector<double> by_status[3];
+  std::vector<double> by_status[3], gap_filtered, gap_bound;
   int covered = 0, covered_by_status[3] = {0, 0, 0};
   Tensor heatmap, orientation;
   for (int seed = seed_offset + 1; seed <= seed_offset + seeds; ++seed) {
@@ -193,6 +199,9 @@ int main(int argc, char** argv) {
     o.recovery = recovery;
     PoseTracker tracker(o);
     std::vector<double> errors;
+    const std::vector<double> bound =
+        bound_samples > 0 ? sim::gap_bound_errors(drive, bound_samples, static_cast<uint64_t>(seed) * 7919 + 1)
+                          : std::vector<double>(static_cast<std::size_t>(p.frames), std::nan(""));
     for (int k = 0; k < p.frames; ++k) {
       const sim::DriveFrame& f = drive.frames()[static_cast<std::size_t>(k)];
       drive.draw(k, heatmap, orientation);
@@ -223,6 +232,8 @@ int main(int argc, char** argv) {
       covered += ef <= 2 * s.std_m;
       covered_by_status[static_cast<int>(s.status)] += ef <= 2 * s.std_m;
       by_status[static_cast<int>(s.status)].push_back(ef);
+      if (std::isfinite(bound[static_cast<std::size_t>(k)]))
+        gap_filtered.push_back(ef), gap_bound.push_back(bound[static_cast<std::size_t>(k)]);
     }
     const Summary ss = summarize(errors);
     seed_mean.push_back(ss.mean);
@@ -244,8 +255,14 @@ int main(int argc, char** argv) {
   range("max", seed_max, " m");
   std::printf(" (seed %d),", seed_offset + 1 + static_cast<int>(std::max_element(seed_max.begin(), seed_max.end()) - seed_max.begin()));
   range("> 5 m", seed_over5, " %\n");
-  auto over = [&](double m) { return std::count_if(filtered.begin(), filtered.end(), [m](double e) { return e > m; }); };
-  std::printf("filtered, frames over 8 m: %td, over 10 m: %td\n", over(8), over(10));
+  const Summary all = summarize(filtered);
+  std::printf("filtered, frames over 8 m: %ld, over 10 m: %ld\n", all.over8, all.over10);
+  if (bound_samples > 0) {
+    const Summary f = summarize(gap_filtered), b = summarize(gap_bound);
+    std::printf("inside runs of wrong maps (%zu frames): filtered median %.2f, p95 %.2f, max %.2f m, over 10 m %ld; "
+                "bound (%d paths from the truth's state before each run) median %.2f, p95 %.2f, max %.2f m, over 10 m %ld\n",
+                gap_filtered.size(), f.median, f.p95, f.max, f.over10, bound_samples, b.median, b.p95, b.max, b.over10);
+  }
   std::printf("truth within 2 std_m: %.1f %% of %zu frames\n", 100.0 * covered / filtered.size(), filtered.size());
   const char* names[3] = {"tracking", "uncertain", "lost"};
   for (int i = 0; i < 3; ++i) {

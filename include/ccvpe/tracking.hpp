@@ -84,10 +84,18 @@
 //       69000 frames did not fall (13.0 / 13.5 m): a filter told which maps
 //       are wrong, not given them, and given the ambiguous frames' true blob
 //       alone (ccvpe-track-bench --oracle) reaches 12.2 / 11.6 m, over 10 m
-//       (with) on 9 of the 12 blocks of 20 seeds other than 1-20: what the
-//       motion model and 6 m fixes leave through four or five frames without
-//       a map (a turn or a change of speed begun in the gap) bounds the max,
-//       not the telling of wrong maps from right ones.
+//       (with) on 9 of the 12 blocks of 20 seeds other than 1-20: telling wrong
+//       maps from right ones is not what bounds the max. Nor is the drive's
+//       information: inside runs of wrong maps, an estimator that knows the
+//       drive's own law and the truth's state before each run
+//       (ccvpe-track-bench --bound, sim::gap_bound_errors) errs by p95
+//       0.6-1.0 m and max 3.6-10.5 m on the five blocks of seeds 1-100, the
+//       filter by p95 4.2-4.6 m and max 8.7-13.5 m. The benchmark's vehicle
+//       cruises at set speeds and turns in ramps, nearly certain from a
+//       known state, while this generic model spreads the cloud 5-6 m along
+//       the road in two or three frames, where a fix 10-15 m off pulls it;
+//       the models nearer the benchmark's law above moved the worst frame
+//       rather than lowering it.
 //     - Planar: constant velocity in the plane whatever the heading (a camera
 //       at any angle to the travel), x += vx dt + a dt^2 / 2, v += a dt per
 //       axis, the heading random-walks by N(0, (heading_rate_std_deg dt)^2).
