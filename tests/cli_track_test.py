@@ -286,6 +286,30 @@ class Track(unittest.TestCase):
         rc, _, _ = self.track(frames, '--motion', 'teleport')
         self.assertEqual(rc, 2)
 
+    def test_tracker_options_by_name(self):
+        # --tracker-option NAME=VALUE reaches the filter as the dedicated flag does (motion), changes its draws
+        # (seed), and a bad name or value is refused before any estimate, naming it.
+        frames = self.four_frames()
+
+        def filtered(*extra):
+            rc, _, stderr = self.track(frames, *extra)
+            self.assertEqual(rc, 0, stderr)
+            with open(self.out) as f:
+                return [json.loads(line)['filtered'] for line in f]
+        planar = filtered('--motion', 'planar')
+        self.assertEqual(filtered('--tracker-option', 'motion=planar'), planar)
+        self.assertNotEqual(filtered('--motion', 'planar', '--tracker-option', 'seed=2'), planar)
+        for opt, want in (('nope=1', "unknown tracker option 'nope' (known: floor,"),
+                          ('manoeuvre_rate=fast', "tracker option manoeuvre_rate: expected a finite number, got 'fast'"),
+                          ('manoeuvre_rate=-1', 'manoeuvre_accel and manoeuvre_rate must be finite and >= 0'),
+                          ('particles', "--tracker-option 'particles': expected NAME=VALUE")):
+            if os.path.exists(self.out):
+                os.remove(self.out)
+            rc, _, stderr = self.track(frames, '--tracker-option', opt)
+            self.assertEqual(rc, 1, opt)
+            self.assertIn(want, stderr)
+            self.assertFalse(os.path.exists(self.out))
+
 
 def gdal(*args):
     p = subprocess.run(list(args), capture_output=True, text=True)

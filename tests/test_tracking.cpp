@@ -15,8 +15,10 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <random>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "ccvpe/error.hpp"
@@ -457,4 +459,71 @@ TEST_CASE("tracking: bad input is an error naming it", "[tracking]") {
   // A map without a positive cell carries no information: ignored.
   t.update(Tensor({64, 64, 1}), ori, g, {});
   CHECK_FALSE(t.initialized());
+}
+
+TEST_CASE("tracking: options are set by name from text, and bad names and values are refused", "[tracking]") {
+  TrackerOptions o;
+  set_tracker_option(o, "manoeuvre_rate", "0.125");
+  CHECK(o.manoeuvre_rate == 0.125);
+  set_tracker_option(o, "heading_sigma_deg", "-3e1");  // parsed; the range is the constructor's
+  CHECK(o.heading_sigma_deg == -30);
+  CHECK_THROWS_WITH(PoseTracker(o), Catch::Contains("heading_sigma_deg"));
+  set_tracker_option(o, "particles", "512");
+  set_tracker_option(o, "seed", "18446744073709551615");
+  set_tracker_option(o, "recovery", "false");
+  set_tracker_option(o, "motion", "random-walk");
+  set_tracker_option(o, "estimate", "mode");
+  CHECK(o.particles == 512);
+  CHECK(o.seed == 18446744073709551615ull);
+  CHECK(!o.recovery);
+  CHECK(o.motion == TrackerOptions::Motion::RandomWalk);
+  CHECK(o.estimate == TrackerOptions::Estimate::Mode);
+  // every listed name takes a value of its kind, and the field of that name changes, no other
+  // (the fields read here by hand, from the header, not from the library's table)
+  auto fields = [](const TrackerOptions& t) {
+    return std::map<std::string, double>{
+        {"particles", t.particles}, {"seed", static_cast<double>(t.seed)}, {"floor", t.floor},
+        {"heading_sigma_deg", t.heading_sigma_deg}, {"heading_floor", t.heading_floor},
+        {"resample_fraction", t.resample_fraction}, {"motion", static_cast<double>(t.motion)},
+        {"accel_std", t.accel_std}, {"position_noise_m", t.position_noise_m}, {"init_speed_std", t.init_speed_std},
+        {"heading_rate_std_deg", t.heading_rate_std_deg}, {"yaw_accel_std_deg", t.yaw_accel_std_deg},
+        {"init_yaw_rate_std_deg", t.init_yaw_rate_std_deg}, {"manoeuvre_share", t.manoeuvre_share},
+        {"cruise_noise", t.cruise_noise}, {"manoeuvre_accel", t.manoeuvre_accel},
+        {"manoeuvre_rate", t.manoeuvre_rate}, {"pull_away_accel", t.pull_away_accel},
+        {"pull_away_rate", t.pull_away_rate}, {"odom_noise_m", t.odom_noise_m},
+        {"odom_noise_fraction", t.odom_noise_fraction}, {"odom_yaw_noise_deg", t.odom_yaw_noise_deg},
+        {"odom_yaw_noise_fraction", t.odom_yaw_noise_fraction}, {"estimate_radius_m", t.estimate_radius_m},
+        {"estimate", static_cast<double>(t.estimate)}, {"median_iterations", t.median_iterations},
+        {"median_tolerance_m", t.median_tolerance_m}, {"reset_evidence", t.reset_evidence},
+        {"reset_after", t.reset_after}, {"recovery", t.recovery}, {"recovery_fast", t.recovery_fast},
+        {"recovery_slow", t.recovery_slow}, {"inject_max", t.inject_max}, {"inject_weight", t.inject_weight},
+        {"inject_speed_std", t.inject_speed_std}, {"fix_dof", t.fix_dof}, {"tracking_mass", t.tracking_mass},
+        {"tracking_std_m", t.tracking_std_m}, {"lost_mass", t.lost_mass}, {"lost_std_m", t.lost_std_m},
+        {"lost_after", t.lost_after}};
+  };
+  const std::vector<std::string> names = tracker_option_names();
+  const std::map<std::string, double> defaults = fields(TrackerOptions{});
+  CHECK(names.size() == defaults.size());
+  for (const std::string& n : names) {
+    INFO(n);
+    CHECK(std::count(names.begin(), names.end(), n) == 1);
+    TrackerOptions t;
+    const std::string v = n == "recovery" ? "false" : n == "motion" ? "planar" : n == "estimate" ? "mode" : "77";
+    CHECK_NOTHROW(set_tracker_option(t, n, v));
+    for (const auto& [m, value] : fields(t)) CHECK((value != defaults.at(m)) == (m == n));
+  }
+  for (const auto& [name, value, want] : std::vector<std::tuple<std::string, std::string, std::string>>{
+           {"nope", "1", "unknown tracker option 'nope' (known: floor,"},
+           {"floor", "0.3x", "tracker option floor: expected a finite number, got '0.3x'"},
+           {"floor", "nan", "expected a finite number"},
+           {"floor", "", "expected a finite number"},
+           {"particles", "1.5", "tracker option particles: expected an integer, got '1.5'"},
+           {"seed", "-1", "expected an integer >= 0"},
+           {"recovery", "yes", "expected true or false"},
+           {"motion", "teleport", "expected heading, planar or random-walk"},
+           {"estimate", "mean", "expected median or mode"}}) {
+    INFO(name << "=" << value);
+    TrackerOptions t;
+    CHECK_THROWS_WITH(set_tracker_option(t, name, value), Catch::Contains(want));
+  }
 }

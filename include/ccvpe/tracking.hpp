@@ -92,9 +92,12 @@
 //       0.6-1.0 m and max 3.6-10.5 m on the five blocks of seeds 1-100, the
 //       filter by p95 4.2-4.6 m and max 8.7-13.5 m. The benchmark's vehicle
 //       cruises at set speeds and turns in ramps, nearly certain from a
-//       known state, while this generic model spreads the cloud 5-6 m along
-//       the road in two or three frames, where a fix 10-15 m off pulls it;
-//       the models nearer the benchmark's law above moved the worst frame
+//       known state, while this generic model spreads a cloud held on good
+//       maps at 10 m/s to 5.9 m along the road and 7.3 m across (std) after
+//       three frames without a map, where a fix 10-15 m off pulls it; the
+//       models nearer the benchmark's law above, and narrower noise
+//       (manoeuvre_share 0.1, cruise_noise 0.1: max 12.7 and 23.4 m against
+//       13.5 m on seeds 1-100 at three filter seeds), moved the worst frame
 //       rather than lowering it.
 //     - Planar: constant velocity in the plane whatever the heading (a camera
 //       at any angle to the travel), x += vx dt + a dt^2 / 2, v += a dt per
@@ -224,6 +227,7 @@
 
 #include <cstdint>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "ccvpe/tensor.hpp"
@@ -286,6 +290,16 @@ struct TrackerOptions {
   double lost_mass = 0.4, lost_std_m = 15.0;
   int lost_after = 2;
 };
+
+// Sets the field `name` of `options` (its name above, e.g. "manoeuvre_rate")
+// from text: a finite number for the numeric fields (an integer for
+// particles, seed, median_iterations, reset_after, lost_after), true or false
+// for recovery, heading, planar or random-walk for motion, median or mode for
+// estimate. An unknown name or a value that does not parse throws
+// ccvpe::Error naming both; the ranges are PoseTracker's constructor's to
+// check. For front ends (`ccvpe track --tracker-option NAME=VALUE`).
+void set_tracker_option(TrackerOptions& options, const std::string& name, const std::string& value);
+std::vector<std::string> tracker_option_names();  // every name set_tracker_option takes
 
 enum class TrackStatus { Tracking, Uncertain, Lost };
 const char* status_name(TrackStatus status);  // "tracking", "uncertain", "lost"

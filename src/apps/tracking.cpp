@@ -1,6 +1,7 @@
 #include "ccvpe/tracking.hpp"
 
 #include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <string>
 #include <unordered_map>
@@ -42,6 +43,108 @@ void systematic_cells(const Tensor& heatmap, double total, std::size_t count, st
 }
 
 }  // namespace
+
+namespace {
+
+// TrackerOptions' numeric fields by name (set_tracker_option).
+struct RealField {
+  const char* name;
+  double TrackerOptions::*field;
+};
+constexpr RealField kRealFields[] = {
+    {"floor", &TrackerOptions::floor},
+    {"heading_sigma_deg", &TrackerOptions::heading_sigma_deg},
+    {"heading_floor", &TrackerOptions::heading_floor},
+    {"resample_fraction", &TrackerOptions::resample_fraction},
+    {"accel_std", &TrackerOptions::accel_std},
+    {"position_noise_m", &TrackerOptions::position_noise_m},
+    {"init_speed_std", &TrackerOptions::init_speed_std},
+    {"heading_rate_std_deg", &TrackerOptions::heading_rate_std_deg},
+    {"yaw_accel_std_deg", &TrackerOptions::yaw_accel_std_deg},
+    {"init_yaw_rate_std_deg", &TrackerOptions::init_yaw_rate_std_deg},
+    {"manoeuvre_share", &TrackerOptions::manoeuvre_share},
+    {"cruise_noise", &TrackerOptions::cruise_noise},
+    {"manoeuvre_accel", &TrackerOptions::manoeuvre_accel},
+    {"manoeuvre_rate", &TrackerOptions::manoeuvre_rate},
+    {"pull_away_accel", &TrackerOptions::pull_away_accel},
+    {"pull_away_rate", &TrackerOptions::pull_away_rate},
+    {"odom_noise_m", &TrackerOptions::odom_noise_m},
+    {"odom_noise_fraction", &TrackerOptions::odom_noise_fraction},
+    {"odom_yaw_noise_deg", &TrackerOptions::odom_yaw_noise_deg},
+    {"odom_yaw_noise_fraction", &TrackerOptions::odom_yaw_noise_fraction},
+    {"estimate_radius_m", &TrackerOptions::estimate_radius_m},
+    {"median_tolerance_m", &TrackerOptions::median_tolerance_m},
+    {"reset_evidence", &TrackerOptions::reset_evidence},
+    {"recovery_fast", &TrackerOptions::recovery_fast},
+    {"recovery_slow", &TrackerOptions::recovery_slow},
+    {"inject_max", &TrackerOptions::inject_max},
+    {"inject_weight", &TrackerOptions::inject_weight},
+    {"inject_speed_std", &TrackerOptions::inject_speed_std},
+    {"fix_dof", &TrackerOptions::fix_dof},
+    {"tracking_mass", &TrackerOptions::tracking_mass},
+    {"tracking_std_m", &TrackerOptions::tracking_std_m},
+    {"lost_mass", &TrackerOptions::lost_mass},
+    {"lost_std_m", &TrackerOptions::lost_std_m},
+};
+struct IntField {
+  const char* name;
+  int TrackerOptions::*field;
+};
+constexpr IntField kIntFields[] = {
+    {"particles", &TrackerOptions::particles},
+    {"median_iterations", &TrackerOptions::median_iterations},
+    {"reset_after", &TrackerOptions::reset_after},
+    {"lost_after", &TrackerOptions::lost_after},
+};
+
+}  // namespace
+
+std::vector<std::string> tracker_option_names() {
+  std::vector<std::string> names;
+  for (const RealField& f : kRealFields) names.emplace_back(f.name);
+  for (const IntField& f : kIntFields) names.emplace_back(f.name);
+  for (const char* n : {"seed", "recovery", "motion", "estimate"}) names.emplace_back(n);
+  return names;
+}
+
+void set_tracker_option(TrackerOptions& o, const std::string& name, const std::string& value) {
+  auto bad = [&](const std::string& expected) {
+    return Error("tracker option " + name + ": expected " + expected + ", got '" + value + "'");
+  };
+  // the whole text as a T (locale-independent), or throw
+  auto parse = [&](auto v, const std::string& expected) {
+    const auto [end, err] = std::from_chars(value.data(), value.data() + value.size(), v);
+    if (err != std::errc() || end != value.data() + value.size()) throw bad(expected);
+    return v;
+  };
+  for (const RealField& f : kRealFields)
+    if (name == f.name) {
+      const double v = parse(0.0, "a finite number");
+      if (!std::isfinite(v)) throw bad("a finite number");
+      return void(o.*f.field = v);
+    }
+  for (const IntField& f : kIntFields)
+    if (name == f.name) return void(o.*f.field = parse(0, "an integer"));
+  if (name == "seed") return void(o.seed = parse(uint64_t{0}, "an integer >= 0"));
+  if (name == "recovery") {
+    if (value != "true" && value != "false") throw bad("true or false");
+    return void(o.recovery = value == "true");
+  }
+  if (name == "motion") {
+    if (value == "heading") return void(o.motion = TrackerOptions::Motion::Heading);
+    if (value == "planar") return void(o.motion = TrackerOptions::Motion::Planar);
+    if (value == "random-walk") return void(o.motion = TrackerOptions::Motion::RandomWalk);
+    throw bad("heading, planar or random-walk");
+  }
+  if (name == "estimate") {
+    if (value == "median") return void(o.estimate = TrackerOptions::Estimate::Median);
+    if (value == "mode") return void(o.estimate = TrackerOptions::Estimate::Mode);
+    throw bad("median or mode");
+  }
+  std::string known;
+  for (const std::string& n : tracker_option_names()) known += (known.empty() ? "" : ", ") + n;
+  throw Error("unknown tracker option '" + name + "' (known: " + known + ")");
+}
 
 const char* status_name(TrackStatus status) {
   switch (status) {

@@ -88,6 +88,7 @@ namespace {
 
 struct TrackArgs {
   std::string model, frames, out, motion = "heading", enu_origin;
+  std::vector<std::string> tracker_options;  // NAME=VALUE, after the flags above
   MapArgs map;
   bool odometry = false, no_fix_measurement = false;
   double fix_sigma_m = 5;
@@ -290,6 +291,15 @@ int run_track(const TrackArgs& a) {
   topt.motion = a.motion == "planar"        ? TrackerOptions::Motion::Planar
                 : a.motion == "random-walk" ? TrackerOptions::Motion::RandomWalk
                                             : TrackerOptions::Motion::Heading;
+  for (const std::string& nv : a.tracker_options) {
+    const std::size_t eq = nv.find('=');
+    if (eq == std::string::npos) throw Error("--tracker-option '" + nv + "': expected NAME=VALUE");
+    try {
+      set_tracker_option(topt, nv.substr(0, eq), nv.substr(eq + 1));
+    } catch (const Error& e) {
+      throw Error(std::string("--tracker-option: ") + e.what());
+    }
+  }
   PoseTracker tracker(topt);
   const std::vector<FrameRow> frames = read_frames(a.frames, a.odometry, a.no_fix_measurement ? -1.0 : a.fix_sigma_m);
 
@@ -477,6 +487,9 @@ void add_track_command(CLI::App& app, Commands& commands) {
   s->add_option("--floor", a->floor, "outlier floor of the filter's likelihood")->check(CLI::Range(0.0, 0.999));
   s->add_option("--motion", a->motion, "motion model without odometry: heading, planar or random-walk")
       ->check(CLI::IsMember({"heading", "planar", "random-walk"}));
+  s->add_option("--tracker-option", a->tracker_options,
+                "NAME=VALUE: set the filter's option NAME (a ccvpe::TrackerOptions field, e.g. manoeuvre_rate=0.1; "
+                "repeatable; after --particles, --seed, --floor and --motion)");
   s->add_option("--recrop-m", a->recrop_m,
                 "keep the aerial crop (and its encoding) while the fix stays within this many metres of the fix it "
                 "was cut around (0: cut around every fix)")
