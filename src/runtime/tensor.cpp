@@ -113,7 +113,7 @@ class BlockCache {
   void give(void* p, std::size_t bytes) {
     if (bytes >= kMinPooled) {
       std::lock_guard<std::mutex> lock(mutex_);
-      give_pages(reinterpret_cast<void*>(reinterpret_cast<std::uintptr_t>(p) / kPage * kPage), bytes);
+      give_pages(reinterpret_cast<void*>(reinterpret_cast<std::uintptr_t>(p) / kPage * kPage));
       return;
     }
     if (bytes >= kMinCached) {
@@ -198,8 +198,9 @@ class BlockCache {
   // for the same sizes each time, so after the first few its blocks come out
   // of ranges without moving anything (breaking blocks back into their
   // pieces on every free and moving them again cost 4-5 % of an estimate in
-  // mremap's page-table updates).
-  void give_pages(void* block, std::size_t) {
+  // mremap's page-table updates). The block's size is its pieces' (its
+  // pages), not the bytes asked for.
+  void give_pages(void* block) {
     char* p = static_cast<char*>(block);
     auto it = live_.find(p);
     std::size_t size = 0;
