@@ -88,6 +88,9 @@ set_tests_properties(cli_track PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 add_test(NAME cli_maps COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_maps_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_maps PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+if(CCVPE_SANITIZE)  # a sanitizer's shadow memory counts in peak RSS: the memory bound is the release build's
+  set_tests_properties(cli_maps PROPERTIES ENVIRONMENT CCVPE_SANITIZED=1)
+endif()
 endif()
 
 # The ODR trap (src/runtime/kernels/kernels.hpp): kernel objects define

@@ -174,6 +174,7 @@ class Maps(unittest.TestCase):
         self.assertAlmostEqual(j['crop']['width'], 72.479 / (156543.03392 / 2 ** 19 * math.cos(math.radians(lat))),
                                delta=1)
 
+    @unittest.skipIf(os.environ.get('CCVPE_SANITIZED'), "a sanitizer's shadow memory counts in peak RSS")
     def test_memory_on_a_30x30_repeated_tile_vrt(self):
         tile = os.path.join(self.d, 'big-tile.tif')
         gdal('gdal_translate', '-q', '-outsize', '1280', '1280', '-co', 'TILED=YES', '-a_srs', 'EPSG:32618',
