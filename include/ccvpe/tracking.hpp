@@ -96,8 +96,9 @@
 //       maps at 10 m/s to 5.9 m along the road and 7.3 m across (std) after
 //       three frames without a map, where a fix 10-15 m off pulls it; the
 //       models nearer the benchmark's law above, and narrower noise
-//       (manoeuvre_share 0.1, cruise_noise 0.1: max 12.7 and 23.4 m against
-//       13.5 m on seeds 1-100 at three filter seeds), moved the worst frame
+//       (manoeuvre_share 0.1, cruise_noise 0.1, yaw_accel_std_deg 4: max
+//       12.7, 23.4 and 17.2 m against 13.5 m on seeds 1-100 at three filter
+//       seeds), moved the worst frame
 //       rather than lowering it.
 //     - Planar: constant velocity in the plane whatever the heading (a camera
 //       at any angle to the travel), x += vx dt + a dt^2 / 2, v += a dt per
