@@ -11,6 +11,7 @@
 //                     [--inject-speed-std V] [--fix-dof D] [--manoeuvre-share F] [--cruise-noise F]
 //                     [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] [--heading-floor F]
 //                     [--heading-sigma D] [--reset-after N] [--estimate median|mode] [--bound S]
+//                     [--tracker-option NAME=VALUE ...]
 //
 // Regimes (then overridden by the options given):
 //   easy   5 % wrong, 5 % ambiguous, 3 m GNSS
@@ -35,6 +36,8 @@
 // --pull-away-rate 0 --reset-after 5 is the motion model and vote before the two-model motion;
 // --pull-away-rate 0 alone the filter before pull-aways); --estimate:
 // TrackerOptions::estimate (median, the default, or mode, the main mode: the estimate before);
+// --tracker-option NAME=VALUE: any TrackerOptions field by name (set_tracker_option), in order
+// with the options above;
 // --bound S: also the error of sim::gap_bound_errors (S sampled paths) on the
 // frames inside runs of wrong maps, beside the filter's on the same frames
 // (what the fixes and the drive's own law leave there, from the truth's state
@@ -54,6 +57,7 @@
 #include <string>
 #include <vector>
 
+#include "ccvpe/error.hpp"
 #include "ccvpe/tracking.hpp"
 #include "synthetic_drive.hpp"
 
@@ -67,7 +71,7 @@ using namespace ccvpe;
                "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
                "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--oracle] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--filter-seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D] "
                "[--manoeuvre-share F] [--cruise-noise F] [--manoeuvre-accel A] [--manoeuvre-rate R] [--pull-away-accel A] [--pull-away-rate R] [--yaw-accel-std D] "
-               "[--heading-floor F] [--heading-sigma D] [--reset-after N] [--estimate median|mode]\n",
+               "[--heading-floor F] [--heading-sigma D] [--reset-after N] [--estimate median|mode] [--bound S] [--tracker-option NAME=VALUE]\n",
                why.c_str());
   std::exit(2);
 }
@@ -164,6 +168,16 @@ int main(int argc, char** argv) {
       const std::string e = v;
       if (e != "median" && e != "mode") usage("--estimate: expected median or mode, got " + e);
       base.estimate = e == "mode" ? TrackerOptions::Estimate::Mode : TrackerOptions::Estimate::Median;
+    }
+    else if (a == "--tracker-option") {
+      const std::string nv = v;
+      const std::size_t eq = nv.find('=');
+      if (eq == std::string::npos) usage("--tracker-option: expected NAME=VALUE, got " + nv);
+      try {
+        set_tracker_option(base, nv.substr(0, eq), nv.substr(eq + 1));
+      } catch (const Error& e) {
+        usage(std::string("--tracker-option: ") + e.what());
+      }
     }
     else if (a == "--bound") bound_samples = static_cast<int>(number(1, 1e7));
     else if (a == "--reset-after") base.reset_after = static_cast<int>(number(0, 1e6));

@@ -98,8 +98,10 @@
 //       models nearer the benchmark's law above, and narrower noise
 //       (manoeuvre_share 0.1, cruise_noise 0.1, yaw_accel_std_deg 4: max
 //       12.7, 23.4 and 17.2 m against 13.5 m on seeds 1-100 at three filter
-//       seeds), moved the worst frame
-//       rather than lowering it.
+//       seeds) moved the worst frame rather than lowering it; the full
+//       noise held by a particle for 3 s on average instead of drawn per
+//       step gave 18.4 m, or 11.8 m with a share of 0.15 (13.5 m the default,
+//       one filter seed: within what the filter's seeds alone move).
 //     - Planar: constant velocity in the plane whatever the heading (a camera
 //       at any angle to the travel), x += vx dt + a dt^2 / 2, v += a dt per
 //       axis, the heading random-walks by N(0, (heading_rate_std_deg dt)^2).
