@@ -100,8 +100,9 @@
 //       12.7, 23.4 and 17.2 m against 13.5 m on seeds 1-100 at three filter
 //       seeds) moved the worst frame rather than lowering it; the full
 //       noise held by a particle for 3 s on average instead of drawn per
-//       step gave 18.4 m, or 11.8 m with a share of 0.15 (13.5 m the default,
-//       one filter seed: within what the filter's seeds alone move).
+//       step gave 18.4 m on one filter seed (13.5 m the default), 12.1 m
+//       with a share of 0.15 at three (26 frames over 10 m against 29, p95
+//       2.14 against 2.18 m, over 10 m in 12 of 15 blocks of 20 seeds).
 //     - Planar: constant velocity in the plane whatever the heading (a camera
 //       at any angle to the travel), x += vx dt + a dt^2 / 2, v += a dt per
 //       axis, the heading random-walks by N(0, (heading_rate_std_deg dt)^2).
