@@ -85,7 +85,7 @@
 //       are wrong, not given them, and given the ambiguous frames' true blob
 //       alone (ccvpe-track-bench --oracle) reaches 12.2 / 11.6 m, over 10 m
 //       (with) on 9 of the 12 blocks of 20 seeds other than 1-20: telling wrong
-//       maps from right ones is not what bounds the max. Nor is the drive's
+//       maps from right ones is not all that bounds the max. Nor is the drive's
 //       information: inside runs of wrong maps, an estimator that knows the
 //       drive's own law and the truth's state before each run
 //       (ccvpe-track-bench --bound, sim::gap_bound_errors) errs by p95
