@@ -107,14 +107,27 @@ struct VehicleState {
   double target_yaw_dps = 0, yaw_change_in = 0;  // the yaw-rate segment's target, and seconds until the next
 };
 
+// The path's segment lengths, seconds: lives drawn uniformly in [lo, hi].
+struct Lives {
+  double lo, hi;
+};
+constexpr Lives kCruiseLife{10, 30}, kYawSegmentLife{3, 10}, kStopWait{2, 8};
+
+// A yaw-rate segment's target: 60 % straight, else +-[2, max_turn_dps] deg/s.
+inline double draw_target_yaw(const DriveParams& p, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> unit(0, 1);
+  return unit(rng) < 0.6 ? 0.0 : (unit(rng) < 0.5 ? -1 : 1) * (2 + (p.max_turn_dps - 2) * unit(rng));
+}
+
 // One integration step of h seconds of the path described above (random
 // draws from rng).
 inline void step_vehicle(VehicleState& s, const DriveParams& p, std::mt19937_64& rng, double h) {
   std::uniform_real_distribution<double> unit(0, 1);
+  auto life = [&](Lives l) { return l.lo + (l.hi - l.lo) * unit(rng); };
   // speed: cruise, or a stop (brake, wait, accelerate back)
-  if (!s.stopping && unit(rng) < p.stop_rate_per_min / 60 * h) s.stopping = true, s.stop_wait = 2 + 6 * unit(rng);
+  if (!s.stopping && unit(rng) < p.stop_rate_per_min / 60 * h) s.stopping = true, s.stop_wait = life(kStopWait);
   if ((s.speed_change_in -= h) < 0)
-    s.target_speed = p.min_speed + (p.max_speed - p.min_speed) * unit(rng), s.speed_change_in = 10 + 20 * unit(rng);
+    s.target_speed = p.min_speed + (p.max_speed - p.min_speed) * unit(rng), s.speed_change_in = life(kCruiseLife);
   double goal = s.target_speed;
   if (s.stopping) {
     goal = 0;
@@ -123,8 +136,8 @@ inline void step_vehicle(VehicleState& s, const DriveParams& p, std::mt19937_64&
   s.speed = goal > s.speed ? std::min(goal, s.speed + p.accel_mps2 * h) : std::max(goal, s.speed - p.accel_mps2 * h);
   // yaw rate: segments, followed at 6 deg/s^2, none while stopped
   if ((s.yaw_change_in -= h) < 0) {
-    s.target_yaw_dps = unit(rng) < 0.6 ? 0.0 : (unit(rng) < 0.5 ? -1 : 1) * (2 + (p.max_turn_dps - 2) * unit(rng));
-    s.yaw_change_in = 3 + 7 * unit(rng);
+    s.target_yaw_dps = draw_target_yaw(p, rng);
+    s.yaw_change_in = life(kYawSegmentLife);
   }
   const double yaw_goal = s.speed > 0.5 ? s.target_yaw_dps : 0.0;
   s.yaw_rate_dps = yaw_goal > s.yaw_rate_dps ? std::min(yaw_goal, s.yaw_rate_dps + 6 * h)
@@ -146,7 +159,7 @@ class SyntheticDrive {
     VehicleState s;
     s.heading_deg = 360 * unit(rng);
     s.target_speed = p.min_speed + (p.max_speed - p.min_speed) * unit(rng);
-    s.speed_change_in = 10 + 20 * unit(rng);
+    s.speed_change_in = kCruiseLife.lo + (kCruiseLife.hi - kCruiseLife.lo) * unit(rng);
     s.speed = s.target_speed;
     double t = 0, next_frame = 0;
     while (static_cast<int>(frames_.size()) < p.frames) {
@@ -234,10 +247,10 @@ inline std::vector<double> gap_bound_errors(const SyntheticDrive& drive, int sam
   const auto& states = drive.states();
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> unit(0, 1);
-  auto residual_life = [&](double lo, double hi) {  // of a renewal process with lives U(lo, hi)
+  auto residual_life = [&](Lives l) {  // of a renewal process with lives U(lo, hi)
     for (;;) {
-      const double r = hi * unit(rng);
-      if (unit(rng) < (r < lo ? 1.0 : (hi - r) / (hi - lo))) return r;
+      const double r = l.hi * unit(rng);
+      if (unit(rng) < (r < l.lo ? 1.0 : (l.hi - r) / (l.hi - l.lo))) return r;
     }
   };
   std::vector<double> errors(frames.size(), std::nan(""));
@@ -251,24 +264,25 @@ inline std::vector<double> gap_bound_errors(const SyntheticDrive& drive, int sam
     const double goal = s0.stopping ? 0.0 : s0.target_speed;
     for (VehicleState& s : paths) {
       s = s0;
-      s.speed_change_in = residual_life(10, 30), s.yaw_change_in = residual_life(3, 10);
+      s.speed_change_in = residual_life(kCruiseLife), s.yaw_change_in = residual_life(kYawSegmentLife);
       if (s0.stopping && s0.speed <= 0) {  // waiting: the wait left hidden
-        s.stop_wait = residual_life(2, 8);
+        s.stop_wait = residual_life(kStopWait);
       } else if (goal > s0.speed) {  // speeding up, to a target above the speed
         const double lo = std::max(s0.speed, p.min_speed);
         s.stopping = false, s.target_speed = lo + (p.max_speed - lo) * unit(rng);
       } else if (goal < s0.speed) {  // slowing: a stop, or a new cruise below the speed
         const double stops = p.stop_rate_per_min / 60;
-        const double lower = p.max_speed > p.min_speed
-                                 ? std::clamp((s0.speed - p.min_speed) / (p.max_speed - p.min_speed), 0.0, 1.0) / 20
-                                 : 0.0;  // cruise changes come every 20 s on average
+        const double lower = p.max_speed > p.min_speed  // cruise changes that slow, per second
+                                 ? std::clamp((s0.speed - p.min_speed) / (p.max_speed - p.min_speed), 0.0, 1.0) /
+                                       ((kCruiseLife.lo + kCruiseLife.hi) / 2)
+                                 : 0.0;
         s.stopping = unit(rng) * (stops + lower) < stops;
-        s.stop_wait = 2 + 6 * unit(rng);
+        s.stop_wait = kStopWait.lo + (kStopWait.hi - kStopWait.lo) * unit(rng);
         s.target_speed = s.stopping ? s0.speed : p.min_speed + (s0.speed - p.min_speed) * unit(rng);
       }
       if (s0.speed > 0.5 && s0.target_yaw_dps != s0.yaw_rate_dps)  // turning in or out: a target on that side
         for (;;) {
-          const double t = unit(rng) < 0.6 ? 0.0 : (unit(rng) < 0.5 ? -1 : 1) * (2 + (p.max_turn_dps - 2) * unit(rng));
+          const double t = draw_target_yaw(p, rng);
           if ((t - s0.yaw_rate_dps) * (s0.target_yaw_dps - s0.yaw_rate_dps) > 0) {
             s.target_yaw_dps = t;
             break;

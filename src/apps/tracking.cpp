@@ -47,11 +47,12 @@ void systematic_cells(const Tensor& heatmap, double total, std::size_t count, st
 namespace {
 
 // TrackerOptions' numeric fields by name (set_tracker_option).
-struct RealField {
+template <class T>
+struct Field {
   const char* name;
-  double TrackerOptions::*field;
+  T TrackerOptions::*field;
 };
-constexpr RealField kRealFields[] = {
+constexpr Field<double> kRealFields[] = {
     {"floor", &TrackerOptions::floor},
     {"heading_sigma_deg", &TrackerOptions::heading_sigma_deg},
     {"heading_floor", &TrackerOptions::heading_floor},
@@ -86,11 +87,7 @@ constexpr RealField kRealFields[] = {
     {"lost_mass", &TrackerOptions::lost_mass},
     {"lost_std_m", &TrackerOptions::lost_std_m},
 };
-struct IntField {
-  const char* name;
-  int TrackerOptions::*field;
-};
-constexpr IntField kIntFields[] = {
+constexpr Field<int> kIntFields[] = {
     {"particles", &TrackerOptions::particles},
     {"median_iterations", &TrackerOptions::median_iterations},
     {"reset_after", &TrackerOptions::reset_after},
@@ -101,8 +98,8 @@ constexpr IntField kIntFields[] = {
 
 std::vector<std::string> tracker_option_names() {
   std::vector<std::string> names;
-  for (const RealField& f : kRealFields) names.emplace_back(f.name);
-  for (const IntField& f : kIntFields) names.emplace_back(f.name);
+  for (const auto& f : kRealFields) names.emplace_back(f.name);
+  for (const auto& f : kIntFields) names.emplace_back(f.name);
   for (const char* n : {"seed", "recovery", "motion", "estimate"}) names.emplace_back(n);
   return names;
 }
@@ -117,13 +114,13 @@ void set_tracker_option(TrackerOptions& o, const std::string& name, const std::s
     if (err != std::errc() || end != value.data() + value.size()) throw bad(expected);
     return v;
   };
-  for (const RealField& f : kRealFields)
+  for (const auto& f : kRealFields)
     if (name == f.name) {
       const double v = parse(0.0, "a finite number");
       if (!std::isfinite(v)) throw bad("a finite number");
       return void(o.*f.field = v);
     }
-  for (const IntField& f : kIntFields)
+  for (const auto& f : kIntFields)
     if (name == f.name) return void(o.*f.field = parse(0, "an integer"));
   if (name == "seed") return void(o.seed = parse(uint64_t{0}, "an integer >= 0"));
   if (name == "recovery") {
