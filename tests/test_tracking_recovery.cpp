@@ -159,8 +159,9 @@ TEST_CASE("tracking recovery: a short drive of issue 17 stays within bounds that
           "[tracking]") {
   // 8 seeds x 80 frames of the benchmark's issue regime (20 % wrong, 15 % ambiguous maps, 6 m GNSS),
   // on 256-cell maps; the first 10 frames not counted. Bounds: max under 12 m, at most 2 % of frames over
-  // 5 m, the truth within 2 std_m in 95 % of frames (8.10 m, 0.54 %, 99.8 %; 8.22 m with the
-  // main mode as the estimate); the old filter over 20 m (74.8 m; 3.75 % of frames over 5 m).
+  // 5 m, the truth within 2 std_m in 95 % of frames (7.99 m, 0.54 %, 100 %); the old filter over 20 m
+  // (74.8 m; 3.75 % of frames over 5 m); with the drive's odometry (predict(dt, odometry)) max under 5 m
+  // (3.16 m; 7.99 m without it).
   sim::DriveParams p;
   p.frames = 80;
   p.grid = kCells;
@@ -168,7 +169,7 @@ TEST_CASE("tracking recovery: a short drive of issue 17 stays within bounds that
     std::vector<double> errors;
     int covered = 0;
   };
-  auto drive = [&](const TrackerOptions& options, bool fix) {
+  auto drive = [&](const TrackerOptions& options, bool fix, bool odometry = false) {
     Result r;
     Tensor h, ori;
     for (uint64_t seed = 1; seed <= 8; ++seed) {
@@ -179,7 +180,10 @@ TEST_CASE("tracking recovery: a short drive of issue 17 stays within bounds that
       for (int k = 0; k < p.frames; ++k) {
         const sim::DriveFrame& f = d.frames()[static_cast<std::size_t>(k)];
         d.draw(k, h, ori);
-        if (k > 0) t.predict(p.dt_s);
+        if (k > 0 && odometry)
+          t.predict(p.dt_s, d.odometry(k));
+        else if (k > 0)
+          t.predict(p.dt_s);
         t.update(h, ori, f.grid, sim::kConvention);
         if (fix) t.update_fix(f.fix_x, f.fix_y, p.gnss_sigma_m);
         const TrackState s = t.state();
@@ -196,15 +200,19 @@ TEST_CASE("tracking recovery: a short drive of issue 17 stays within bounds that
            static_cast<double>(r.errors.size());
   };
   const Result now = drive(TrackerOptions{}, true), old = drive(before_issue_17(), false);
+  const Result odo = drive(TrackerOptions{}, true, true);
   const double now_max = *std::max_element(now.errors.begin(), now.errors.end());
   const double old_max = *std::max_element(old.errors.begin(), old.errors.end());
+  const double odo_max = *std::max_element(odo.errors.begin(), odo.errors.end());
   INFO("with recovery and fixes: max " << now_max << " m, " << 100 * over(now, 5) << " % over 5 m, truth within 2 std_m "
                                        << 100.0 * now.covered / now.errors.size() << " %; old filter: max " << old_max
-                                       << " m, " << 100 * over(old, 5) << " % over 5 m");
+                                       << " m, " << 100 * over(old, 5) << " % over 5 m; with odometry: max " << odo_max
+                                       << " m, " << 100 * over(odo, 2) << " % over 2 m");
   CHECK(now_max < 12.0);
   CHECK(over(now, 5) <= 0.02);
   CHECK(now.covered >= 0.95 * now.errors.size());
   CHECK(old_max > 20.0);
+  CHECK(odo_max < 5.0);
 }
 
 TEST_CASE("tracking recovery: a fix where the crop's false blob lies does not carry the track there", "[tracking]") {
@@ -321,28 +329,114 @@ TEST_CASE("tracking recovery: a false blob whose heading is 35 deg off the track
   CHECK(0.5 * (before[5] + before[6]) > 7.0);
 }
 
-TEST_CASE("track bench: the bound of runs of wrong maps follows sharp fixes and is defined only in runs",
-          "[tracking]") {
-  // sim::gap_bound_errors, which ccvpe-track-bench --bound prints: with 0.3 m fixes the weighted paths
-  // must find the truth (0.50 m at worst here; sampling the law alone, unweighted, errs by up to 6.1 m on
-  // these runs), and it is defined exactly on the wrong frames after the first map.
+namespace {
+// 60 frames of the benchmark's drive with only good and wrong maps (sim::gap_bound's runs).
+sim::DriveParams runs_of_wrong_maps(double wrong_fraction, double gnss_sigma_m) {
   sim::DriveParams p;
   p.frames = 60;
-  p.wrong_fraction = 0.5, p.ambiguous_fraction = 0;
-  p.gnss_sigma_m = 0.3;
+  p.wrong_fraction = wrong_fraction, p.ambiguous_fraction = 0;
+  p.gnss_sigma_m = gnss_sigma_m;
+  return p;
+}
+}  // namespace
+
+TEST_CASE("track bench: the bound of runs of wrong maps follows sharp fixes and is defined only in runs",
+          "[tracking]") {
+  // sim::gap_bound, which ccvpe-track-bench --bound prints, with the modes known and hidden: with 0.3 m
+  // fixes the weighted paths must find the truth (0.50 m at worst here, modes known; sampling the law
+  // alone, unweighted, errs by up to 6.1 m on these runs), its miss is 0, and both are defined exactly
+  // on the wrong frames after the first map.
+  const sim::DriveParams p = runs_of_wrong_maps(0.5, 0.3);
   const sim::SyntheticDrive d(p, 3);
-  const std::vector<double> e = sim::gap_bound_errors(d, 4000, 1);
-  REQUIRE(e.size() == 60);
-  bool seen_map = false;
-  int in_runs = 0;
-  double worst = 0;
-  for (int k = 0; k < p.frames; ++k) {
-    const bool wrong = d.frames()[static_cast<std::size_t>(k)].kind == sim::MapKind::Wrong;
-    seen_map = seen_map || !wrong;
-    INFO("frame " << k);
-    CHECK(std::isfinite(e[static_cast<std::size_t>(k)]) == (wrong && seen_map));
-    if (std::isfinite(e[static_cast<std::size_t>(k)])) ++in_runs, worst = std::max(worst, e[static_cast<std::size_t>(k)]);
+  const sim::ModeTable table(p, 11, 20000);
+  for (const sim::ModeTable* modes : {static_cast<const sim::ModeTable*>(nullptr), &table}) {
+    INFO((modes ? "modes hidden" : "modes known"));
+    const sim::GapBound b = sim::gap_bound(d, 4000, 1, modes);
+    REQUIRE(b.error.size() == 60);
+    REQUIRE(b.miss.size() == 60);
+    bool seen_map = false;
+    int in_runs = 0;
+    double worst = 0;
+    for (int k = 0; k < p.frames; ++k) {
+      const std::size_t i = static_cast<std::size_t>(k);
+      const bool wrong = d.frames()[i].kind == sim::MapKind::Wrong;
+      seen_map = seen_map || !wrong;
+      INFO("frame " << k);
+      CHECK(std::isfinite(b.error[i]) == (wrong && seen_map));
+      CHECK(std::isfinite(b.miss[i]) == (wrong && seen_map));
+      if (!std::isfinite(b.error[i])) continue;
+      ++in_runs, worst = std::max(worst, b.error[i]);
+      CHECK(b.miss[i] == 0);
+    }
+    CHECK(in_runs >= 20);
+    CHECK(worst < 2.0);
   }
-  CHECK(in_runs >= 20);
-  CHECK(worst < 2.0);
+}
+
+TEST_CASE("track bench: the drive's odometry is its own motion in the previous vehicle frame", "[tracking]") {
+  // sim::SyntheticDrive::odometry without its relative noise (2 cm a frame per axis left): each frame's
+  // pose from the previous one's, forward along its heading (clockwise from up, y down), right across it.
+  sim::DriveParams p;
+  p.frames = 120;
+  p.odometry_fraction = 0, p.odometry_yaw_noise_deg = 0;
+  const sim::SyntheticDrive d(p, 5);
+  double worst = 0, turned = 0, travelled = 0;
+  for (int k = 1; k < p.frames; ++k) {
+    const sim::DriveFrame &a = d.frames()[static_cast<std::size_t>(k) - 1], &b = d.frames()[static_cast<std::size_t>(k)];
+    const Odometry o = d.odometry(k);
+    const double h = a.heading_deg * sim::kDeg;
+    const double x = a.x + o.forward_m * std::sin(h) + o.right_m * std::cos(h);
+    const double y = a.y - o.forward_m * std::cos(h) + o.right_m * std::sin(h);
+    INFO("frame " << k);
+    worst = std::max(worst, std::hypot(x - b.x, y - b.y));
+    CHECK(std::abs(wrap360(a.heading_deg + o.yaw_deg + 180) - 180 - (wrap360(b.heading_deg + 180) - 180)) < 1e-6);
+    turned += std::abs(o.yaw_deg), travelled += o.forward_m;
+  }
+  CHECK(worst < 0.12);         // 5 sigma of the 2 cm per axis
+  CHECK(turned > 30);          // the drive turns and moves forward, so the checks above mean something
+  CHECK(travelled > 10 * 60);
+}
+
+TEST_CASE("track bench: the mode table keeps the observed state and draws the hidden modes of its bin",
+          "[tracking]") {
+  const sim::DriveParams p;
+  const sim::ModeTable table(p, 7, 20000);
+  std::mt19937_64 rng(3);
+  sim::VehicleState stopped;  // at a standstill: a vehicle of this law waits in a stop
+  stopped.x = 5, stopped.y = -7, stopped.heading_deg = 40, stopped.speed = 0;
+  int cruising = 0, changing = 0, waiting = 0;
+  for (int i = 0; i < 200; ++i) {
+    const sim::VehicleState s = table.draw(stopped, rng);
+    CHECK(s.x == 5);
+    CHECK(s.y == -7);
+    CHECK(s.heading_deg == 40);
+    CHECK(s.speed == 0);
+    waiting += s.stopping;  // (not at the step whose wait just ended)
+    sim::VehicleState moving = stopped;
+    moving.speed = 8, moving.yaw_rate_dps = 0.2;
+    const sim::VehicleState m = table.draw(moving, rng);
+    CHECK(m.speed == 8);
+    CHECK(m.yaw_rate_dps == 0.2);
+    (m.target_speed == 8 && !m.stopping ? cruising : changing) += 1;
+  }
+  CHECK(waiting > 180);
+  // at 8 m/s going straight, most of the law's time is a cruise, some of it a change of speed
+  CHECK(cruising > 100);
+  CHECK(changing > 0);
+}
+
+TEST_CASE("track bench: the bound's miss is a chance, above 0 where vague fixes leave the paths spread",
+          "[tracking]") {
+  // Fixes of 25 m and long runs of wrong maps: some frames' paths spread beyond any 10 m disc.
+  const sim::DriveParams p = runs_of_wrong_maps(0.9, 25);
+  const sim::ModeTable table(p, 11, 20000);
+  const sim::GapBound v = sim::gap_bound(sim::SyntheticDrive(p, 3), 4000, 1, &table);
+  double most = 0;
+  for (double m : v.miss)
+    if (std::isfinite(m)) {
+      CHECK(m >= 0);
+      CHECK(m <= 1);
+      most = std::max(most, m);
+    }
+  CHECK(most > 0.05);
 }

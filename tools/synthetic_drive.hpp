@@ -17,13 +17,17 @@
 //              with the true heading (a parallel road: the heading does not tell);
 //   wrong      one blob anywhere in the crop (3 sigma inside its edges), heading random.
 // Each blob's heading is the truth's (or random) + N(0, heading_noise_deg);
-// the maps are drawn by draw_blobs. Everything is a function of (params, seed) alone: frame k's
-// map is drawn from its own generator, so frames can be drawn in any order.
+// the maps are drawn by draw_blobs. odometry(k) is the motion since frame k-1
+// as wheel odometry and a gyro would give it. Everything is a function of
+// (params, seed) alone: frame k's map and odometry are drawn from their own
+// generators, so frames can be drawn in any order.
 #pragma once
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <map>
+#include <utility>
 #include <random>
 #include <vector>
 
@@ -47,6 +51,8 @@ struct DriveParams {
   double wrong_fraction = 0.20, ambiguous_fraction = 0.15;
   double blob_sigma_m = 1, blob_noise_m = 0.5, heading_noise_deg = 5;
   double ambiguous_min_m = 10, ambiguous_max_m = 25;
+  double odometry_fraction = 0.02;     // odometry(): distance noise, a share of the distance per axis
+  double odometry_yaw_noise_deg = 0.3; // odometry(): yaw noise per frame, plus odometry_fraction of the yaw
   int grid = 512;
   double crop_m = 72.5;         // VIGOR's training extent
 };
@@ -209,6 +215,24 @@ class SyntheticDrive {
     draw_blobs(blobs, f.grid, p_.grid, heatmap, orientation);
   }
 
+  // The motion from frame k-1 to frame k (k >= 1) in frame k-1's vehicle frame, as wheel odometry
+  // and a gyro would give it: the true displacement and yaw with noise of odometry_fraction of
+  // the distance per axis (and 2 cm) and odometry_yaw_noise_deg + odometry_fraction |yaw|, drawn
+  // from frame k's own generator (the drive and its maps do not depend on it).
+  Odometry odometry(int k) const {
+    const DriveFrame& a = frames_.at(static_cast<std::size_t>(k) - 1);
+    const DriveFrame& b = frames_.at(static_cast<std::size_t>(k));
+    std::mt19937_64 rng(seed_ * 1000033 + static_cast<uint64_t>(k) + 29);
+    std::normal_distribution<double> n01(0, 1);
+    const double h = a.heading_deg * kDeg, dx = b.x - a.x, dy = b.y - a.y;
+    const double noise = 0.02 + p_.odometry_fraction * std::hypot(dx, dy);
+    double yaw = std::fmod(b.heading_deg - a.heading_deg + 540, 360) - 180;
+    yaw += (p_.odometry_yaw_noise_deg + p_.odometry_fraction * std::abs(yaw)) * n01(rng);
+    // forward = (sin h, -cos h), right = (cos h, sin h): heading clockwise from up, y down
+    return Odometry{dx * std::sin(h) - dy * std::cos(h) + noise * n01(rng),
+                    dx * std::cos(h) + dy * std::sin(h) + noise * n01(rng), yaw};
+  }
+
   // The single-frame estimate: the first arg-max cell's centre and the field's heading there.
   static void arg_max(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& g, double& x, double& y,
                       double& heading_deg) {
@@ -227,21 +251,81 @@ class SyntheticDrive {
   std::vector<VehicleState> states_;
 };
 
-// A bound on the error inside runs of wrong maps (frames whose map says
+// The drive's hidden modes (the segments' targets and timers, stops) given
+// its observable state (speed and yaw rate), sampled from a long drive of the
+// same law: the records of one state a second, binned by speed (0.5 m/s; a
+// standstill its own bin) and yaw rate (1 deg/s). draw() gives a state with
+// the query's position, heading, speed and yaw rate and the hidden parts of a
+// record from the query's bin (the targets as offsets from the speed and yaw
+// rate), or from the nearest bin that has one.
+class ModeTable {
+ public:
+  ModeTable(const DriveParams& p, uint64_t seed, double seconds = 100000) {
+    std::mt19937_64 rng(seed);
+    VehicleState s;
+    s.target_speed = s.speed = (p.min_speed + p.max_speed) / 2;
+    const int per_record = static_cast<int>(std::lround(1.0 / kVehicleStepS));
+    for (long i = 0; i < static_cast<long>(seconds); ++i) {
+      for (int j = 0; j < per_record; ++j) step_vehicle(s, p, rng, kVehicleStepS);
+      VehicleState r = s;  // the targets as offsets, x, y and heading unused
+      r.target_speed -= s.speed, r.target_yaw_dps -= s.yaw_rate_dps;
+      bins_[key(s)].push_back(r);
+    }
+  }
+
+  VehicleState draw(const VehicleState& q, std::mt19937_64& rng) const {
+    const auto [speed_bin, yaw_bin] = key(q);
+    for (int ring = 0; ring < 64; ++ring)  // the nearest non-empty bin, ring by ring
+      for (int ds = -ring; ds <= ring; ++ds)
+        for (int dy = -ring; dy <= ring; ++dy) {
+          if (std::max(std::abs(ds), std::abs(dy)) != ring) continue;
+          const auto it = bins_.find({speed_bin + ds, yaw_bin + dy});
+          if (it == bins_.end() || ((speed_bin < 0) != (speed_bin + ds < 0))) continue;
+          const auto& v = it->second;
+          VehicleState s = v[std::uniform_int_distribution<std::size_t>(0, v.size() - 1)(rng)];
+          s.x = q.x, s.y = q.y, s.heading_deg = q.heading_deg, s.speed = q.speed, s.yaw_rate_dps = q.yaw_rate_dps;
+          s.target_speed += q.speed, s.target_yaw_dps += q.yaw_rate_dps;
+          return s;
+        }
+    return q;
+  }
+
+ private:
+  static std::pair<int, int> key(const VehicleState& s) {
+    return {s.speed <= 0 ? -1 : static_cast<int>(s.speed / 0.5), static_cast<int>(std::floor(s.yaw_rate_dps))};
+  }
+  std::map<std::pair<int, int>, std::vector<VehicleState>> bins_;
+};
+
+// Bounds on the error inside runs of wrong maps (frames whose map says
 // nothing true). For each run, an estimator is given the truth's position,
-// heading, speed and yaw rate at the frame before it exactly, and whether the
-// speed and yaw rate were changing then and which way, but not the targets
-// they were changing to nor the timers (re-drawn from their law: a target
-// beyond the current value on that side; a slowing vehicle stopping, with the
-// share of stops among the events that slow it, to drive on at its speed;
-// the timers' residual lives).
+// heading, speed and yaw rate at the frame before it exactly. With modes
+// null it is also given whether the speed and yaw rate were changing then and
+// which way, but not the targets they were changing to nor the timers
+// (re-drawn from their law: a target beyond the current value on that side; a
+// slowing vehicle stopping, with the share of stops among the events that
+// slow it, to drive on at its speed; the timers' residual lives); with a
+// ModeTable, the hidden parts come from it, given the speed and yaw rate
+// alone (still more than any filter knows: it never has the exact state).
 // It samples the generator forward `samples` times, weighs each path by the
 // run's fixes (the true Gaussian of gnss_sigma_m) and takes the weighted
 // geometric median at each frame: about the Bayes estimate of the distance
-// error from more than any filter knows there, so no filter beats it on
-// average over such frames. Returns the error per frame (NaN outside runs,
-// and in a run from frame 0).
-inline std::vector<double> gap_bound_errors(const SyntheticDrive& drive, int samples, uint64_t seed) {
+// error from what it is given, so no filter beats it on average over such
+// frames.
+struct GapBound {
+  std::vector<double> error;  // the median's error per frame (NaN outside runs, and in a run from frame 0)
+  // Per frame, at most the least chance that any point estimate made from the
+  // same knowledge errs by more than radius_m: 1 - the most weight of the paths
+  // that a disc of radius_m + 0.71 m (the half diagonal of the 1 m grid of
+  // centres tried, within 2 radius_m of the median) holds, 0 where the paths
+  // beyond radius_m of the median weigh under 1e-4. So their sum is at most
+  // the expected count of frames over radius_m of the best such estimator,
+  // and of any filter (which knows less).
+  std::vector<double> miss;
+};
+
+inline GapBound gap_bound(const SyntheticDrive& drive, int samples, uint64_t seed, const ModeTable* modes = nullptr,
+                          double radius_m = 10) {
   const DriveParams& p = drive.params();
   const auto& frames = drive.frames();
   const auto& states = drive.states();
@@ -253,7 +337,7 @@ inline std::vector<double> gap_bound_errors(const SyntheticDrive& drive, int sam
       if (unit(rng) < (r < l.lo ? 1.0 : (l.hi - r) / (l.hi - l.lo))) return r;
     }
   };
-  std::vector<double> errors(frames.size(), std::nan(""));
+  GapBound out{std::vector<double>(frames.size(), std::nan("")), std::vector<double>(frames.size(), std::nan(""))};
   std::vector<VehicleState> paths(static_cast<std::size_t>(samples));
   std::vector<double> log_w(paths.size()), w(paths.size());
   for (std::size_t a = 1; a < frames.size(); ++a) {
@@ -263,6 +347,10 @@ inline std::vector<double> gap_bound_errors(const SyntheticDrive& drive, int sam
     const VehicleState& s0 = states[a - 1];
     const double goal = s0.stopping ? 0.0 : s0.target_speed;
     for (VehicleState& s : paths) {
+      if (modes) {
+        s = modes->draw(s0, rng);
+        continue;
+      }
       s = s0;
       s.speed_change_in = residual_life(kCruiseLife), s.yaw_change_in = residual_life(kYawSegmentLife);
       if (s0.stopping && s0.speed <= 0) {  // waiting: the wait left hidden
@@ -301,7 +389,7 @@ inline std::vector<double> gap_bound_errors(const SyntheticDrive& drive, int sam
       const double top = *std::max_element(log_w.begin(), log_w.end());
       double total = 0, mx = 0, my = 0;
       for (std::size_t i = 0; i < paths.size(); ++i) total += w[i] = std::exp(log_w[i] - top);
-      for (std::size_t i = 0; i < paths.size(); ++i) mx += w[i] / total * paths[i].x, my += w[i] / total * paths[i].y;
+      for (std::size_t i = 0; i < paths.size(); ++i) w[i] /= total, mx += w[i] * paths[i].x, my += w[i] * paths[i].y;
       for (int it = 0; it < 100; ++it) {  // Weiszfeld
         double sx = 0, sy = 0, sw = 0;
         for (std::size_t i = 0; i < paths.size(); ++i) {
@@ -312,11 +400,35 @@ inline std::vector<double> gap_bound_errors(const SyntheticDrive& drive, int sam
         mx = sx / sw, my = sy / sw;
         if (step < 0.002) break;
       }
-      errors[k] = std::hypot(mx - frames[k].x, my - frames[k].y);
+      out.error[k] = std::hypot(mx - frames[k].x, my - frames[k].y);
+      double beyond = 0;
+      for (std::size_t i = 0; i < paths.size(); ++i)
+        if (std::hypot(paths[i].x - mx, paths[i].y - my) > radius_m) beyond += w[i];
+      double best = 1 - beyond;  // the most weight a disc holds: centres on a 1 m grid over the paths
+      if (beyond >= 1e-4) {
+        // the paths that weigh >= 1e-7; the rest counted as held by every disc
+        std::vector<std::size_t> heavy;
+        double light = 0, x0 = mx, x1 = mx, y0 = my, y1 = my;
+        for (std::size_t i = 0; i < paths.size(); ++i)
+          if (w[i] >= 1e-7)
+            heavy.push_back(i), x0 = std::min(x0, paths[i].x), x1 = std::max(x1, paths[i].x),
+                                y0 = std::min(y0, paths[i].y), y1 = std::max(y1, paths[i].y);
+          else
+            light += w[i];
+        const double r2 = (radius_m + 0.71) * (radius_m + 0.71);
+        for (double cx = std::floor(x0); cx <= x1 + 1; cx += 1)
+          for (double cy = std::floor(y0); cy <= y1 + 1; cy += 1) {
+            double held = light;
+            for (std::size_t i : heavy)
+              if ((paths[i].x - cx) * (paths[i].x - cx) + (paths[i].y - cy) * (paths[i].y - cy) <= r2) held += w[i];
+            best = std::max(best, held);
+          }
+      }
+      out.miss[k] = beyond < 1e-4 ? 0.0 : std::max(0.0, 1 - best);
     }
     a = b;
   }
-  return errors;
+  return out;
 }
 
 }  // namespace ccvpe::sim

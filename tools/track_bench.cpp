@@ -11,7 +11,8 @@
 //                     [--inject-speed-std V] [--fix-dof D] [--manoeuvre-share F] [--cruise-noise F]
 //                     [--manoeuvre-accel A] [--manoeuvre-rate R] [--yaw-accel-std D] [--heading-floor F]
 //                     [--heading-sigma D] [--reset-after N] [--estimate median|mode] [--bound S]
-//                     [--tracker-option NAME=VALUE ...]
+//                     [--bound-modes known|hidden] [--odometry] [--odometry-fraction F]
+//                     [--odometry-yaw-noise D] [--tracker-option NAME=VALUE ...]
 //
 // Regimes (then overridden by the options given):
 //   easy   5 % wrong, 5 % ambiguous, 3 m GNSS
@@ -38,14 +39,23 @@
 // TrackerOptions::estimate (median, the default, or mode, the main mode: the estimate before);
 // --tracker-option NAME=VALUE: any TrackerOptions field by name (set_tracker_option), in order
 // with the options above;
-// --bound S: also the error of sim::gap_bound_errors (S sampled paths) on the
+// --bound S: also the error of sim::gap_bound (S sampled paths) on the
 // frames inside runs of wrong maps, beside the filter's on the same frames
 // (what the fixes and the drive's own law leave there, from the truth's state
-// before each run).
+// before each run), and the sum of its miss (at least the expected count of
+// frames there over 10 m of the best estimator with that knowledge);
+// --bound-modes: whether the bound is also told which way the speed and yaw
+// rate were changing (known, the default) or draws that from the law given the
+// speed and yaw rate (hidden: sim::ModeTable);
+// --odometry: predict(dt, odometry) with the drive's odometry
+// (sim::SyntheticDrive::odometry: noise of --odometry-fraction of the distance
+// per axis, default 0.02, plus 2 cm, and --odometry-yaw-noise deg, default
+// 0.3, plus that fraction of the yaw) instead of predict(dt).
 // Prints, over all seeds' frames after the first K (--skip, default 10):
 // median, mean, p95, max error and the share of frames over 5 m, for the
 // single-frame arg-max and the filter; the range of p95 and max over seeds;
-// the filter's frames over 8 and over 10 m;
+// the filter's frames over 8 and over 10 m; with --trace, each frame's error
+// also along and across the true heading;
 // the share of frames whose truth lies within 2 std_m of the estimate; the
 // share of frames per status, their errors and that share (coverage); and the median and p99 time
 // of one filter step (predict + update + update_fix + state).
@@ -54,6 +64,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -71,7 +82,9 @@ using namespace ccvpe;
                "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
                "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--oracle] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--filter-seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D] "
                "[--manoeuvre-share F] [--cruise-noise F] [--manoeuvre-accel A] [--manoeuvre-rate R] [--pull-away-accel A] [--pull-away-rate R] [--yaw-accel-std D] "
-               "[--heading-floor F] [--heading-sigma D] [--reset-after N] [--estimate median|mode] [--bound S] [--tracker-option NAME=VALUE]\n",
+               "[--heading-floor F] [--heading-sigma D] [--reset-after N] [--estimate median|mode] [--bound S] "
+               "[--bound-modes known|hidden] [--odometry] [--odometry-fraction F] [--odometry-yaw-noise D] "
+               "[--tracker-option NAME=VALUE]\n",
                why.c_str());
   std::exit(2);
 }
@@ -111,9 +124,10 @@ int main(int argc, char** argv) {
   sim::DriveParams p;
   std::string regime = "issue";
   int seeds = 20, skip = 10, particles = 4096;
-  bool recovery = true, use_fix = true, oracle = false;
+  bool recovery = true, use_fix = true, oracle = false, odometry = false;
   double fix_sigma = -1;
   int trace_seed = 0, seed_offset = 0, bound_samples = 0;
+  bool hidden_modes = false;
   uint64_t filter_seed_offset = 0;
   TrackerOptions base;
   // The regime first, so that the other options override it.
@@ -131,6 +145,7 @@ int main(int argc, char** argv) {
     if (a == "--no-recovery") { recovery = false; continue; }
     if (a == "--no-fix") { use_fix = false; continue; }
     if (a == "--oracle") { oracle = true; continue; }
+    if (a == "--odometry") { odometry = true; continue; }
     if (i + 1 >= argc) usage("missing value after " + a);
     const char* v = argv[++i];
     auto number = [&](double lo, double hi) {
@@ -147,6 +162,8 @@ int main(int argc, char** argv) {
     else if (a == "--wrong") p.wrong_fraction = number(0, 1);
     else if (a == "--ambiguous") p.ambiguous_fraction = number(0, 1);
     else if (a == "--gnss-sigma") p.gnss_sigma_m = number(0, 30);
+    else if (a == "--odometry-fraction") p.odometry_fraction = number(0, 1);
+    else if (a == "--odometry-yaw-noise") p.odometry_yaw_noise_deg = number(0, 90);
     else if (a == "--stops-per-min") p.stop_rate_per_min = number(0, 60);
     else if (a == "--max-turn-dps") p.max_turn_dps = number(2, 90);
     else if (a == "--min-speed") p.min_speed = number(0, 60);
@@ -180,6 +197,11 @@ int main(int argc, char** argv) {
       }
     }
     else if (a == "--bound") bound_samples = static_cast<int>(number(1, 1e7));
+    else if (a == "--bound-modes") {
+      const std::string m = v;
+      if (m != "known" && m != "hidden") usage("--bound-modes: expected known or hidden, got " + m);
+      hidden_modes = m == "hidden";
+    }
     else if (a == "--reset-after") base.reset_after = static_cast<int>(number(0, 1e6));
     else if (a == "--manoeuvre-share") base.manoeuvre_share = number(0, 1);
     else if (a == "--cruise-noise") base.cruise_noise = number(0, 1);
@@ -196,13 +218,17 @@ int main(int argc, char** argv) {
   if (oracle) p.ambiguous_fraction = 0;  // the same drives; their ambiguous frames drawn with the true blob alone
 
   std::printf("regime %s: %d seeds x %d frames at %.2f s, %.0f %% wrong, %.0f %% ambiguous maps, GNSS %.1f m, "
-              "%.0f-%.0f m/s, turns <= %.1f deg/s, %.1f stops/min at %.1f m/s^2; %d particles, recovery %s, fix %s%s; "
+              "%.0f-%.0f m/s, turns <= %.1f deg/s, %.1f stops/min at %.1f m/s^2; %d particles, recovery %s, fix %s%s%s; "
               "the first %d frames not counted\n",
               regime.c_str(), seeds, p.frames, p.dt_s, 100 * p.wrong_fraction, 100 * p.ambiguous_fraction,
               p.gnss_sigma_m, p.min_speed, p.max_speed, p.max_turn_dps, p.stop_rate_per_min, p.accel_mps2, particles, recovery ? "on" : "off",
-              use_fix ? "on" : "off", oracle ? ", oracle maps" : "", skip);
+              use_fix ? "on" : "off", oracle ? ", oracle maps" : "", odometry ? ", odometry" : "", skip);
   std::vector<double> single, filtered, step_ms, seed_mean, seed_p95, seed_max, seed_over5;
   std::vector<double> by_status[3], gap_filtered, gap_bound;
+  double gap_miss = 0;  // the sum of GapBound::miss
+  // --bound-modes hidden: the bound's hidden modes from a table of the same law (its own seed)
+  const std::unique_ptr<const sim::ModeTable> modes =
+      bound_samples > 0 && hidden_modes ? std::make_unique<const sim::ModeTable>(p, 424242) : nullptr;
   int covered = 0, covered_by_status[3] = {0, 0, 0};
   Tensor heatmap, orientation;
   for (int seed = seed_offset + 1; seed <= seed_offset + seeds; ++seed) {
@@ -213,14 +239,21 @@ int main(int argc, char** argv) {
     o.recovery = recovery;
     PoseTracker tracker(o);
     std::vector<double> errors;
-    const std::vector<double> bound =
-        bound_samples > 0 ? sim::gap_bound_errors(drive, bound_samples, static_cast<uint64_t>(seed) * 7919 + 1)
-                          : std::vector<double>(static_cast<std::size_t>(p.frames), std::nan(""));
+    const sim::GapBound bound =
+        bound_samples > 0
+            ? sim::gap_bound(drive, bound_samples, static_cast<uint64_t>(seed) * 7919 + 1, modes.get())
+            : sim::GapBound{std::vector<double>(static_cast<std::size_t>(p.frames), std::nan("")), {}};
     for (int k = 0; k < p.frames; ++k) {
       const sim::DriveFrame& f = drive.frames()[static_cast<std::size_t>(k)];
       drive.draw(k, heatmap, orientation);
       const auto t0 = std::chrono::steady_clock::now();
-      if (k > 0) tracker.predict(f.t - drive.frames()[static_cast<std::size_t>(k) - 1].t);
+      if (k > 0) {
+        const double dt = f.t - drive.frames()[static_cast<std::size_t>(k) - 1].t;
+        if (odometry)
+          tracker.predict(dt, drive.odometry(k));
+        else
+          tracker.predict(dt);
+      }
       if (!(oracle && f.kind == sim::MapKind::Wrong && tracker.initialized()))
         tracker.update(heatmap, orientation, f.grid, sim::kConvention);
       if (use_fix) tracker.update_fix(f.fix_x, f.fix_y, fix_sigma);
@@ -231,9 +264,11 @@ int main(int argc, char** argv) {
       sim::SyntheticDrive::arg_max(heatmap, orientation, f.grid, sx, sy, sh);
       const double ef = std::hypot(s.x - f.x, s.y - f.y);
       if (seed == trace_seed)
-        std::printf("frame %3d %-9s error %6.2f m, std %6.2f m, mass %.2f, evidence %8.3g, injected %.2f, %s, "
+        std::printf("frame %3d %-9s error %6.2f m (along %+6.2f, across %+6.2f), std %6.2f m, mass %.2f, evidence %8.3g, injected %.2f, %s, "
                     "speed %.1f m/s (true %.1f), fix off %.1f m\n", k,
                     f.kind == sim::MapKind::Good ? "good" : f.kind == sim::MapKind::Wrong ? "wrong" : "ambiguous", ef,
+                    (s.x - f.x) * std::sin(f.heading_deg * sim::kDeg) - (s.y - f.y) * std::cos(f.heading_deg * sim::kDeg),
+                    (s.x - f.x) * std::cos(f.heading_deg * sim::kDeg) + (s.y - f.y) * std::sin(f.heading_deg * sim::kDeg),
                     s.std_m, s.mass, s.evidence, s.injected, status_name(s.status), std::hypot(s.vx, s.vy),
                     k > 0 ? std::hypot(f.x - drive.frames()[static_cast<std::size_t>(k) - 1].x,
                                        f.y - drive.frames()[static_cast<std::size_t>(k) - 1].y) /
@@ -246,8 +281,9 @@ int main(int argc, char** argv) {
       covered += ef <= 2 * s.std_m;
       covered_by_status[static_cast<int>(s.status)] += ef <= 2 * s.std_m;
       by_status[static_cast<int>(s.status)].push_back(ef);
-      if (std::isfinite(bound[static_cast<std::size_t>(k)]))
-        gap_filtered.push_back(ef), gap_bound.push_back(bound[static_cast<std::size_t>(k)]);
+      if (std::isfinite(bound.error[static_cast<std::size_t>(k)]))
+        gap_filtered.push_back(ef), gap_bound.push_back(bound.error[static_cast<std::size_t>(k)]),
+            gap_miss += bound.miss[static_cast<std::size_t>(k)];
     }
     const Summary ss = summarize(errors);
     seed_mean.push_back(ss.mean);
@@ -274,8 +310,10 @@ int main(int argc, char** argv) {
   if (bound_samples > 0) {
     const Summary f = summarize(gap_filtered), b = summarize(gap_bound);
     std::printf("inside runs of wrong maps (%zu frames): filtered median %.2f, p95 %.2f, max %.2f m, over 10 m %ld; "
-                "bound (%d paths from the truth's state before each run) median %.2f, p95 %.2f, max %.2f m, over 10 m %ld\n",
-                gap_filtered.size(), f.median, f.p95, f.max, f.over10, bound_samples, b.median, b.p95, b.max, b.over10);
+                "bound (%d paths from the truth's state before each run, modes %s) median %.2f, p95 %.2f, max %.2f m, "
+                "over 10 m %ld; expected frames over 10 m of the best estimator knowing that: at least %.2f\n",
+                gap_filtered.size(), f.median, f.p95, f.max, f.over10, bound_samples, hidden_modes ? "hidden" : "known",
+                b.median, b.p95, b.max, b.over10, gap_miss);
   }
   std::printf("truth within 2 std_m: %.1f %% of %zu frames\n", 100.0 * covered / filtered.size(), filtered.size());
   const char* names[3] = {"tracking", "uncertain", "lost"};

@@ -88,9 +88,14 @@
 //       maps from right ones is not all that bounds the max. Nor is the drive's
 //       information: inside runs of wrong maps, an estimator that knows the
 //       drive's own law and the truth's state before each run
-//       (ccvpe-track-bench --bound, sim::gap_bound_errors) errs by p95
+//       (ccvpe-track-bench --bound, sim::gap_bound) errs by p95
 //       0.6-1.0 m and max 3.6-10.5 m on the five blocks of seeds 1-100, the
-//       filter by p95 4.2-4.6 m and max 8.7-13.5 m. The benchmark's vehicle
+//       filter by p95 4.2-4.6 m and max 8.7-13.5 m; told only the truth's
+//       speed and yaw rate, not which way they were changing
+//       (--bound-modes hidden), by p95 1.1-2.1 m and max 6.0-10.5 m. So the
+//       state is what is missing; odometry (predict(dt, odometry)) gives it:
+//       the same drives with the benchmark's odometry (ccvpe-track-bench
+//       --odometry) have max 6.8 m and p95 1.05 m. The benchmark's vehicle
 //       cruises at set speeds and turns in ramps, nearly certain from a
 //       known state, while this generic model spreads a cloud held on good
 //       maps at 10 m/s to 5.9 m along the road and 7.3 m across (std) after
