@@ -1,6 +1,7 @@
 // Python bindings: `import ccvpe` (pybind11). Images in as numpy arrays
 // (RGB, HxW / HxWx3 / HxWx4 uint8, any strides) or file paths; maps out as
-// numpy arrays that own the library's tensors (no copy). The GIL is released
+// numpy arrays that own the library's tensors (no copy); Tracker wraps
+// ccvpe::PoseTracker (maps in as float arrays, copied). The GIL is released
 // from the first pixel read to the last hypothesis, so Python threads can
 // share one Model. ccvpe.pyi documents the API for IDEs; the docstrings here
 // are what help() shows.
@@ -22,6 +23,7 @@
 #include "ccvpe/model.hpp"
 #include "ccvpe/pose.hpp"
 #include "ccvpe/preprocess.hpp"
+#include "ccvpe/tracking.hpp"
 
 namespace py = pybind11;
 using ccvpe::ImageView;
@@ -407,6 +409,58 @@ py::array read_image(const py::object& path_obj) {
 
 std::string fmt(double x) { return py::repr(py::float_(x)).cast<std::string>(); }
 
+// ---- tracking -------------------------------------------------------------
+
+// TrackerOptions from keyword arguments, each by its ccvpe::TrackerOptions name (set_tracker_option).
+ccvpe::TrackerOptions tracker_options(const py::kwargs& kwargs) {
+  ccvpe::TrackerOptions o;
+  for (const auto& [key, value] : kwargs) {
+    const std::string name = py::str(key).cast<std::string>();
+    std::string text;
+    if (py::isinstance<py::bool_>(value))
+      text = value.cast<bool>() ? "true" : "false";
+    else if (py::isinstance<py::int_>(value) || py::isinstance<py::float_>(value) || py::isinstance<py::str>(value))
+      text = py::str(value).cast<std::string>();
+    else
+      throw py::type_error("Tracker: option " + name + " must be a number, bool or str, got " +
+                           py::str(py::type::of(value)).cast<std::string>());
+    try {
+      ccvpe::set_tracker_option(o, name, text);
+    } catch (const ccvpe::Error& e) {
+      throw py::value_error(std::string("Tracker: ") + e.what());
+    }
+  }
+  return o;
+}
+
+// A float array of shape (N, M) or (N, M, channels) (any float or int dtype) as a Tensor [N, M, channels].
+ccvpe::Tensor map_tensor(const py::handle& obj, const std::string& what, py::ssize_t channels) {
+  const py::module_ np = py::module_::import("numpy");
+  py::array a = np.attr("asarray")(obj);
+  if (a.dtype().kind() != 'f' && a.dtype().kind() != 'i' && a.dtype().kind() != 'u')
+    throw py::type_error(what + ": expected a float array, got dtype " + py::str(a.dtype()).cast<std::string>());
+  const bool plain = a.ndim() == 2 && channels == 1;
+  if (!(plain || (a.ndim() == 3 && a.shape(2) == channels)) || a.shape(0) < 1 || a.shape(1) < 1)
+    throw py::value_error(what + ": expected shape " + (channels == 1 ? "(N, M) or (N, M, 1)" : "(N, M, 2)") +
+                          ", got " + shape_text(a));
+  const auto f = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(a);
+  ccvpe::Tensor t({a.shape(0), a.shape(1), channels});
+  std::copy(f.data(), f.data() + t.size(), t.data());
+  return t;
+}
+
+py::array particles_array(const ccvpe::PoseTracker& t) {  // (P, 8) float64, a copy
+  const auto& ps = t.particles();
+  py::array_t<double> out({static_cast<py::ssize_t>(ps.size()), py::ssize_t{8}});
+  auto m = out.mutable_unchecked<2>();
+  for (std::size_t i = 0; i < ps.size(); ++i) {
+    const ccvpe::Particle& p = ps[i];
+    const double row[8] = {p.x, p.y, p.vx, p.vy, p.heading_deg, p.yaw_rate_dps, p.accel, p.weight};
+    for (py::ssize_t j = 0; j < 8; ++j) m(static_cast<py::ssize_t>(i), j) = row[j];
+  }
+  return out;
+}
+
 }  // namespace
 
 PYBIND11_MODULE(ccvpe, m) {
@@ -541,6 +595,15 @@ PYBIND11_MODULE(ccvpe, m) {
                              "circular ground padding (a 360 deg VIGOR model)")
       .def_property_readonly("metres_per_pixel", [](const ccvpe::Model& md) { return md.config().metres_per_pixel; },
                              "the family's ground size of a 512-grid cell, metres")
+      .def(
+          "heading_convention",
+          [](const ccvpe::Model& md, double fov) {
+            const ccvpe::HeadingConvention c = ccvpe::heading_convention_of(md.config(), fov);
+            return std::make_pair(c.sign, c.offset_deg);
+          },
+          py::arg("fov") = 360.0,
+          "(sign, offset_deg) of this model's maps, for Tracker.update: heading = sign * native angle + offset_deg "
+          "(fov: the ground image's field of view, VIGOR)")
       .def("__repr__", [](const ccvpe::Model& md) { return "<ccvpe.Model " + md.config().family_name + ">"; })
       .def("estimate", &estimate, py::arg("ground"), py::arg("aerial") = py::none(), py::kw_only(),
            py::arg("order") = "rgb", py::arg("fov") = py::none(), py::arg("crop_fov") = py::none(),
@@ -578,6 +641,90 @@ geo-references, options the model cannot serve). The GIL is released while it ru
            py::arg("threads") = 1,
            R"(Runs the aerial encoder once; estimate(ground, encoding) then runs only the ground encoder
 and the decoders, for many ground images against one aerial image. aerial as for estimate.)");
+
+  m.def("tracker_option_names", &ccvpe::tracker_option_names,
+        "The names Tracker takes as keyword arguments: the fields of ccvpe::TrackerOptions (tracking.hpp).");
+
+  py::class_<ccvpe::TrackState>(m, "TrackState", "The tracker's estimate after its last update (TrackState, tracking.hpp).")
+      .def_readonly("initialized", &ccvpe::TrackState::initialized, "False until the first map")
+      .def_readonly("x", &ccvpe::TrackState::x, "the estimate (the particles' weighted geometric median), metres, x right")
+      .def_readonly("y", &ccvpe::TrackState::y, "... y down")
+      .def_readonly("heading_deg", &ccvpe::TrackState::heading_deg, "clockwise from up, [0, 360)")
+      .def_readonly("mass", &ccvpe::TrackState::mass, "weight within estimate_radius_m of (x, y)")
+      .def_readonly("std_m", &ccvpe::TrackState::std_m, "RMS distance of the particles from (x, y), metres")
+      .def_readonly("heading_std_deg", &ccvpe::TrackState::heading_std_deg)
+      .def_readonly("mean_x", &ccvpe::TrackState::mean_x)
+      .def_readonly("mean_y", &ccvpe::TrackState::mean_y)
+      .def_readonly("vx", &ccvpe::TrackState::vx, "mean velocity, m/s")
+      .def_readonly("vy", &ccvpe::TrackState::vy)
+      .def_readonly("effective_particles", &ccvpe::TrackState::effective_particles)
+      .def_readonly("evidence", &ccvpe::TrackState::evidence, "the last map's mean likelihood ratio at the particles")
+      .def_readonly("reinitialized", &ccvpe::TrackState::reinitialized)
+      .def_readonly("injected", &ccvpe::TrackState::injected, "share of the particles the last map re-drew")
+      .def_property_readonly("status", [](const ccvpe::TrackState& s) { return ccvpe::status_name(s.status); },
+                             "'tracking', 'uncertain' or 'lost' (the rule: tracking.hpp, Status)")
+      .def("__repr__", [](const ccvpe::TrackState& s) {
+        return "TrackState(x=" + fmt(s.x) + ", y=" + fmt(s.y) + ", heading_deg=" + fmt(s.heading_deg) +
+               ", std_m=" + fmt(s.std_m) + ", status='" + ccvpe::status_name(s.status) + "')";
+      });
+
+  py::class_<ccvpe::PoseTracker>(
+      m, "Tracker",
+      R"(Temporal filtering of per-frame maps along a traversal (ccvpe::PoseTracker, as `ccvpe track` runs it):
+a particle filter over (x, y, heading) in a metric frame of your choosing (x right, y down, metres;
+headings clockwise from up). One Tracker per sequence; not for several threads at once.)")
+      .def(py::init([](const py::kwargs& kwargs) {
+             try {
+               return ccvpe::PoseTracker(tracker_options(kwargs));
+             } catch (const ccvpe::Error& e) {  // a value out of its range
+               throw py::value_error(std::string("Tracker: ") + e.what());
+             }
+           }),
+           R"(Tracker(**options): any ccvpe::TrackerOptions field by name (tracker_option_names()), e.g.
+Tracker(particles=2048, seed=7, motion='planar', recovery=False). ValueError names a bad option or value.)")
+      .def(
+          "predict",
+          [](ccvpe::PoseTracker& t, double dt_s, const std::optional<std::array<double, 3>>& odometry) {
+            if (odometry)
+              t.predict(dt_s, ccvpe::Odometry{(*odometry)[0], (*odometry)[1], (*odometry)[2]});
+            else
+              t.predict(dt_s);
+          },
+          py::arg("dt_s"), py::arg("odometry") = py::none(),
+          R"(Moves the particles dt_s seconds on (>= 0): by the motion model, or by odometry =
+(forward_m, right_m, yaw_deg clockwise) in the previous frame's vehicle frame. Nothing before the first map.)")
+      .def(
+          "update",
+          [](ccvpe::PoseTracker& t, const py::handle& heatmap, const py::handle& orientation, double x0, double y0,
+             double cell_m, const std::array<double, 2>& convention) {
+            const ccvpe::Tensor h = map_tensor(heatmap, "heatmap", 1), o = map_tensor(orientation, "orientation", 2);
+            if (o.dim(0) != h.dim(0) || o.dim(1) != h.dim(1))
+              throw py::value_error("orientation: shape (" + std::to_string(o.dim(0)) + ", " +
+                                    std::to_string(o.dim(1)) + ", 2) does not match the heatmap's (" +
+                                    std::to_string(h.dim(0)) + ", " + std::to_string(h.dim(1)) + ")");
+            for (int64_t i = 0; i < o.size(); ++i)
+              if (!std::isfinite(o[i]))
+                throw py::value_error("orientation: element " + std::to_string(i / 2) + " (row " +
+                                      std::to_string(i / 2 / o.dim(1)) + ", col " + std::to_string(i / 2 % o.dim(1)) +
+                                      ") is not finite");
+            t.update(h, o, ccvpe::GridPlacement{x0, y0, cell_m}, ccvpe::HeadingConvention{convention[0], convention[1]});
+          },
+          py::arg("heatmap"), py::arg("orientation"), py::kw_only(), py::arg("x0"), py::arg("y0"), py::arg("cell_m"),
+          py::arg("convention"),
+          R"(Weighs the particles by one frame's maps (the first map places them).
+
+heatmap: (N, M) probabilities (Estimate.heatmap; NaN, inf and negatives count as 0).
+orientation: (N, M, 2) cos, sin of the native angle (Estimate.orientation), finite.
+x0, y0, cell_m: the top-left corner of cell (0, 0) in the filter's frame and the cells' side, metres
+    (rows along +y, columns along +x).
+convention: (sign, offset_deg): heading = sign * native angle + offset_deg (Model.heading_convention()).)")
+      .def("update_fix", &ccvpe::PoseTracker::update_fix, py::arg("x_m"), py::arg("y_m"), py::arg("sigma_m"),
+           "A GNSS fix in the filter's frame with its standard deviation per axis (a heavy-tailed weak "
+           "measurement); sigma_m 0 means unknown and is ignored. ccvpe.Error for NaN or a negative sigma.")
+      .def("state", &ccvpe::PoseTracker::state, "TrackState after the last update")
+      .def_property_readonly("initialized", &ccvpe::PoseTracker::initialized)
+      .def_property_readonly("particles", &particles_array,
+                             "float64 (P, 8), a copy: x, y, vx, vy, heading_deg, yaw_rate_dps, accel, weight");
 
   m.def("read_image", &read_image, py::arg("path"),
         R"(The image file decoded as the library (and the CLI) decodes it: uint8 (H, W, 3), RGB. PNG, JPEG,

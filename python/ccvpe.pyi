@@ -210,6 +210,8 @@ class Model:
     @property
     def metres_per_pixel(self) -> float:
         """the family's ground size of a 512-grid cell, metres"""
+    def heading_convention(self, fov: float = 360.0) -> Tuple[float, float]:
+        """(sign, offset_deg) of this model's maps for Tracker.update: heading = sign * native angle + offset_deg."""
     def estimate(
         self,
         ground: ImageLike,
@@ -252,6 +254,85 @@ class Model:
         """
     def encode_aerial(self, aerial: ImageLike, *, order: str = "rgb", threads: int = 1) -> AerialEncoding:
         """Runs the aerial encoder once, for estimate(ground, encoding) with many ground images."""
+
+def tracker_option_names() -> List[str]:
+    """The keyword arguments Tracker takes: the fields of ccvpe::TrackerOptions (include/ccvpe/tracking.hpp)."""
+
+class TrackState:
+    """The tracker's estimate after its last update."""
+    @property
+    def initialized(self) -> bool: ...
+    @property
+    def x(self) -> float:
+        """the estimate (the particles' weighted geometric median), metres, x right"""
+    @property
+    def y(self) -> float:
+        """... y down"""
+    @property
+    def heading_deg(self) -> float:
+        """clockwise from up, [0, 360)"""
+    @property
+    def mass(self) -> float:
+        """weight within estimate_radius_m of (x, y)"""
+    @property
+    def std_m(self) -> float:
+        """RMS distance of the particles from (x, y)"""
+    @property
+    def heading_std_deg(self) -> float: ...
+    @property
+    def mean_x(self) -> float: ...
+    @property
+    def mean_y(self) -> float: ...
+    @property
+    def vx(self) -> float:
+        """mean velocity, m/s"""
+    @property
+    def vy(self) -> float: ...
+    @property
+    def effective_particles(self) -> float: ...
+    @property
+    def evidence(self) -> float:
+        """the last map's mean likelihood ratio at the particles"""
+    @property
+    def reinitialized(self) -> bool: ...
+    @property
+    def injected(self) -> float:
+        """share of the particles the last map re-drew"""
+    @property
+    def status(self) -> str:
+        """'tracking', 'uncertain' or 'lost' (the rule: tracking.hpp, Status)"""
+
+class Tracker:
+    """ccvpe::PoseTracker, as `ccvpe track` runs it: a particle filter over (x, y, heading) in a metric frame of
+    your choosing (x right, y down, metres; headings clockwise from up). One Tracker per sequence, one thread at a
+    time."""
+    def __init__(self, **options: Union[int, float, bool, str]) -> None:
+        """Any ccvpe::TrackerOptions field by name (tracker_option_names()), e.g. Tracker(particles=2048, seed=7,
+        motion='planar'); ValueError names a bad option or value, TypeError a value of another type."""
+    def predict(self, dt_s: float, odometry: Optional[Tuple[float, float, float]] = None) -> None:
+        """dt_s >= 0 seconds on, by the motion model or by odometry (forward_m, right_m, yaw_deg clockwise) in the
+        previous frame's vehicle frame; nothing before the first map."""
+    def update(
+        self,
+        heatmap: npt.ArrayLike,
+        orientation: npt.ArrayLike,
+        *,
+        x0: float,
+        y0: float,
+        cell_m: float,
+        convention: Tuple[float, float],
+    ) -> None:
+        """One frame's maps: heatmap (N, M) probabilities (Estimate.heatmap), orientation (N, M, 2) cos, sin of the
+        native angle (finite); cell (0, 0)'s top-left corner at (x0, y0) in the filter's frame, cells of cell_m
+        metres (rows along +y); convention (sign, offset_deg) from Model.heading_convention()."""
+    def update_fix(self, x_m: float, y_m: float, sigma_m: float) -> None:
+        """A GNSS fix in the filter's frame with its standard deviation per axis; sigma_m 0 (unknown) is ignored."""
+    def state(self) -> TrackState: ...
+    @property
+    def initialized(self) -> bool: ...
+    @property
+    def particles(self) -> npt.NDArray[np.float64]:
+        """(P, 8), a copy: x, y, vx, vy, heading_deg, yaw_rate_dps, accel, weight"""
 
 def read_image(path: Path) -> npt.NDArray[np.uint8]:
     """The file decoded as the library decodes it: uint8 (H, W, 3), RGB; ccvpe.Error naming the file on failure."""

@@ -482,3 +482,125 @@ def test_two_threads_estimate_at_once_and_python_runs_meanwhile(models):
     (a0, a1), (b0, b1) = spans[0], spans[1]
     assert max(a0, b0) + margin < min(a1, b1) - margin, spans
     assert not first_difference(results[0].logits, results[1].logits)
+
+
+# ---- Tracker (ccvpe::PoseTracker) ----------------------------------------
+
+def blob_maps(x, y, heading_deg, n=128, cell=0.5, convention=(1.0, 0.0)):
+    """A 1 m Gaussian blob at (x, y) metres on an n x n grid of `cell` m from (0, 0), and a field whose
+    heading (sign * native + offset) is heading_deg everywhere."""
+    yy, xx = np.mgrid[0:n, 0:n]
+    d2 = ((xx + 0.5) * cell - x) ** 2 + ((yy + 0.5) * cell - y) ** 2
+    heatmap = np.exp(-d2 / 2.0)
+    native = np.deg2rad((heading_deg - convention[1]) / convention[0])
+    orientation = np.stack([np.full((n, n), np.cos(native)), np.full((n, n), np.sin(native))], axis=-1)
+    return (heatmap / heatmap.sum()).astype(np.float32), orientation.astype(np.float32)
+
+
+def test_tracker_follows_a_drive_and_holds_through_a_wrong_map():
+    # East at 3 m/s along y = 32 m, heading 90 (clockwise from up); frame 8's map is wrong (a blob 15 m
+    # off, heading 200): the floor keeps it from dragging the track.
+    t = ccvpe.Tracker(particles=2048, seed=5)
+    assert not t.initialized and t.state().status == 'lost'
+    errors = []
+    for k in range(14):
+        x = 10.0 + 3.0 * k
+        if k:
+            t.predict(1.0)
+        maps = blob_maps(x + 15, 20.0, 200) if k == 8 else blob_maps(x, 32.0, 90)
+        t.update(*maps, x0=0.0, y0=0.0, cell_m=0.5, convention=(1.0, 0.0))
+        s = t.state()
+        errors.append(np.hypot(s.x - x, s.y - 32.0))
+    assert t.initialized
+    assert max(errors[3:]) < 3.0, errors
+    assert errors[-1] < 0.5, errors
+    assert abs(s.heading_deg - 90) < 3, s
+    assert s.status == 'tracking' and np.hypot(s.vx - 3, s.vy) < 0.5, s
+
+
+def test_tracker_options_by_name_and_the_particles():
+    a = ccvpe.Tracker(particles=300, seed=2, motion='planar', recovery=False, floor=0.2)
+    b = ccvpe.Tracker(particles=300, seed=2, motion='planar', recovery=False, floor=0.2)
+    c = ccvpe.Tracker(particles=300, seed=3, motion='planar', recovery=False, floor=0.2)
+    maps = blob_maps(20, 30, 45)
+    for t in (a, b, c):
+        t.update(*maps, x0=0, y0=0, cell_m=0.5, convention=(1, 0))
+    p = a.particles
+    assert p.shape == (300, 8) and p.dtype == np.float64
+    assert abs(p[:, 7].sum() - 1) < 1e-9
+    # placed in the blob (x, y within 4 sigma), headings from the field +- heading_sigma_deg (10)
+    assert np.all(np.hypot(p[:, 0] - 20, p[:, 1] - 30) < 4.5)
+    assert abs(np.degrees(np.angle(np.exp(1j * np.radians(p[:, 4])).mean())) - 45) < 3
+    assert np.array_equal(p, b.particles)      # the seed makes a run reproducible
+    assert not np.array_equal(p, c.particles)
+    assert set(ccvpe.tracker_option_names()) >= {'particles', 'seed', 'motion', 'floor', 'fix_dof'}
+    for bad, named in ((dict(bogus=1), 'bogus'), (dict(particles=1.5), 'particles'), (dict(particles=0), 'particles'),
+                       (dict(motion='sideways'), 'motion'), (dict(floor=float('nan')), 'floor')):
+        with pytest.raises(ValueError, match=named):
+            ccvpe.Tracker(**bad)
+    with pytest.raises(TypeError, match='floor'):
+        ccvpe.Tracker(floor=[0.1])
+
+
+def test_tracker_odometry_moves_particles_along_their_heading():
+    t = ccvpe.Tracker(particles=2000, seed=4, odom_noise_m=0.0, odom_noise_fraction=0.0, odom_yaw_noise_deg=0.0,
+                      odom_yaw_noise_fraction=0.0)
+    t.update(*blob_maps(30, 30, 90), x0=0, y0=0, cell_m=0.5, convention=(1, 0))
+    before = t.particles
+    t.predict(1.0, odometry=(10.0, 2.0, 30.0))  # 10 m forward, 2 m right, 30 deg clockwise
+    after = t.particles
+    h = np.radians(before[:, 4])
+    # forward = (sin h, -cos h), right = (cos h, sin h) in x right, y down
+    assert np.allclose(after[:, 0], before[:, 0] + 10 * np.sin(h) + 2 * np.cos(h), atol=1e-9)
+    assert np.allclose(after[:, 1], before[:, 1] - 10 * np.cos(h) + 2 * np.sin(h), atol=1e-9)
+    assert np.allclose(np.mod(after[:, 4] - before[:, 4], 360), 30, atol=1e-9)
+
+
+def test_tracker_reads_an_estimate_as_ccvpe_track_does(models, golden):
+    # The golden VIGOR estimate's maps in metres (cell = metres_per_cell), as `ccvpe track` feeds them: the
+    # first update samples the particles from the heatmap (their mean is the map's mean) with the heading
+    # of the field at each one's cell through the model's convention (+- heading_sigma_deg, 10), which
+    # must give the Estimate's own heading at its arg-max.
+    est, model = golden['vigor-pano'], models['vigor']
+    sign, offset = model.heading_convention()
+    assert sign == -1
+    def field_heading(row, col):
+        c, s = est.orientation[row, col, 0], est.orientation[row, col, 1]
+        return sign * np.degrees(np.arctan2(s, c)) + offset
+    assert abs((field_heading(est.row, est.col) - est.heading_deg + 180) % 360 - 180) < 1e-3
+    t = ccvpe.Tracker(seed=1)
+    m = est.metres_per_cell
+    t.update(est.heatmap, est.orientation, x0=0.0, y0=0.0, cell_m=m, convention=(sign, offset))
+    p = t.particles
+    rows, cols = np.mgrid[0:512, 0:512]
+    w = est.heatmap.astype(np.float64) / est.heatmap.sum()
+    assert abs(p[:, 0].mean() - ((cols + 0.5) * w).sum() * m) < 0.01 * 512 * m
+    assert abs(p[:, 1].mean() - ((rows + 0.5) * w).sum() * m) < 0.01 * 512 * m
+    r, c = (p[:, 1] // m).astype(int), (p[:, 0] // m).astype(int)
+    d = np.radians((p[:, 4] - field_heading(r, c) + 180) % 360 - 180)
+    assert abs(np.degrees(np.angle(np.exp(1j * d).mean()))) < 1.0
+    assert 8 < np.degrees(np.sqrt((d ** 2).mean())) < 12
+
+
+def test_tracker_bad_input_is_refused_by_name():
+    t = ccvpe.Tracker(particles=64)
+    h, o = blob_maps(20, 20, 0)
+    with pytest.raises(ValueError, match=r'orientation: shape \(128, 128, 2\) does not match the heatmap.s \(10, 128\)'):
+        t.update(h[:10], o, x0=0, y0=0, cell_m=0.5, convention=(1, 0))
+    with pytest.raises(ValueError, match=r'heatmap: expected shape'):
+        t.update(h[None], o, x0=0, y0=0, cell_m=0.5, convention=(1, 0))
+    with pytest.raises(ValueError, match=r'orientation: expected shape \(N, M, 2\)'):
+        t.update(h, o[..., :1], x0=0, y0=0, cell_m=0.5, convention=(1, 0))
+    bad = o.copy()
+    bad[3, 4, 1] = np.nan
+    with pytest.raises(ValueError, match=r'row 3, col 4\) is not finite'):
+        t.update(h, bad, x0=0, y0=0, cell_m=0.5, convention=(1, 0))
+    with pytest.raises(TypeError, match='heatmap: expected a float array'):
+        t.update(h.astype(object), o, x0=0, y0=0, cell_m=0.5, convention=(1, 0))
+    with pytest.raises(ccvpe.Error, match='cell'):
+        t.update(h, o, x0=0, y0=0, cell_m=0.0, convention=(1, 0))
+    assert not t.initialized  # nothing was applied
+    with pytest.raises(ccvpe.Error, match='sigma'):
+        t.update_fix(1.0, 2.0, -1.0)
+    with pytest.raises(ccvpe.Error, match='time step'):
+        t.predict(float('nan'))
