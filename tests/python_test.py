@@ -446,7 +446,9 @@ def test_an_array_deleted_while_estimating_stays_alive(models, golden):
 def test_two_threads_estimate_at_once_and_python_runs_meanwhile(models):
     # While an estimate runs, a pure-Python ticker must keep ticking: were the
     # GIL held for the computation, no tick could fall inside it (beyond a
-    # switch interval at either end). Two estimates on one model overlap.
+    # switch interval at either end). Two estimates on one model overlap. Each
+    # worker runs three in a row: one takes about 0.2 s on a quiet machine, at
+    # the edge of the 4 margins its span must exceed.
     m = models['vigor']
     ground, aerial = rgb(GROUND), rgb(AERIAL)
     ticks, spans, results = [], {}, {}
@@ -461,7 +463,8 @@ def test_two_threads_estimate_at_once_and_python_runs_meanwhile(models):
     def work(k):
         barrier.wait()
         t0 = time.perf_counter()
-        results[k] = m.estimate(ground, aerial, threads=1)
+        for _ in range(3):
+            results[k] = m.estimate(ground, aerial, threads=1)
         spans[k] = (t0, time.perf_counter())
 
     tick = threading.Thread(target=ticker)
