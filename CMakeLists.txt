@@ -160,16 +160,25 @@ if(CCVPE_WITH_OPENCV)
 add_library(ccvpe_geo src/geo/geo.cpp src/geo/enu.cpp)
 target_link_libraries(ccvpe_geo PUBLIC ccvpe_model PRIVATE GeographicLib::GeographicLib)
 
-# apps: what users do with estimates: hypotheses, tracking, evaluation, pictures.
+# maps: every map a user keeps (map_source.hpp): decoded images with a
+# world file or geo tile, and GDAL rasters in any CRS read by window (maps.hpp).
+find_package(GDAL 3 REQUIRED)
+add_library(ccvpe_maps src/maps/maps.cpp src/maps/map_source.cpp)
+target_link_libraries(ccvpe_maps PUBLIC ccvpe_geo PRIVATE GDAL::GDAL GeographicLib::GeographicLib)
+
+# apps: what users do with estimates: reports, hypotheses, tracking, the
+# Localizer (the vehicle loop), evaluation, pictures.
 add_library(ccvpe_apps
+  src/apps/report.cpp
+  src/apps/localizer.cpp
   src/apps/hypotheses.cpp
   src/apps/tracking.cpp
   src/apps/evaluation.cpp
   src/apps/viz.cpp
 )
-target_link_libraries(ccvpe_apps PUBLIC ccvpe_geo ccvpe_model PRIVATE Eigen3::Eigen)
+target_link_libraries(ccvpe_apps PUBLIC ccvpe_maps ccvpe_model nlohmann_json::nlohmann_json PRIVATE Eigen3::Eigen)
 target_compile_definitions(ccvpe_apps PRIVATE EIGEN_DONT_PARALLELIZE)
-list(APPEND CCVPE_LAYERS ccvpe_geo ccvpe_apps)
+list(APPEND CCVPE_LAYERS ccvpe_geo ccvpe_maps ccvpe_apps)
 endif()
 
 foreach(t ${CCVPE_LAYERS})
@@ -204,17 +213,7 @@ if(CCVPE_FUZZ)
 endif()
 
 if(CCVPE_WITH_OPENCV)
-# ccvpe::maps: GDAL rasters in any CRS, read by window (maps.hpp). The core
-# library stays free of GDAL.
-find_package(GDAL 3 REQUIRED)
-add_library(ccvpe_maps src/maps/maps.cpp)
-add_library(ccvpe::maps ALIAS ccvpe_maps)
-set_target_properties(ccvpe_maps PROPERTIES EXPORT_NAME maps)
-target_link_libraries(ccvpe_maps PUBLIC ccvpe_geo PRIVATE GDAL::GDAL GeographicLib::GeographicLib)
-target_include_directories(ccvpe_maps PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  $<INSTALL_INTERFACE:include>)
-target_compile_options(ccvpe_maps PRIVATE ${CCVPE_WARNINGS})
+# Tools on the library.
 # Crop read time of a tiled GeoTIFF (medians of several runs).
 add_executable(ccvpe-map-bench tools/map_bench.cpp)
 target_link_libraries(ccvpe-map-bench PRIVATE ccvpe_maps GDAL::GDAL)
@@ -226,7 +225,6 @@ target_link_libraries(ccvpe-soak PRIVATE ccvpe)
 add_executable(ccvpe-track-bench tools/track_bench.cpp)
 target_link_libraries(ccvpe-track-bench PRIVATE ccvpe)
 target_include_directories(ccvpe-track-bench PRIVATE tools)
-list(APPEND CCVPE_LAYERS ccvpe_maps)
 endif()
 
 # Test support, only with the tests: writing .npz (tests/support) and the

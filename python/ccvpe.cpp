@@ -12,6 +12,7 @@
 #include <array>
 #include <cmath>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -23,7 +24,12 @@
 #include "ccvpe/model.hpp"
 #include "ccvpe/pose.hpp"
 #include "ccvpe/preprocess.hpp"
+#include "ccvpe/localizer.hpp"
+#include "ccvpe/map_source.hpp"
+#include "ccvpe/report.hpp"
 #include "ccvpe/tracking.hpp"
+
+#include <opencv2/imgproc.hpp>
 
 namespace py = pybind11;
 using ccvpe::ImageView;
@@ -35,6 +41,12 @@ namespace {
 bool is_path(const py::handle& obj) {
   return py::isinstance<py::str>(obj) || py::isinstance<py::bytes>(obj) ||
          py::isinstance(obj, py::module_::import("os").attr("PathLike"));
+}
+
+// A str / bytes / os.PathLike as a file name (os.fsdecode).
+std::string path_of(const py::handle& obj, const std::string& what) {
+  if (!is_path(obj)) throw py::type_error(what + ": expected a path (str, bytes or os.PathLike)");
+  return py::module_::import("os").attr("fsdecode")(obj).cast<std::string>();
 }
 
 // An input image: a numpy array viewed in place (or a packed copy of one
@@ -153,6 +165,7 @@ struct Result {
   std::optional<Crop> crop;
   unsigned flags = 0;
   std::vector<std::string> warnings;
+  std::string json;  // the report's JSON (ccvpe::to_json), for to_dict()
   // numpy arrays, set by attach_maps with the GIL (null until then: a Result is
   // built and moved without the GIL)
   py::object logits, heatmap, orientation, scores;
@@ -172,7 +185,7 @@ struct Options {
   int top_k = 3;
   double nms_radius_m = 5, confidence_radius_m = 3;
   bool refine = false;
-  std::optional<std::string> geo_tile, world_file, utm_zone, gnss;
+  std::optional<std::string> geo_tile, world_file, utm_zone, map_crs, gnss;
 };
 
 // "a,b,c" from a str or a sequence of numbers (then parsed as the CLI does).
@@ -239,62 +252,57 @@ Options options_of(std::optional<double> fov, std::optional<double> crop_fov, st
   return o;
 }
 
-// The geo-reference the options give for an image of w x h pixels, if any.
-std::optional<ccvpe::GeoReference> geo_reference_of(const Options& o, int w, int h) {
-  if (o.geo_tile) return ccvpe::parse_geo_tile_arg(*o.geo_tile, w, h);
-  if (o.world_file) {
-    const ccvpe::UtmZone z = ccvpe::parse_utm_zone_arg(*o.utm_zone);
-    return ccvpe::GeoReference::world_file(*o.world_file, z.zone, z.northern, w, h);
-  }
-  return std::nullopt;
+// The map options (geo_tile, world_file / utm_zone, map_crs) as the library takes them.
+ccvpe::MapSourceOptions map_options_of(const Options& o, int network_side) {
+  ccvpe::MapSourceOptions m;
+  m.geo_tile = o.geo_tile.value_or(""), m.world_file = o.world_file.value_or(""), m.utm_zone = o.utm_zone.value_or("");
+  m.crs = o.map_crs.value_or("");
+  m.network_side = network_side;
+  return m;
 }
 
 // ---- the estimate ---------------------------------------------------------
 
-// Pose, hypotheses, confidence and geo-pose of an estimate, as `ccvpe estimate`
-// reports them. GIL released.
-Result summarize(const ccvpe::Model& model, ccvpe::Estimate& e, int aerial_w, int aerial_h, const Options& a,
-                 const std::optional<ccvpe::GeoReference>& geo) {
-  const ccvpe::ModelConfig& cfg = model.config();
-  const double fov = a.estimate.fov_deg ? a.estimate.fov_deg : a.estimate.crop_fov_deg ? a.estimate.crop_fov_deg : 360.0;
-  const int64_t grid = e.heatmap.dim(1);
-  const double metres_per_cell =
-      geo ? geo->metres_per_pixel_at(e.u, e.v) * aerial_w / static_cast<double>(grid) : cfg.metres_per_pixel;
-  ccvpe::ModeOptions mode_options;
-  mode_options.refinement = a.refine ? ccvpe::Refinement::Quadratic : ccvpe::Refinement::None;
-  const std::vector<ccvpe::Mode> modes =
-      ccvpe::find_modes(e.heatmap, e.orientation, a.top_k, a.nms_radius_m / metres_per_cell, mode_options);
-  const ccvpe::Spread spread = ccvpe::spread_around(e.heatmap, e.row, e.col);
-  const double cell_u = aerial_w / static_cast<double>(grid), cell_v = aerial_h / static_cast<double>(grid);
-
+// The Estimate's fields from the library's report (ccvpe::make_report, as
+// `ccvpe estimate` makes it). GIL released.
+Result result_of(const ccvpe::EstimateReport& rep) {
   Result r;
-  r.row = e.row, r.col = e.col, r.u = e.u, r.v = e.v;
-  r.aerial_width = aerial_w, r.aerial_height = aerial_h;
-  r.heading_deg = e.heading_deg, r.native_angle_deg = e.native_angle_deg, r.probability = e.probability;
-  r.metres_per_cell = metres_per_cell;
-  r.confidence_radius_m = a.confidence_radius_m;
-  r.confidence = ccvpe::confidence(e.heatmap, e.row, e.col, a.confidence_radius_m / metres_per_cell);
-  if (spread.valid) {
-    const double m2 = metres_per_cell * metres_per_cell;
-    r.uncertainty = Uncertainty{{{{spread.cov_cc * m2, spread.cov_rc * m2}, {spread.cov_rc * m2, spread.cov_rr * m2}}},
-                                spread.radius95_cells * metres_per_cell};
+  r.row = rep.row, r.col = rep.col, r.u = rep.u, r.v = rep.v;
+  r.aerial_width = rep.aerial_width, r.aerial_height = rep.aerial_height;
+  r.heading_deg = rep.heading_deg, r.native_angle_deg = rep.native_angle_deg, r.probability = rep.probability;
+  r.metres_per_cell = rep.metres_per_cell;
+  r.confidence_radius_m = rep.confidence_radius_m;
+  r.confidence = rep.confidence;
+  if (rep.cov_xy_m2) {
+    const auto& c = *rep.cov_xy_m2;
+    r.uncertainty = Uncertainty{{{{c[0], c[1]}, {c[2], c[3]}}}, rep.radius95_m};
   }
-  if (a.refine && !modes.empty()) r.u_refined = modes[0].sub_col * cell_u, r.v_refined = modes[0].sub_row * cell_v;
-  if (geo) r.geo = geo->pose_at(e.u, e.v, e.heading_deg), r.geo_reference = geo->describe();
-  for (std::size_t k = 0; k < modes.size(); ++k) {
-    const ccvpe::Mode& m = modes[k];
+  r.u_refined = rep.u_refined, r.v_refined = rep.v_refined;
+  if (rep.point) r.geo = rep.point->geo, r.geo_reference = rep.geo_reference;
+  for (const ccvpe::ReportMode& m : rep.modes) {
     Hypothesis h;
-    h.rank = static_cast<int>(k) + 1, h.row = m.row, h.col = m.col;
-    h.u = (m.col + 0.5) * cell_u, h.v = (m.row + 0.5) * cell_v;
+    h.rank = m.rank, h.row = m.row, h.col = m.col, h.u = m.u, h.v = m.v;
     h.probability = m.probability, h.mass = m.mass, h.native_angle_deg = m.native_angle_deg;
-    h.heading_deg = ccvpe::heading_from_native(cfg, m.native_angle_deg, fov);
-    if (a.refine) h.u_refined = m.sub_col * cell_u, h.v_refined = m.sub_row * cell_v;
-    if (geo) h.geo = geo->pose_at(h.u, h.v, h.heading_deg);
+    h.heading_deg = m.heading_deg, h.u_refined = m.u_refined, h.v_refined = m.v_refined, h.geo = m.geo;
     r.modes.push_back(h);
   }
-  r.flags = e.flags;
-  r.warnings = e.warnings;
+  if (rep.crop) {
+    const cv::Rect& c = rep.crop->roi;
+    r.map_u = rep.point->map_u, r.map_v = rep.point->map_v;
+    r.crop = Crop{c.x, c.y, c.width, c.height, rep.crop->shifted};
+  }
+  r.flags = rep.flags;
+  r.warnings = rep.warnings;
+  r.json = ccvpe::to_json(rep).dump();
   return r;
+}
+
+// A decoded image as the BGR cv::Mat a MapSource keeps (a copy).
+cv::Mat bgr_of(const ImageView& view) {
+  const ccvpe::RgbImage rgb = ccvpe::to_rgb(view);
+  cv::Mat bgr;
+  cv::cvtColor(cv::Mat(rgb.height, rgb.width, CV_8UC3, const_cast<uint8_t*>(rgb.data.data())), bgr, cv::COLOR_RGB2BGR);
+  return bgr;
 }
 
 // Hands the estimate's maps to numpy (with the GIL).
@@ -316,31 +324,39 @@ Result estimate(const std::shared_ptr<ccvpe::Model>& model, const py::object& gr
                 std::optional<double> prior_halfwidth, int threads, int top_k, double nms_radius_m,
                 double confidence_radius_m, bool refine, bool scores, const py::object& geo_tile,
                 const py::object& world_file, std::optional<std::string> utm_zone, const py::object& map_obj,
-                const py::object& gnss) {
+                const py::object& gnss, std::optional<std::string> map_crs, const py::object& enu_origin) {
   std::optional<std::string> world_file_path;
-  if (!world_file.is_none()) {
-    if (!is_path(world_file)) throw py::type_error("world_file: expected a path (str, bytes or os.PathLike)");
-    world_file_path = py::module_::import("os").attr("fsdecode")(world_file).cast<std::string>();
-  }
-  const Options o = options_of(fov, crop_fov, heading_prior, prior_halfwidth, threads, top_k, nms_radius_m,
-                               confidence_radius_m, refine, scores, geo_tile, std::move(world_file_path),
-                               std::move(utm_zone), gnss);
+  if (!world_file.is_none()) world_file_path = path_of(world_file, "world_file");
+  Options o = options_of(fov, crop_fov, heading_prior, prior_halfwidth, threads, top_k, nms_radius_m,
+                         confidence_radius_m, refine, scores, geo_tile, std::move(world_file_path), std::move(utm_zone),
+                         gnss);
+  o.map_crs = std::move(map_crs);
+  ccvpe::ReportOptions ro;
+  ro.top_k = o.top_k, ro.nms_radius_m = o.nms_radius_m, ro.confidence_radius_m = o.confidence_radius_m;
+  ro.refine = o.refine;
+  if (const std::optional<std::string> origin = csv_arg(enu_origin, "enu_origin"))
+    ro.enu_origin = ccvpe::parse_enu_origin_arg(*origin);
   const ImageView::ChannelOrder ord = order_of(order);
   const bool from_map = !map_obj.is_none();
   if (aerial_obj.is_none() == !from_map)
     throw py::value_error("aerial, map: give the aerial image (or its encoding), or a map to cut it from (one of them)");
   if (from_map && !o.gnss) throw py::value_error("map: needs gnss (the coarse fix LAT, LON)");
   if (!from_map && o.gnss) throw py::value_error("gnss: needs map");
-  if (from_map && !o.geo_tile && !o.world_file)
-    throw py::value_error("map: needs world_file and utm_zone, or geo_tile");
+  if (o.map_crs && !from_map) throw py::value_error("map_crs: needs map");
+  const bool placed = o.geo_tile || o.world_file;
+  if (from_map && !placed && !is_path(map_obj))
+    throw py::value_error("map: an array needs world_file and utm_zone, or geo_tile (a GDAL map is a path)");
 
   Image ground = image_of(ground_obj, "ground", ord);
   const Encoding* encoding = nullptr;
   Image aerial;
+  std::string map_path;
   if (!from_map && py::isinstance<Encoding>(aerial_obj)) {
     encoding = &aerial_obj.cast<const Encoding&>();
     if (encoding->model != model)
       throw py::value_error("aerial: this AerialEncoding was made by another Model (encode with this one)");
+  } else if (from_map && is_path(map_obj)) {
+    map_path = path_of(map_obj, "map");
   } else {
     aerial = image_of(from_map ? map_obj : aerial_obj, from_map ? "map" : "aerial", ord);
   }
@@ -351,29 +367,25 @@ Result estimate(const std::shared_ptr<ccvpe::Model>& model, const py::object& gr
     py::gil_scoped_release unlocked;
     ground.load();
     aerial.load();
-    ImageView view = aerial.view;  // the aerial image, or the window of the map
+    const ccvpe::MapSourceOptions mo = map_options_of(o, static_cast<int>(model->config().aerial_size));
+    std::optional<ccvpe::MapSource> map;
+    std::optional<ccvpe::MapSourceCrop> crop;
+    ImageView view = aerial.view;
     int w = encoding ? encoding->width : view.width, h = encoding ? encoding->height : view.height;
-    std::optional<ccvpe::GeoReference> geo, map_geo;
-    std::optional<ccvpe::MapCrop> crop;
-    if (from_map) {
-      map_geo = geo_reference_of(o, w, h);
+    if (from_map) {  // the aerial image is a crop of the map, as `ccvpe estimate --map` cuts it
+      map = map_path.empty() ? ccvpe::MapSource::from_image(bgr_of(view), mo) : ccvpe::MapSource::open(map_path, mo);
       const auto [lat, lon] = ccvpe::parse_lat_lon_arg(*o.gnss);
-      crop = ccvpe::crop_around(*map_geo, w, h, lat, lon, ccvpe::training_extent_m(model->config().family));
-      view.data += crop->roi.y * view.row_stride_bytes + static_cast<std::ptrdiff_t>(crop->roi.x) * view.channels;
-      w = view.width = crop->roi.width;
-      h = view.height = crop->roi.height;
-      geo = crop->crop_reference;
-    } else {
-      geo = geo_reference_of(o, w, h);
+      crop = map->crop_around(lat, lon, ccvpe::training_extent_m(model->config().family));
+      view = ccvpe::view_of(crop->image);
+      w = view.width, h = view.height;
+    } else if (placed) {  // the aerial image placed on Earth as it is
+      map = ccvpe::MapSource::placement(w, h, mo);
+      crop = map->whole();
     }
     e = encoding ? model->estimate(ground.view, *encoding->encoding, w, h, o.estimate)
                  : model->estimate(ground.view, view, o.estimate);
-    r = summarize(*model, e, w, h, o, geo);
-    if (crop) {
-      const ccvpe::MapPose mp = ccvpe::map_pose_from_crop(*crop, *map_geo, e.u, e.v, e.heading_deg);
-      r.map_u = mp.u, r.map_v = mp.v;
-      r.crop = Crop{crop->roi.x, crop->roi.y, crop->roi.width, crop->roi.height, crop->shifted};
-    }
+    r = result_of(ccvpe::make_report(model->config(), e, o.estimate, ro, w, h, map ? &*map : nullptr,
+                                     crop ? &*crop : nullptr));
   }
   attach_maps(r, e);
   return r;
@@ -459,6 +471,87 @@ py::array particles_array(const ccvpe::PoseTracker& t) {  // (P, 8) float64, a c
     for (py::ssize_t j = 0; j < 8; ++j) m(static_cast<py::ssize_t>(i), j) = row[j];
   }
   return out;
+}
+
+// ---- the localizer --------------------------------------------------------
+
+// ccvpe::Localizer with the Model it reads kept alive; one step at a time
+// (a second thread waits for the first, without the GIL).
+struct PyLocalizer {
+  std::shared_ptr<ccvpe::Model> model;
+  std::unique_ptr<ccvpe::Localizer> localizer;
+  std::unique_ptr<std::mutex> busy = std::make_unique<std::mutex>();
+};
+
+struct PyFrameReport {
+  ccvpe::FrameReport report;
+  std::string json;
+};
+
+PyLocalizer make_localizer(const std::shared_ptr<ccvpe::Model>& model, const py::object& map_obj,
+                           const py::object& world_file, std::optional<std::string> utm_zone,
+                           const py::object& geo_tile, std::optional<std::string> map_crs, const py::object& enu_origin,
+                           int threads, double fix_sigma_m, double recrop_m, double confidence_radius_m,
+                           bool fix_measurement, const std::string& order, const py::kwargs& tracker_kwargs) {
+  ccvpe::LocalizerOptions lo;
+  lo.tracker = tracker_options(tracker_kwargs);
+  lo.threads = threads, lo.fix_sigma_m = fix_sigma_m, lo.recrop_m = recrop_m;
+  lo.confidence_radius_m = confidence_radius_m, lo.fix_measurement = fix_measurement;
+  if (const std::optional<std::string> origin = csv_arg(enu_origin, "enu_origin"))
+    lo.enu_origin = ccvpe::parse_enu_origin_arg(*origin);
+  ccvpe::MapSourceOptions mo;
+  mo.network_side = static_cast<int>(model->config().aerial_size);
+  if (!world_file.is_none()) mo.world_file = path_of(world_file, "world_file");
+  mo.utm_zone = utm_zone.value_or("");
+  mo.geo_tile = csv_arg(geo_tile, "geo_tile").value_or("");
+  mo.crs = map_crs.value_or("");
+  if (!mo.world_file.empty() && !mo.geo_tile.empty())
+    throw py::value_error("world_file, geo_tile: give one of them, not both");
+  if (mo.world_file.empty() != mo.utm_zone.empty()) throw py::value_error("world_file, utm_zone: give both or neither");
+  const bool placed = !mo.world_file.empty() || !mo.geo_tile.empty();
+  std::string map_path;
+  Image image;
+  if (is_path(map_obj)) {
+    map_path = path_of(map_obj, "map");
+  } else {
+    if (!placed) throw py::value_error("map: an array needs world_file and utm_zone, or geo_tile (a GDAL map is a path)");
+    image = image_of(map_obj, "map", order_of(order));
+  }
+  PyLocalizer l;
+  l.model = model;
+  py::gil_scoped_release unlocked;
+  ccvpe::MapSource map = map_path.empty() ? ccvpe::MapSource::from_image(bgr_of(image.view), mo)
+                                          : ccvpe::MapSource::open(map_path, mo);
+  l.localizer = std::make_unique<ccvpe::Localizer>(*model, std::move(map), lo);
+  return l;
+}
+
+PyFrameReport localizer_step(PyLocalizer& l, const py::object& ground_obj, double timestamp, double lat, double lon,
+                             std::optional<double> fix_sigma_m, const std::optional<std::array<double, 3>>& odometry,
+                             std::optional<double> heading_prior, std::optional<double> prior_halfwidth,
+                             const std::optional<std::vector<double>>& truth, const std::string& order) {
+  ccvpe::LocalizerFrame f;
+  f.timestamp = timestamp, f.lat = lat, f.lon = lon, f.fix_sigma_m = fix_sigma_m;
+  if (odometry) f.odometry = ccvpe::Odometry{(*odometry)[0], (*odometry)[1], (*odometry)[2]};
+  if (prior_halfwidth && !heading_prior) throw py::value_error("prior_halfwidth: needs heading_prior");
+  f.heading_prior_deg = heading_prior;
+  f.prior_halfwidth_deg = prior_halfwidth.value_or(0);
+  if (truth) {
+    if (truth->size() != 2 && truth->size() != 3)
+      throw py::value_error("truth: expected (lat, lon) or (lat, lon, heading_deg)");
+    f.truth_lat = (*truth)[0], f.truth_lon = (*truth)[1];
+    if (truth->size() == 3) f.truth_heading_deg = (*truth)[2];
+  }
+  Image ground = image_of(ground_obj, "ground", order_of(order));
+  PyFrameReport r;
+  {
+    py::gil_scoped_release unlocked;
+    const std::lock_guard<std::mutex> lock(*l.busy);
+    ground.load();
+    r.report = l.localizer->step(ground.view, f);
+    r.json = ccvpe::to_json(r.report).dump();
+  }
+  return r;
 }
 
 }  // namespace
@@ -560,6 +653,10 @@ PYBIND11_MODULE(ccvpe, m) {
       .def_readonly("orientation", &Result::orientation, "float32 (512, 512, 2): cos, sin of the native angle")
       .def_readonly("scores", &Result::scores,
                     "with scores=True: six float32 (N, N, R) matching volumes, N = 8 ... 256; else []")
+      .def(
+          "to_dict", [](const Result& r) { return py::module_::import("json").attr("loads")(r.json); },
+          "The `ccvpe estimate --json` object of this estimate, key for key and bit for bit, without the "
+          "input file names (model, ground, aerial).")
       .def("__repr__", [](const Result& r) {
         return "Estimate(u=" + fmt(r.u) + ", v=" + fmt(r.v) + ", heading_deg=" + fmt(r.heading_deg) +
                ", probability=" + fmt(r.probability) + ", confidence=" + fmt(r.confidence) + ")";
@@ -611,7 +708,7 @@ PYBIND11_MODULE(ccvpe, m) {
            py::arg("top_k") = 3, py::arg("nms_radius_m") = 5.0, py::arg("confidence_radius_m") = 3.0,
            py::arg("refine") = false, py::arg("scores") = false, py::arg("geo_tile") = py::none(),
            py::arg("world_file") = py::none(), py::arg("utm_zone") = py::none(), py::arg("map") = py::none(),
-           py::arg("gnss") = py::none(),
+           py::arg("gnss") = py::none(), py::arg("map_crs") = py::none(), py::arg("enu_origin") = py::none(),
            R"(The pose of the ground image in the aerial image, as `ccvpe estimate` computes it.
 
 ground, aerial: uint8 numpy arrays (or PIL images), RGB: (H, W) grey, (H, W, 3) RGB or
@@ -631,8 +728,11 @@ scores: also return the six matching volumes (Estimate.scores).
 geo_tile: the aerial image (or map) is a Web-Mercator tile: 'LAT,LON,ZOOM[,SCALE]' or a tuple.
 world_file, utm_zone: the aerial image (or map) is a north-up UTM orthophoto with this world file
     (.pgw/.jgw/.tfw) in this zone ('32N').
-map, gnss: instead of aerial, cut the aerial image from this geo-referenced map (array or path,
-    with geo_tile or world_file) around the coarse fix gnss = (lat, lon).
+map, gnss: instead of aerial, cut the aerial image from this map around the coarse fix
+    gnss = (lat, lon), as `ccvpe estimate --map` does: an array or image path with geo_tile or
+    world_file, or a path of any GDAL raster with a geotransform and a CRS (GeoTIFF, VRT,
+    MBTiles...; map_crs: the CRS of one without, e.g. 'EPSG:28992').
+enu_origin: the enu block's frame: a local tangent plane at (lat, lon[, h]) (default: UTM).
 
 Pixel u right, v down in the aerial image; heading clockwise from aerial up.
 Raises TypeError (dtype, argument types), ValueError (shapes, options), ccvpe.Error (files,
@@ -725,6 +825,62 @@ convention: (sign, offset_deg): heading = sign * native angle + offset_deg (Mode
       .def_property_readonly("initialized", &ccvpe::PoseTracker::initialized)
       .def_property_readonly("particles", &particles_array,
                              "float64 (P, 8), a copy: x, y, vx, vy, heading_deg, yaw_rate_dps, accel, weight");
+
+  py::class_<PyFrameReport>(m, "FrameReport", "One frame of a Localizer: the single-frame and filtered poses.")
+      .def(
+          "to_dict", [](const PyFrameReport& r) { return py::module_::import("json").attr("loads")(r.json); },
+          "The POSES.jsonl object `ccvpe track` writes for this frame, key for key and bit for bit, without frame, "
+          "line and ground.")
+      .def_property_readonly("timestamp", [](const PyFrameReport& r) { return r.report.timestamp; })
+      .def_property_readonly("aerial_reused", [](const PyFrameReport& r) { return r.report.aerial_reused; },
+                             "the previous frame's aerial encoding was used (same crop)")
+      .def_property_readonly("state", [](const PyFrameReport& r) { return r.report.filtered; },
+                             "TrackState: the filter after this frame, in its metric frame")
+      .def_property_readonly("status", [](const PyFrameReport& r) { return ccvpe::status_name(r.report.filtered.status); },
+                             "'tracking', 'uncertain' or 'lost'")
+      .def_property_readonly("lat", [](const PyFrameReport& r) { return r.report.filtered_pose.point.geo.lat; },
+                             "the filtered pose, degrees WGS 84")
+      .def_property_readonly("lon", [](const PyFrameReport& r) { return r.report.filtered_pose.point.geo.lon; })
+      .def_property_readonly(
+          "heading_true_deg", [](const PyFrameReport& r) { return r.report.filtered_pose.point.geo.heading_true_deg; },
+          "the filtered heading, clockwise from true north")
+      .def_property_readonly("estimate_s", [](const PyFrameReport& r) { return r.report.estimate_s; },
+                             "wall time of the crop and the estimate, seconds")
+      .def_property_readonly("filter_s", [](const PyFrameReport& r) { return r.report.filter_s; },
+                             "wall time of the filter and the report, seconds")
+      .def("__repr__", [](const PyFrameReport& r) {
+        const ccvpe::GeoPose& g = r.report.filtered_pose.point.geo;
+        return "FrameReport(lat=" + fmt(g.lat) + ", lon=" + fmt(g.lon) + ", heading_true_deg=" +
+               fmt(g.heading_true_deg) + ", status='" + ccvpe::status_name(r.report.filtered.status) + "')";
+      });
+
+  py::class_<PyLocalizer>(
+      m, "Localizer",
+      R"(The vehicle loop of `ccvpe track` (ccvpe::Localizer): per frame, the aerial crop of a map around the
+frame's GNSS fix, the estimate, the particle filter, and the poses in every frame. One per stream.)")
+      .def(py::init(&make_localizer), py::arg("model"), py::arg("map"), py::kw_only(), py::arg("world_file") = py::none(),
+           py::arg("utm_zone") = py::none(), py::arg("geo_tile") = py::none(), py::arg("map_crs") = py::none(),
+           py::arg("enu_origin") = py::none(), py::arg("threads") = 1, py::arg("fix_sigma_m") = 5.0,
+           py::arg("recrop_m") = 0.0, py::arg("confidence_radius_m") = 3.0, py::arg("fix_measurement") = true,
+           py::arg("order") = "rgb",
+           R"(Localizer(model, map, *, world_file=None, utm_zone=None, geo_tile=None, map_crs=None, enu_origin=None,
+threads=1, fix_sigma_m=5.0, recrop_m=0.0, confidence_radius_m=3.0, fix_measurement=True, order='rgb',
+**tracker_options): the options of `ccvpe track` with its defaults. map: a path (an image with
+world_file + utm_zone or geo_tile, or any GDAL raster) or an array with those. tracker_options: any
+ccvpe::TrackerOptions field by name (tracker_option_names()).)")
+      .def("step", &localizer_step, py::arg("ground"), py::arg("timestamp"), py::arg("lat"), py::arg("lon"),
+           py::kw_only(), py::arg("fix_sigma_m") = py::none(), py::arg("odometry") = py::none(),
+           py::arg("heading_prior") = py::none(), py::arg("prior_halfwidth") = py::none(),
+           py::arg("truth") = py::none(), py::arg("order") = "rgb",
+           R"(One frame: ground as for Model.estimate; timestamp in seconds (increasing); the coarse fix lat, lon.
+fix_sigma_m: the fix's standard deviation (default: the Localizer's); odometry: (forward_m, right_m,
+yaw_deg clockwise) since the previous frame; heading_prior, prior_halfwidth: a known heading, clockwise
+from TRUE north, +- degrees; truth: (lat, lon[, heading_deg]) for the report's errors only.
+A bad frame raises ccvpe.Error (or ValueError / TypeError) and leaves the Localizer as it was.)")
+      .def_property_readonly("frames", [](const PyLocalizer& l) { return l.localizer->frames(); },
+                             "frames accepted")
+      .def_property_readonly("encodings", [](const PyLocalizer& l) { return l.localizer->encodings(); })
+      .def_property_readonly("reused", [](const PyLocalizer& l) { return l.localizer->reused(); });
 
   m.def("read_image", &read_image, py::arg("path"),
         R"(The image file decoded as the library (and the CLI) decodes it: uint8 (H, W, 3), RGB. PNG, JPEG,

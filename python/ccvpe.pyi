@@ -12,7 +12,7 @@ Conventions:
     ValueError for a wrong shape or option.
 """
 import os
-from typing import List, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -183,6 +183,8 @@ class Estimate:
     @property
     def scores(self) -> List[npt.NDArray[np.float32]]:
         """with scores=True: the six matching volumes (N, N, R), N = 8 ... 256; else []"""
+    def to_dict(self) -> Dict[str, Any]:
+        """The `ccvpe estimate --json` object, key for key and bit for bit, without the input file names."""
 
 class AerialEncoding:
     """An aerial image encoded once (Model.encode_aerial); pass it to Model.estimate as `aerial`."""
@@ -233,6 +235,8 @@ class Model:
         utm_zone: Optional[str] = None,
         map: Optional[ImageLike] = None,
         gnss: Union[str, Sequence[float], None] = None,
+        map_crs: Optional[str] = None,
+        enu_origin: Union[str, Sequence[float], None] = None,
     ) -> Estimate:
         """The pose of the ground image in the aerial image, as `ccvpe estimate` computes it.
 
@@ -248,7 +252,10 @@ class Model:
         scores: also return the six matching volumes.
         geo_tile: the aerial image (or map) is a Web-Mercator tile, 'LAT,LON,ZOOM[,SCALE]' or a tuple.
         world_file, utm_zone: ... a north-up UTM orthophoto with this world file, in this zone ('32N').
-        map, gnss: instead of aerial, cut the aerial image from this geo-referenced map around gnss (lat, lon).
+        map, gnss: instead of aerial, cut the aerial image from this map around gnss (lat, lon), as `ccvpe estimate
+            --map` does: an array or path with geo_tile / world_file, or the path of any GDAL raster (map_crs: the
+            CRS of one without).
+        enu_origin: the enu block's frame, a local tangent plane at (lat, lon[, h]) (default: UTM).
 
         The GIL is released while it runs. Raises TypeError, ValueError, ccvpe.Error.
         """
@@ -333,6 +340,76 @@ class Tracker:
     @property
     def particles(self) -> npt.NDArray[np.float64]:
         """(P, 8), a copy: x, y, vx, vy, heading_deg, yaw_rate_dps, accel, weight"""
+
+class FrameReport:
+    """One frame of a Localizer."""
+    def to_dict(self) -> Dict[str, Any]:
+        """The POSES.jsonl object `ccvpe track` writes for the frame, without frame, line and ground."""
+    @property
+    def timestamp(self) -> float: ...
+    @property
+    def aerial_reused(self) -> bool: ...
+    @property
+    def state(self) -> TrackState:
+        """the filter after this frame, in its metric frame"""
+    @property
+    def status(self) -> str: ...
+    @property
+    def lat(self) -> float:
+        """the filtered pose, degrees WGS 84"""
+    @property
+    def lon(self) -> float: ...
+    @property
+    def heading_true_deg(self) -> float: ...
+    @property
+    def estimate_s(self) -> float:
+        """wall time of the crop and the estimate"""
+    @property
+    def filter_s(self) -> float:
+        """wall time of the filter and the report"""
+
+class Localizer:
+    """The vehicle loop of `ccvpe track` (ccvpe::Localizer): per frame the aerial crop of a map around the fix, the
+    estimate, the filter and the poses in every frame. One per stream; a bad frame raises and changes nothing."""
+    def __init__(
+        self,
+        model: Model,
+        map: ImageLike,
+        *,
+        world_file: Optional[Path] = None,
+        utm_zone: Optional[str] = None,
+        geo_tile: Union[str, Sequence[float], None] = None,
+        map_crs: Optional[str] = None,
+        enu_origin: Union[str, Sequence[float], None] = None,
+        threads: int = 1,
+        fix_sigma_m: float = 5.0,
+        recrop_m: float = 0.0,
+        confidence_radius_m: float = 3.0,
+        fix_measurement: bool = True,
+        order: str = "rgb",
+        **tracker_options: Union[int, float, bool, str],
+    ) -> None: ...
+    def step(
+        self,
+        ground: ImageLike,
+        timestamp: float,
+        lat: float,
+        lon: float,
+        *,
+        fix_sigma_m: Optional[float] = None,
+        odometry: Optional[Tuple[float, float, float]] = None,
+        heading_prior: Optional[float] = None,
+        prior_halfwidth: Optional[float] = None,
+        truth: Optional[Sequence[float]] = None,
+        order: str = "rgb",
+    ) -> FrameReport:
+        """One frame (heading_prior clockwise from TRUE north; truth (lat, lon[, heading_deg]) only for errors)."""
+    @property
+    def frames(self) -> int: ...
+    @property
+    def encodings(self) -> int: ...
+    @property
+    def reused(self) -> int: ...
 
 def read_image(path: Path) -> npt.NDArray[np.uint8]:
     """The file decoded as the library decodes it: uint8 (H, W, 3), RGB; ccvpe.Error naming the file on failure."""

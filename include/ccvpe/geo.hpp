@@ -183,6 +183,25 @@ struct MapPose {
 MapPose map_pose_from_crop(const MapCrop& crop, const GeoReference& map, double u_crop, double v_crop,
                            double heading_deg_from_image_up);
 
+// One UTM zone's grid, used also for points outside the zone's standard
+// area (a drive that leaves it stays on its grid): easting with the 500 km
+// false easting, northing with the 10 000 km false northing in the south,
+// and the meridian convergence (GeographicLib's sign, as above).
+struct UtmGridPoint {
+  double easting = 0, northing = 0, convergence_deg = 0;
+};
+// The standard zone of a point (GeographicLib UTMUPS::StandardZone); polar
+// points (UPS) are an Error naming them.
+UtmZone standard_utm_zone(double lat, double lon);
+UtmGridPoint utm_forward(const UtmZone& zone, double lat, double lon);
+// The inverse: lat / lon in degrees (lon in [-180, 180]) and the convergence.
+struct UtmLatLon {
+  double lat = 0, lon = 0, convergence_deg = 0;
+};
+UtmLatLon utm_reverse(const UtmZone& zone, double easting, double northing);
+// The geodesic distance on WGS 84 between two points, metres.
+double geodesic_distance_m(double lat1, double lon1, double lat2, double lon2);
+
 // CLI helpers. Errors name the argument and what is wrong with it.
 // "LAT,LON,ZOOM[,SCALE]" (SCALE 1 or 2, default 1; ZOOM an integer).
 GeoReference parse_geo_tile_arg(const std::string& arg, int width, int height);

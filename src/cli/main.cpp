@@ -19,14 +19,15 @@
 #include "ccvpe/isa.hpp"
 #include "ccvpe/geo.hpp"
 #include "ccvpe/hypotheses.hpp"
-#include "ccvpe/maps.hpp"
+#include "ccvpe/map_source.hpp"
+#include "ccvpe/report.hpp"
 #include "ccvpe/model.hpp"
 #include "ccvpe/npy.hpp"
 #include "ccvpe/pose.hpp"
 #include "ccvpe/viz.hpp"
 #include "ccvpe/image_io.hpp"
 #include "common.hpp"
-#include "map_source.hpp"
+#include "map_args.hpp"
 
 namespace fs = std::filesystem;
 using json = nlohmann::ordered_json;
@@ -113,176 +114,59 @@ ccvpe::EstimateOptions options_of(const EstimateArgs& a, CLI::Option* prior_opt)
   return o;
 }
 
-// The geo-reference given by --geo-tile or --world-file/--utm-zone for an
-// image of w x h pixels, if any.
-std::optional<ccvpe::GeoReference> geo_reference_of(const EstimateArgs& a, int w, int h) {
-  if (!a.map.geo_tile.empty()) return ccvpe::parse_geo_tile_arg(a.map.geo_tile, w, h);
-  if (!a.map.world_file.empty()) {
-    const ccvpe::UtmZone z = ccvpe::parse_utm_zone_arg(a.map.utm_zone);
-    return ccvpe::GeoReference::world_file(a.map.world_file, z.zone, z.northern, w, h);
-  }
-  return std::nullopt;
-}
-
-json geo_json(const ccvpe::GeoPose& g) {
-  return json{{"lat", g.lat},           {"lon", g.lon},
-              {"utm", {{"zone", g.utm_zone}, {"northern", g.northern}, {"easting", g.easting}, {"northing", g.northing}}},
-              {"heading_true_deg", g.heading_true_deg}, {"metres_per_pixel", g.metres_per_pixel}};
-}
-
 int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
   const ccvpe::Model model = ccvpe::Model::load(a.model);
   const ccvpe::ModelConfig& cfg = model.config();
   const cv::Mat ground = ccvpe::read_image(a.ground);
+  ccvpe::ReportOptions ro;
+  ro.top_k = a.top_k, ro.nms_radius_m = a.nms_radius_m, ro.confidence_radius_m = a.confidence_radius_m;
+  ro.min_confidence = a.min_confidence, ro.refine = a.refine;
+  if (!a.enu_origin.empty()) ro.enu_origin = ccvpe::parse_enu_origin_arg(a.enu_origin);
 
-  // The aerial image: given, or cut from a geo-referenced map around a GNSS fix.
+  // The aerial image: given (placed on Earth or not), or cut from a map around a GNSS fix.
+  std::optional<ccvpe::MapSource> map;
+  std::optional<ccvpe::MapSourceCrop> crop;
   cv::Mat aerial;
-  std::optional<ccvpe::GeoReference> geo;
-  std::optional<ccvpe::MapCrop> crop;
-  std::optional<ccvpe::GeoReference> map_geo;
-  std::optional<ccvpe::RasterCrop> raster_crop;  // --map through GDAL (no --world-file / --geo-tile)
-  std::string map_description, map_crs_name;
-  std::vector<std::string> warnings;
-  const std::optional<ccvpe::EnuOrigin> enu_origin =
-      a.enu_origin.empty() ? std::nullopt : std::optional(ccvpe::parse_enu_origin_arg(a.enu_origin));
-  if (!a.map.path.empty() && a.map.geo_tile.empty() && a.map.world_file.empty()) {
-    ccvpe::MapOptions mo;
-    mo.crs = a.map.crs;
-    mo.network_side = static_cast<int>(cfg.aerial_size);
-    const ccvpe::GeoRaster raster = ccvpe::GeoRaster::open(a.map.path, mo);
+  const ccvpe::MapSourceOptions mo = a.map.options(static_cast<int>(cfg.aerial_size));
+  if (!a.map.path.empty()) {
+    map = ccvpe::MapSource::open(a.map.path, mo);
     const auto [lat, lon] = ccvpe::parse_lat_lon_arg(a.gnss);
-    raster_crop = raster.crop_around(lat, lon, ccvpe::training_extent_m(cfg.family));
-    aerial = raster_crop->image;
-    map_description = raster.describe() + "; " + raster_crop->describe;
-    map_crs_name = raster.crs_name();
-    warnings = raster_crop->warnings;
-  } else if (!a.map.path.empty()) {
-    const cv::Mat map = ccvpe::read_image(a.map.path);
-    map_geo = geo_reference_of(a, map.cols, map.rows);
-    const auto [lat, lon] = ccvpe::parse_lat_lon_arg(a.gnss);
-    crop = ccvpe::crop_around(*map_geo, map.cols, map.rows, lat, lon, ccvpe::training_extent_m(cfg.family));
-    aerial = map(crop->roi).clone();
-    geo = crop->crop_reference;
+    crop = map->crop_around(lat, lon, ccvpe::training_extent_m(cfg.family));
+    aerial = crop->image;
   } else {
     aerial = ccvpe::read_image(a.aerial);
-    geo = geo_reference_of(a, aerial.cols, aerial.rows);
+    if (a.map.placed()) {
+      map = ccvpe::MapSource::from_image(aerial, mo);
+      crop = map->whole();
+    }
   }
 
   ccvpe::EstimateOptions o = options_of(a, prior_opt);
   o.keep_maps = true;
   o.keep_scores = !a.dump_dir.empty();
   const ccvpe::Estimate e = model.estimate(ccvpe::view_of(ground), ccvpe::view_of(aerial), o);
-  const double fov = a.fov ? a.fov : a.crop_fov ? a.crop_fov : 360.0;
-  auto to_heading = [&](double native) { return ccvpe::heading_from_native(cfg, native, fov); };
-
-  // Metres per cell of the 512 grid: from the geo-reference where there is one.
-  const int64_t grid = e.heatmap.dim(1);
-  // The estimate in every frame, where the aerial image is placed on Earth.
-  std::optional<ccvpe::MapPoint> point;
-  if (raster_crop) {
-    point = raster_crop->locate(e.u, e.v, e.heading_deg);
-  } else if (geo) {
-    point = ccvpe::MapPoint{};
-    point->geo = geo->pose_at(e.u, e.v, e.heading_deg);
-    point->image_up_true_deg = geo->convergence_deg_at(e.u, e.v);
-  }
-  const double metres_per_cell =
-      point ? point->geo.metres_per_pixel * aerial.cols / static_cast<double>(grid) : cfg.metres_per_pixel;
-  ccvpe::ModeOptions mode_options;
-  mode_options.refinement = a.refine ? ccvpe::Refinement::Quadratic : ccvpe::Refinement::None;
-  const std::vector<ccvpe::Mode> modes =
-      ccvpe::find_modes(e.heatmap, e.orientation, a.top_k, a.nms_radius_m / metres_per_cell, mode_options);
-  const double conf = ccvpe::confidence(e.heatmap, e.row, e.col, a.confidence_radius_m / metres_per_cell);
-  const ccvpe::Spread spread = ccvpe::spread_around(e.heatmap, e.row, e.col);
-  const double cell_u = aerial.cols / static_cast<double>(grid), cell_v = aerial.rows / static_cast<double>(grid);
-  const bool accepted = conf >= a.min_confidence;
-
-  json j{{"model", a.model},
-         {"family", cfg.family_name},
-         {"ground", a.ground},
-         {"aerial", a.map.path.empty() ? a.aerial : a.map.path},
-         {"aerial_size", {{"width", aerial.cols}, {"height", aerial.rows}}},
-         {"map_cell", {{"row", e.row}, {"col", e.col}}},
-         {"pixel", {{"u", e.u}, {"v", e.v}}},
-         {"heading_deg", e.heading_deg},
-         {"native_angle_deg", e.native_angle_deg},
-         {"probability", e.probability},
-         {"metres_per_cell", metres_per_cell},
-         {"confidence", conf},
-         {"confidence_radius_m", a.confidence_radius_m},
-         {"accepted", accepted}};
-  if (spread.valid) {
-    const double m2 = metres_per_cell * metres_per_cell;
-    // image axes: x right (columns), y down (rows)
-    j["uncertainty"] = {{"cov_xy_m2", {{spread.cov_cc * m2, spread.cov_rc * m2}, {spread.cov_rc * m2, spread.cov_rr * m2}}},
-                        {"radius95_m", spread.radius95_cells * metres_per_cell}};
-  } else {
-    j["uncertainty"] = nullptr;
-  }
-  if (a.refine && !modes.empty())
-    j["pixel_refined"] = {{"u", modes[0].sub_col * cell_u}, {"v", modes[0].sub_row * cell_v}};
-  if (point) {
-    j["geo"] = geo_json(point->geo);
-    j["geo"]["reference"] = raster_crop ? map_description : geo->describe();
-    const std::array<double, 4> cov =
-        spread.valid ? std::array<double, 4>{spread.cov_cc, spread.cov_rc, spread.cov_rc, spread.cov_rr}
-                     : std::array<double, 4>{};
-    std::array<double, 4> cov_m2;
-    for (int k = 0; k < 4; ++k) cov_m2[k] = cov[k] * metres_per_cell * metres_per_cell;
-    const double yaw_var = ccvpe::orientation_variance(e.heatmap, e.orientation, e.row, e.col,
-                                                       a.confidence_radius_m / metres_per_cell);
-    j["enu"] = enu_json(ccvpe::enu_pose(point->geo.lat, point->geo.lon, point->geo.heading_true_deg,
-                                        point->image_up_true_deg, cov_m2, yaw_var, enu_origin),
-                        spread.valid);
-  }
-  if (raster_crop) {
-    j["map_pixel"] = {{"u", point->map_u}, {"v", point->map_v}};
-    j["map_crs"] = {{"crs", map_crs_name},
-                    {"x", point->map_x},
-                    {"y", point->map_y}};
-    j["crop"] = {{"x", raster_crop->roi.x},         {"y", raster_crop->roi.y},
-                 {"width", raster_crop->roi.width}, {"height", raster_crop->roi.height},
-                 {"shifted", raster_crop->shifted}, {"warped", raster_crop->warped},
-                 {"nodata_fraction", raster_crop->nodata_fraction}};
-  }
-  if (crop) {
-    const ccvpe::MapPose mp = ccvpe::map_pose_from_crop(*crop, *map_geo, e.u, e.v, e.heading_deg);
-    j["map_pixel"] = {{"u", mp.u}, {"v", mp.v}};
-    j["crop"] = {{"x", crop->roi.x}, {"y", crop->roi.y}, {"width", crop->roi.width}, {"height", crop->roi.height},
-                 {"shifted", crop->shifted}};
-  }
-  std::vector<double> mode_headings;
-  json jm = json::array();
-  for (std::size_t k = 0; k < modes.size(); ++k) {
-    const ccvpe::Mode& m = modes[k];
-    const double u = (m.col + 0.5) * cell_u, v = (m.row + 0.5) * cell_v;
-    mode_headings.push_back(to_heading(m.native_angle_deg));
-    json jk{{"rank", k + 1},
-            {"map_cell", {{"row", m.row}, {"col", m.col}}},
-            {"pixel", {{"u", u}, {"v", v}}},
-            {"probability", m.probability},
-            {"mass", m.mass},
-            {"heading_deg", mode_headings.back()}};
-    if (a.refine) jk["pixel_refined"] = {{"u", m.sub_col * cell_u}, {"v", m.sub_row * cell_v}};
-    if (raster_crop)
-      jk["geo"] = geo_json(raster_crop->locate(u, v, mode_headings.back()).geo);
-    else if (geo)
-      jk["geo"] = geo_json(geo->pose_at(u, v, mode_headings.back()));
-    jm.push_back(jk);
-  }
-  j["modes"] = jm;
-  if (o.heading_prior_deg) j["heading_prior"] = {{"heading_deg", a.prior}, {"halfwidth_deg", a.halfwidth}};
-  if (a.fov) j["fov_deg"] = a.fov;
-  if (a.crop_fov) j["crop_fov_deg"] = a.crop_fov;
-  // Numerical hazards (ccvpe::EstimateFlag); empty on the normal path.
-  warnings.insert(warnings.end(), e.warnings.begin(), e.warnings.end());
-  j["warnings"] = warnings;
-  for (const std::string& w : warnings) std::fprintf(stderr, "ccvpe: warning: %s\n", w.c_str());
+  const ccvpe::EstimateReport r = ccvpe::make_report(cfg, e, o, ro, aerial.cols, aerial.rows,
+                                                     map ? &*map : nullptr, crop ? &*crop : nullptr);
+  json j{{"model", a.model}, {"ground", a.ground}, {"aerial", a.map.path.empty() ? a.aerial : a.map.path}};
+  j.update(ccvpe::to_json(r));
+  for (const std::string& w : r.warnings) std::fprintf(stderr, "ccvpe: warning: %s\n", w.c_str());
 
   if (!a.dump_dir.empty()) write_dumps(a.dump_dir, e);
-  if (!a.viz_out.empty())
+  if (!a.viz_out.empty()) {
+    const double fov = a.fov ? a.fov : a.crop_fov ? a.crop_fov : 360.0;
+    auto to_heading = [&](double native) { return ccvpe::heading_from_native(cfg, native, fov); };
+    std::vector<ccvpe::Mode> modes;
+    std::vector<double> headings;
+    for (const ccvpe::ReportMode& m : r.modes) {
+      ccvpe::Mode k;
+      k.row = m.row, k.col = m.col, k.probability = m.probability, k.mass = m.mass;
+      k.native_angle_deg = m.native_angle_deg, k.sub_row = m.sub_row, k.sub_col = m.sub_col;
+      modes.push_back(k);
+      headings.push_back(m.heading_deg);
+    }
     ccvpe::write_png_atomically(a.viz_out, ccvpe::render_overview(aerial, ground, e.heatmap, e.orientation, modes,
-                                                                  mode_headings, to_heading));
+                                                                  headings, to_heading));
+  }
   if (!a.heatmap_out.empty()) ccvpe::write_png_atomically(a.heatmap_out, ccvpe::render_heatmap(e.heatmap));
   if (!a.json_out.empty()) write_text_atomically(a.json_out, j.dump(2) + "\n");
   if (a.json_out != "-") {
@@ -292,15 +176,16 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
     std::printf("  heading:  %.1f deg clockwise from aerial up (native angle %.1f deg)\n", e.heading_deg,
                 e.native_angle_deg);
     std::printf("  probability at the cell: %.3g, confidence (mass within %.1f m): %.3g\n", e.probability,
-                a.confidence_radius_m, conf);
-    if (point) {
-      const ccvpe::GeoPose& g = point->geo;
+                a.confidence_radius_m, r.confidence);
+    if (r.point) {
+      const ccvpe::GeoPose& g = r.point->geo;
       std::printf("  geo: %.7f, %.7f (UTM %d%s %.2f E %.2f N), heading %.1f deg from true north\n", g.lat, g.lon,
                   g.utm_zone, g.northern ? "N" : "S", g.easting, g.northing, g.heading_true_deg);
     }
   }
-  if (!accepted) {
-    std::fprintf(stderr, "ccvpe: rejected: confidence %.3g is below --min-confidence %.3g\n", conf, a.min_confidence);
+  if (!r.accepted) {
+    std::fprintf(stderr, "ccvpe: rejected: confidence %.3g is below --min-confidence %.3g\n", r.confidence,
+                 a.min_confidence);
     return 3;
   }
   return 0;

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include <GeographicLib/Constants.hpp>
+#include <GeographicLib/Geodesic.hpp>
 #include <GeographicLib/TransverseMercator.hpp>
 #include <GeographicLib/UTMUPS.hpp>
 
@@ -374,6 +375,39 @@ MapPose map_pose_from_crop(const MapCrop& crop, const GeoReference& map, double 
   p.v = v_crop + crop.roi.y;
   p.geo = map.pose_at(p.u, p.v, heading_deg_from_image_up);
   return p;
+}
+
+// ---------------------------------------------------------------- UTM grids
+
+UtmZone standard_utm_zone(double lat, double lon) {
+  require_finite(lat, "latitude");
+  require_finite(lon, "longitude");
+  const int zone = GeographicLib::UTMUPS::StandardZone(lat, lon);
+  if (zone == GeographicLib::UTMUPS::UPS)
+    throw Error("(" + number_text(lat) + ", " + number_text(lon) + ") is in a polar region (UPS, no UTM zone)");
+  return UtmZone{zone, lat >= 0};
+}
+
+UtmGridPoint utm_forward(const UtmZone& zone, double lat, double lon) {
+  double x = 0, y = 0, gamma = 0, k = 0;
+  GeographicLib::TransverseMercator::UTM().Forward(utm_lon0(zone.zone), lat, lon, x, y, gamma, k);
+  return {x + kUtmFalseEasting, y + (zone.northern ? 0.0 : kUtmFalseNorthingSouth), gamma};
+}
+
+UtmLatLon utm_reverse(const UtmZone& zone, double easting, double northing) {
+  UtmLatLon p;
+  double k = 0;
+  GeographicLib::TransverseMercator::UTM().Reverse(utm_lon0(zone.zone), easting - kUtmFalseEasting,
+                                                   northing - (zone.northern ? 0.0 : kUtmFalseNorthingSouth), p.lat,
+                                                   p.lon, p.convergence_deg, k);
+  p.lon = std::remainder(p.lon, 360.0);
+  return p;
+}
+
+double geodesic_distance_m(double lat1, double lon1, double lat2, double lon2) {
+  double s12 = 0;
+  GeographicLib::Geodesic::WGS84().Inverse(lat1, lon1, lat2, lon2, s12);
+  return s12;
 }
 
 // ---------------------------------------------------------------- CLI helpers
