@@ -269,8 +269,9 @@ if(CCVPE_BUILD_CLI)
     src/cli/eval_record.cpp src/cli/eval_report.cpp)
   set_target_properties(ccvpe-cli PROPERTIES OUTPUT_NAME ccvpe)
   find_package(CLI11 REQUIRED)
-  target_link_libraries(ccvpe-cli PRIVATE ccvpe ccvpe_maps GeographicLib::GeographicLib nlohmann_json::nlohmann_json
-    CLI11::CLI11)
+  # The CLI only parses, calls the library and formats: no GeographicLib, GDAL or PROJ of its own
+  # (tests/check_front_ends.py).
+  target_link_libraries(ccvpe-cli PRIVATE ccvpe nlohmann_json::nlohmann_json CLI11::CLI11)
 endif()
 
 if(CCVPE_PYTHON)

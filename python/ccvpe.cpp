@@ -495,6 +495,11 @@ PyLocalizer make_localizer(const std::shared_ptr<ccvpe::Model>& model, const py:
                            bool fix_measurement, const std::string& order, const py::kwargs& tracker_kwargs) {
   ccvpe::LocalizerOptions lo;
   lo.tracker = tracker_options(tracker_kwargs);
+  try {
+    ccvpe::PoseTracker{lo.tracker};  // a value out of its range
+  } catch (const ccvpe::Error& e) {
+    throw py::value_error(std::string("Tracker: ") + e.what());
+  }
   lo.threads = threads, lo.fix_sigma_m = fix_sigma_m, lo.recrop_m = recrop_m;
   lo.confidence_radius_m = confidence_radius_m, lo.fix_measurement = fix_measurement;
   if (const std::optional<std::string> origin = csv_arg(enu_origin, "enu_origin"))

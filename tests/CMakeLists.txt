@@ -19,6 +19,11 @@ else()
     test_golden.cpp test_layers.cpp test_matching.cpp test_npy.cpp test_pose.cpp test_tensor.cpp test_weights.cpp)
   target_link_libraries(ccvpe_tests PRIVATE ccvpe::model ccvpe_testsupport nlohmann_json::nlohmann_json ZLIB::ZLIB)
 endif()
+if(CCVPE_BUILD_CLI)
+  # test_localizer.cpp runs `ccvpe track` to compare with the Localizer.
+  target_compile_definitions(ccvpe_tests PRIVATE CCVPE_TEST_CLI="$<TARGET_FILE:ccvpe-cli>")
+  add_dependencies(ccvpe_tests ccvpe-cli)
+endif()
 # tools/synthetic_drive.hpp: the synthetic drives of ccvpe-track-bench (test_tracking_recovery.cpp)
 target_include_directories(ccvpe_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_compile_definitions(ccvpe_tests PRIVATE
@@ -68,6 +73,8 @@ add_test(NAME soak_short COMMAND ccvpe-soak --model ${CCVPE_MODELS_DIR}/vigor-s1
   --data ${CMAKE_CURRENT_SOURCE_DIR}/data --estimates 24 --workers 4 --block 8 --warmup-blocks 2)
 set_tests_properties(soak_short PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 
+# src/cli/ and python/ only parse, call the library and format (docs/architecture.md).
+add_test(NAME front_ends COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_front_ends.py ${PROJECT_SOURCE_DIR})
 add_test(NAME converter COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_convert.py)
 add_test(NAME lists COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_lists.py)
 

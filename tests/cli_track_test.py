@@ -191,6 +191,42 @@ class Track(unittest.TestCase):
         self.assertIn('frames/s', tty)
         self.assertIn('ETA', tty)
 
+    def test_skip_bad_frames_leaves_the_good_ones_as_without_them(self):
+        # Bad rows inserted into a drive: with --skip-bad-frames each is logged naming its line and every good
+        # frame's object is bit for bit the drive's without them; without it the first bad row stops the run
+        # before any estimate and leaves no output.
+        g = self.ground_rel
+        good = ['%s,%s,%s,,,1,0,0.5' % (g, t, self.fix(300.2 + 3 * k, 320.3)) for k, t in enumerate((0, 0.5, 1, 1.5))]
+        bad = ['missing.png,0.7,%s,,,1,0,0' % self.fix(303, 320),           # a missing image
+               '%s,0.2,%s,,,1,0,0' % (g, self.fix(303, 320)),              # a timestamp that goes backwards
+               '%s,0.8,95.0,-74.0,,,1,0,0' % g,                            # a latitude out of range
+               '%s,0.9,%s,,,1,0,0' % (g, self.fix(5000, 320)),             # a fix off the map
+               '%s,0.95,%s,,,1e300,0,0' % (g, self.fix(303, 320)),         # odometry of 1e300 m
+               '%s,abc,%s,,,1,0,0' % (g, self.fix(303, 320))]              # a timestamp that is no number
+        header = 'ground,timestamp,lat,lon,heading_prior_deg,prior_halfwidth_deg,odom_forward_m,odom_right_m,odom_yaw_deg'
+        rc, _, stderr = self.track(self.write_frames(good, header=header), '--odometry', '--particles', '512')
+        self.assertEqual(rc, 0, stderr)
+        with open(self.out) as f:
+            want = [json.loads(line) for line in f]
+        frames = self.write_frames(good[:2] + bad + good[2:], header=header)
+        rc, stdout, stderr = self.track(frames, '--odometry', '--particles', '512', '--skip-bad-frames')
+        self.assertEqual(rc, 0, stderr)
+        with open(self.out) as f:
+            got = [json.loads(line) for line in f]
+        self.assertEqual([j['line'] for j in got], [2, 3, 10, 11])
+        strip = lambda j: {k: v for k, v in j.items() if k not in ('frame', 'line')}
+        self.assertEqual([strip(j) for j in got], [strip(j) for j in want])
+        for line in range(4, 10):
+            self.assertIn('skipped: %s:%d:' % (frames, line), stderr)
+        self.assertIn('tracked 4 frames', stdout)
+        self.assertIn('6 skipped', stdout)
+        os.remove(self.out)
+        rc, _, stderr = self.track(frames, '--odometry')
+        self.assertEqual(rc, 1)
+        self.assertIn('frames.csv:4', stderr)
+        self.assertIn('missing.png', stderr)
+        self.assertFalse(os.path.exists(self.out))
+
     def test_bad_csv_names_the_line(self):
         g = self.ground_rel
         frames = self.write_frames(['%s,0,%s' % (g, self.fix(300, 320)), '%s,1,abc,-74' % g],

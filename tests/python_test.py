@@ -14,6 +14,7 @@ import gc
 import json
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -211,6 +212,7 @@ def test_heading_prior_and_world_file_equal_the_cli(models):
                            '--utm-zone', '32N', '--nms-radius-m', '2.5', '--confidence-radius-m', '1.5', dump=True)
     assert_same_dumps(e, dumps)
     assert_matches_cli_json(e, j)
+    assert e.to_dict() == without_names(j)
     assert e.geo.utm_zone == 32 and e.geo.northern
 
 
@@ -222,7 +224,136 @@ def test_map_crop_around_gnss_equals_the_cli(models):
                        '--geo-tile', '40.75,-73.99,19', '--gnss', '40.75,-73.99', '--threads', '2', dump=True)
     assert_same_dumps(e, dumps)
     assert_matches_cli_json(e, j)
+    assert e.to_dict() == without_names(j)
     assert (e.crop.width, e.aerial_width) == (320, 320)
+
+
+def without_names(j):
+    """The --json object without the input file names (what Estimate.to_dict() leaves out)."""
+    return {k: v for k, v in j.items() if k not in ('model', 'ground', 'aerial')}
+
+
+# ---- GDAL maps and the Localizer ---------------------------------------------
+
+needs_gdal = pytest.mark.skipif(not shutil.which('gdal_translate'), reason='gdal-bin is not installed')
+E0, N0, PX = 583000.0, 4508000.0, 0.2  # the golden aerial image as a 0.2 m UTM 18N map (top-left corner)
+
+
+def latlon(pixels):
+    """Map pixels (u, v) -> [(lat, lon)] in UTM 18N, by gdaltransform (independent of the library)."""
+    text = ''.join('%r %r\n' % (E0 + PX * u, N0 - PX * v) for u, v in pixels)
+    out = subprocess.run(['gdaltransform', '-s_srs', 'EPSG:32618', '-t_srs', 'EPSG:4326', '-output_xy'], input=text,
+                         capture_output=True, text=True, check=True).stdout.split()
+    return [(float(out[2 * i + 1]), float(out[2 * i])) for i in range(len(pixels))]
+
+
+@pytest.fixture(scope='module')
+def utm_maps(tmp_path_factory):
+    """png (+ pgw), tif (GeoTIFF) and vrt (two GeoTIFF tiles split at column 400) of the golden aerial image."""
+    d = tmp_path_factory.mktemp('maps')
+    m = {'png': str(d / 'map.png'), 'pgw': str(d / 'map.pgw'), 'tif': str(d / 'map.tif'), 'vrt': str(d / 'map.vrt')}
+    shutil.copy(AERIAL, m['png'])
+    with open(m['pgw'], 'w') as f:
+        f.write('%r\n0\n0\n%r\n%r\n%r\n' % (PX, -PX, E0 + PX / 2, N0 - PX / 2))
+    ullr = ['-a_ullr', str(E0), str(N0), str(E0 + 640 * PX), str(N0 - 640 * PX)]
+    subprocess.run(['gdal_translate', '-q', '-a_srs', 'EPSG:32618', *ullr, AERIAL, m['tif']], check=True)
+    tiles = [str(d / 'left.tif'), str(d / 'right.tif')]
+    subprocess.run(['gdal_translate', '-q', '-srcwin', '0', '0', '400', '640', m['tif'], tiles[0]], check=True)
+    subprocess.run(['gdal_translate', '-q', '-srcwin', '400', '0', '240', '640', m['tif'], tiles[1]], check=True)
+    subprocess.run(['gdalbuildvrt', '-q', m['vrt'], *tiles], check=True)
+    return m
+
+
+def drive_rows(pixels):
+    """(timestamp, lat, lon, odometry, truth) of a short drive through these map pixels."""
+    fixes = latlon(pixels)
+    truths = latlon([(u + 3, v - 2) for u, v in pixels])
+    return [(0.5 * k, lat, lon, None if k == 0 else (1.2, 0.05, 2.0), truths[k] + (45.0,))
+            for k, (lat, lon) in enumerate(fixes)]
+
+
+def run_track(tmp_path, map_args, rows, *options):
+    frames = tmp_path / 'frames.csv'
+    with open(frames, 'w') as f:
+        f.write('ground,timestamp,lat,lon,odom_forward_m,odom_right_m,odom_yaw_deg,gt_lat,gt_lon,gt_heading_deg\n')
+        for t, lat, lon, odo, truth in rows:
+            f.write(','.join([GROUND, repr(t), repr(lat), repr(lon)] + [repr(x) for x in odo or ('', '', '')]
+                             + [repr(x) for x in truth]).replace("''", '') + '\n')
+    out = tmp_path / 'poses.jsonl'
+    p = subprocess.run([CLI, 'track', '--model', os.path.join(MODELS, 'vigor-s1.ccvpe'), *map_args, '--frames',
+                        str(frames), '--out', str(out), '--odometry', *options], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return [json.loads(line) for line in open(out)]
+
+
+@needs_cli
+@needs_gdal
+@pytest.mark.parametrize('which', ['png', 'vrt'])
+def test_localizer_equals_ccvpe_track(models, utm_maps, tmp_path, which):
+    rows = drive_rows([(185, 320), (190, 318), (196, 313), (203, 309)])
+    if which == 'png':  # every default, as ccvpe track's
+        map_args = ['--map', utm_maps['png'], '--world-file', utm_maps['pgw'], '--utm-zone', '18N']
+        loc = ccvpe.Localizer(models['vigor'], utm_maps['png'], world_file=utm_maps['pgw'], utm_zone='18N')
+        cli = run_track(tmp_path, map_args, rows)
+    else:
+        loc = ccvpe.Localizer(models['vigor'], utm_maps['vrt'], threads=2, recrop_m=2.0, particles=1024, seed=3)
+        cli = run_track(tmp_path, ['--map', utm_maps['vrt']], rows, '--threads', '2', '--recrop-m', '2',
+                        '--particles', '1024', '--seed', '3')
+    assert len(cli) == len(rows)
+    for (t, lat, lon, odo, truth), want in zip(rows, cli):
+        got = loc.step(GROUND, t, lat, lon, odometry=odo, truth=truth).to_dict()
+        assert got == {k: v for k, v in want.items() if k not in ('frame', 'line', 'ground')}, want['frame']
+    assert loc.frames == len(rows)
+    if which == 'vrt':
+        assert loc.reused > 0
+
+
+@needs_cli
+@needs_gdal
+@pytest.mark.parametrize('which', ['tif', 'vrt'])
+def test_map_estimate_on_gdal_rasters_equals_the_cli(models, utm_maps, which):
+    (lat, lon), = latlon([(203.5, 309.25)])
+    e = models['vigor'].estimate(GROUND, map=pathlib.Path(utm_maps[which]), gnss=(lat, lon), threads=2,
+                                 enu_origin=(40.718, -74.0165))
+    j, _ = run_cli('--model', os.path.join(MODELS, 'vigor-s1.ccvpe'), '--ground', GROUND, '--map', utm_maps[which],
+                   '--gnss', '%r,%r' % (lat, lon), '--threads', '2', '--enu-origin', '40.718,-74.0165')
+    assert e.to_dict() == without_names(j)
+    assert_matches_cli_json(e, j)
+    assert j['map_crs']['crs'] == 'EPSG:32618' and j['enu']['frame'].startswith('local:')
+
+
+@needs_gdal
+def test_localizer_bad_frames_change_nothing(models, utm_maps, tmp_path):
+    rows = drive_rows([(185, 320), (190, 318), (196, 313)])
+    def make():
+        return ccvpe.Localizer(models['vigor'], utm_maps['tif'], threads=2, particles=256, recrop_m=5.0)
+    def step(loc, row, ground=GROUND, **kw):
+        t, lat, lon, odo, truth = row
+        args = dict(timestamp=t, lat=lat, lon=lon, odometry=odo, truth=truth)
+        args.update(kw)
+        return loc.step(ground, **args).to_dict()
+    good = make()
+    want = [step(good, r) for r in rows]
+    loc = make()
+    assert step(loc, rows[0]) == want[0]
+    with pytest.raises(ccvpe.Error, match='missing.png'):
+        step(loc, rows[1], ground=str(tmp_path / 'missing.png'))
+    with pytest.raises(ccvpe.Error, match='latitude'):
+        step(loc, rows[1], lat=float('nan'))
+    with pytest.raises(ccvpe.Error, match='before the previous'):
+        step(loc, rows[1], timestamp=-1.0)
+    with pytest.raises(ccvpe.Error, match='odometry'):
+        step(loc, rows[1], odometry=(1e300, 0.0, 0.0))
+    with pytest.raises(ValueError, match='truth'):
+        step(loc, rows[1], truth=(1.0,))
+    with pytest.raises(ValueError, match='empty image'):
+        step(loc, rows[1], ground=np.zeros((0, 4, 3), np.uint8))
+    assert loc.frames == 1
+    assert [step(loc, r) for r in rows[1:]] == want[1:]
+    with pytest.raises(ValueError, match='world_file, utm_zone'):
+        ccvpe.Localizer(models['vigor'], utm_maps['png'], world_file=utm_maps['pgw'])
+    with pytest.raises(ValueError, match='Tracker: .*particles'):
+        ccvpe.Localizer(models['vigor'], utm_maps['tif'], particles=0)
 
 
 # ---- input layouts -----------------------------------------------------------

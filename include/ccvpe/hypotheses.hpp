@@ -107,7 +107,9 @@ struct Spread {
   double radius95_cells = 0;
   bool valid = false;  // check_heatmap(heatmap).ok; all values are 0 when the map has no mass
 };
-Spread spread_around(const Tensor& heatmap, int row, int col);
+// with_radius95 false: radius95_cells stays 0, and the pass over the map
+// skips its histogram of squared distances (a 4 MB scatter, most of the cost).
+Spread spread_around(const Tensor& heatmap, int row, int col, bool with_radius95 = true);
 
 // Variance of the heading at the estimate, rad^2, from the orientation field
 // around it (what EnuPose's yaw variance is). Method: the cells within

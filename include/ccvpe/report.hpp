@@ -29,6 +29,7 @@ struct ReportOptions {
   double confidence_radius_m = 3;    // confidence = mass within this radius, metres (> 0)
   double min_confidence = 0;         // accepted = confidence >= this
   bool refine = false;               // sub-cell positions (hypotheses.hpp Refinement::Quadratic)
+  bool with_radius95 = true;         // false: radius95_m stays 0 (saves about 1.5 ms a report)
   std::optional<EnuOrigin> enu_origin;  // the ENU frame (default: the point's UTM zone)
 };
 

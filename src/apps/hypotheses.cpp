@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 
 #include <Eigen/Dense>
@@ -244,29 +245,33 @@ double confidence(const Tensor& heatmap, int row, int col, double radius_cells) 
   return mass;
 }
 
-Spread spread_around(const Tensor& heatmap, int row, int col) {
+Spread spread_around(const Tensor& heatmap, int row, int col, bool with_radius95) {
   require_heatmap(heatmap, "spread_around");
   require_cell(heatmap, row, col, "spread_around");
   const int64_t h = heatmap.dim(0), w = heatmap.dim(1);
   Spread s;
-  s.valid = check_heatmap(heatmap).ok;
   // Mass per squared distance (an integer), for radius95.
   const int64_t max_di = std::max<int64_t>(row, h - 1 - row), max_dj = std::max<int64_t>(col, w - 1 - col);
-  std::vector<double> by_d2(static_cast<std::size_t>(max_di * max_di + max_dj * max_dj + 1), 0.0);
+  std::vector<double> by_d2(with_radius95 ? static_cast<std::size_t>(max_di * max_di + max_dj * max_dj + 1) : 0, 0.0);
   double total = 0, srr = 0, src = 0, scc = 0;
+  int64_t bad = 0;  // NaN, infinite or negative cells (check_heatmap's test, in the same pass)
   for (int64_t i = 0; i < h; ++i) {
     const double di = static_cast<double>(i - row);
+    const float* line = heatmap.data() + i * w;  // [H, W, 1]
     for (int64_t j = 0; j < w; ++j) {
-      const double p = clean(heatmap.at(i, j, 0));
+      bad += !(line[j] >= 0 && line[j] <= std::numeric_limits<float>::max());
+      const double p = clean(line[j]);
       if (p == 0) continue;
       const double dj = static_cast<double>(j - col);
       total += p;
       srr += p * di * di;
       src += p * di * dj;
       scc += p * dj * dj;
-      by_d2[static_cast<std::size_t>((i - row) * (i - row) + (j - col) * (j - col))] += p;
+      if (with_radius95) by_d2[static_cast<std::size_t>((i - row) * (i - row) + (j - col) * (j - col))] += p;
     }
   }
+  // check_heatmap(heatmap).ok: its total is this one (it adds the zeros too, which change no sum).
+  s.valid = bad == 0 && total > 0 && std::abs(total - 1.0) <= 1e-3;
   if (!(total > 0)) return s;  // zeros
   s.cov_rr = srr / total;
   s.cov_rc = src / total;

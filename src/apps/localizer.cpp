@@ -153,7 +153,8 @@ FrameReport Localizer::step(const ImageView& ground, const LocalizerFrame& f) {
   require(std::isfinite(r.filtered.x) && std::isfinite(r.filtered.y) && std::isfinite(r.filtered.heading_deg),
           "the filter's state is not finite after this frame");
   ReportOptions ro;
-  ro.top_k = 0;
+  ro.top_k = 0;             // the track's single-frame block has no modes
+  ro.with_radius95 = false;  // nor a 95 % radius
   ro.confidence_radius_m = options_.confidence_radius_m;
   ro.enu_origin = options_.enu_origin;
   r.single = make_report(model_->config(), e, o, ro, crop->image.cols, crop->image.rows, &map_, crop);

@@ -54,7 +54,7 @@ EstimateReport make_report(const ModelConfig& config, const Estimate& e, const E
   r.confidence_radius_m = o.confidence_radius_m;
   r.confidence = confidence(e.heatmap, e.row, e.col, radius_cells);
   r.accepted = r.confidence >= o.min_confidence;
-  const Spread spread = spread_around(e.heatmap, e.row, e.col);
+  const Spread spread = spread_around(e.heatmap, e.row, e.col, o.with_radius95);
   const double m2 = r.metres_per_cell * r.metres_per_cell;
   if (spread.valid) {
     r.cov_xy_m2 = std::array<double, 4>{spread.cov_cc * m2, spread.cov_rc * m2, spread.cov_rc * m2, spread.cov_rr * m2};
