@@ -288,23 +288,23 @@ def run_track(tmp_path, map_args, rows, *options):
 
 @needs_cli
 @needs_gdal
-@pytest.mark.parametrize('which', ['png', 'vrt'])
+@pytest.mark.parametrize('which', ['png', 'tif', 'vrt'])
 def test_localizer_equals_ccvpe_track(models, utm_maps, tmp_path, which):
     rows = drive_rows([(185, 320), (190, 318), (196, 313), (203, 309)])
     if which == 'png':  # every default, as ccvpe track's
         map_args = ['--map', utm_maps['png'], '--world-file', utm_maps['pgw'], '--utm-zone', '18N']
         loc = ccvpe.Localizer(models['vigor'], utm_maps['png'], world_file=utm_maps['pgw'], utm_zone='18N')
         cli = run_track(tmp_path, map_args, rows)
-    else:
-        loc = ccvpe.Localizer(models['vigor'], utm_maps['vrt'], threads=2, recrop_m=2.0, particles=1024, seed=3)
-        cli = run_track(tmp_path, ['--map', utm_maps['vrt']], rows, '--threads', '2', '--recrop-m', '2',
+    else:  # a GeoTIFF, and a VRT of two GeoTIFF tiles
+        loc = ccvpe.Localizer(models['vigor'], utm_maps[which], threads=2, recrop_m=2.0, particles=1024, seed=3)
+        cli = run_track(tmp_path, ['--map', utm_maps[which]], rows, '--threads', '2', '--recrop-m', '2',
                         '--particles', '1024', '--seed', '3')
     assert len(cli) == len(rows)
     for (t, lat, lon, odo, truth), want in zip(rows, cli):
         got = loc.step(GROUND, t, lat, lon, odometry=odo, truth=truth).to_dict()
         assert got == {k: v for k, v in want.items() if k not in ('frame', 'line', 'ground')}, want['frame']
     assert loc.frames == len(rows)
-    if which == 'vrt':
+    if which != 'png':
         assert loc.reused > 0
 
 
