@@ -43,10 +43,15 @@ bool is_path(const py::handle& obj) {
          py::isinstance(obj, py::module_::import("os").attr("PathLike"));
 }
 
-// A str / bytes / os.PathLike as a file name (os.fsdecode).
+// A str / bytes / os.PathLike as a file name (os.fsdecode). A NUL byte,
+// which the C library would cut the name at, is a ValueError.
 std::string path_of(const py::handle& obj, const std::string& what) {
   if (!is_path(obj)) throw py::type_error(what + ": expected a path (str, bytes or os.PathLike)");
-  return py::module_::import("os").attr("fsdecode")(obj).cast<std::string>();
+  const std::string path = py::module_::import("os").attr("fsdecode")(obj).cast<std::string>();
+  if (path.find('\0') != std::string::npos)
+    throw py::value_error(what + ": the path " + py::repr(py::str(path)).cast<std::string>() +
+                          " holds a NUL character");
+  return path;
 }
 
 // An input image: a numpy array viewed in place (or a packed copy of one
@@ -81,13 +86,33 @@ std::string shape_text(const py::array& a) {
 Image image_of(const py::handle& obj, const std::string& what, ImageView::ChannelOrder order) {
   Image im;
   if (is_path(obj)) {
-    im.path = py::module_::import("os").attr("fsdecode")(obj).cast<std::string>();
+    im.path = path_of(obj, what);
     return im;
   }
+  if (py::hasattr(obj, "read") || py::hasattr(obj, "readinto"))
+    throw py::type_error(what + ": expected a numpy uint8 array, a PIL image or a path (str, bytes, os.PathLike), "
+                                "got a file object (pass its name, or PIL.Image.open(it))");
   // A released memoryview raises ValueError here (numpy would make an object array of it).
   if (py::isinstance<py::memoryview>(obj)) py::object(obj.attr("nbytes"));
+  py::object source = py::reinterpret_borrow<py::object>(obj);
+  // A PIL image of any mode but RGB goes through convert('RGB'), as the reference's loader does (CMYK,
+  // YCbCr, LAB, HSV, palettes, 16-bit grey...); a mode Pillow cannot convert is a ValueError.
+  if (py::hasattr(obj, "mode") && py::hasattr(obj, "convert") && py::hasattr(obj, "getbands")) {
+    const std::string mode = py::str(obj.attr("mode")).cast<std::string>();
+    if (mode != "RGB") {
+      try {
+        source = obj.attr("convert")("RGB");
+      } catch (py::error_already_set& e) {
+        if (e.matches(PyExc_ValueError) && std::string(e.what()).find("closed") != std::string::npos) throw;
+        throw py::value_error(what + ": a PIL image of mode " + mode + " has no conversion to RGB (" + e.what() + ")");
+      }
+    }
+  }
   const py::module_ np = py::module_::import("numpy");
-  py::array a = np.attr("asarray")(obj);  // ValueError from a closed PIL image
+  py::array a = np.attr("asarray")(source);  // ValueError from a closed PIL image
+  if (a.dtype().kind() == 'O')
+    throw py::type_error(what + ": expected a numpy uint8 array, a PIL image or a path (str, bytes, os.PathLike), got " +
+                         py::str(py::type::of(obj)).cast<std::string>());
   if (a.dtype().kind() != 'u' || a.itemsize() != 1)
     throw py::type_error(what + ": expected a uint8 image, got dtype " + py::str(a.dtype()).cast<std::string>() +
                          " (convert with numpy.clip(x, 0, 255).astype(numpy.uint8))");
@@ -406,8 +431,7 @@ Encoding encode_aerial(const std::shared_ptr<ccvpe::Model>& model, const py::obj
 }
 
 py::array read_image(const py::object& path_obj) {
-  if (!is_path(path_obj)) throw py::type_error("read_image: expected a path (str, bytes or os.PathLike)");
-  const std::string path = py::module_::import("os").attr("fsdecode")(path_obj).cast<std::string>();
+  const std::string path = path_of(path_obj, "read_image");
   auto rgb = std::make_unique<ccvpe::RgbImage>();
   {
     py::gil_scoped_release unlocked;
@@ -678,8 +702,7 @@ PYBIND11_MODULE(ccvpe, m) {
       "A converted CCVPE weight file (tools/ccvpe-convert). Immutable: one Model can serve several Python threads "
       "at once (the GIL is released while it computes).")
       .def(py::init([](const py::object& path) {
-             if (!is_path(path)) throw py::type_error("Model: expected a path (str, bytes or os.PathLike)");
-             const std::string p = py::module_::import("os").attr("fsdecode")(path).cast<std::string>();
+             const std::string p = path_of(path, "Model");
              py::gil_scoped_release unlocked;
              return std::make_shared<ccvpe::Model>(ccvpe::Model::load(p));
            }),

@@ -234,7 +234,9 @@ class Eval(unittest.TestCase):
             ('ground,aerial,gt_u,gt_v,gt_heading_deg,metres_per_pixel\n%s,%s,1,2,0,0.1\n%s,%s,x,2,0,0.1\n'
              % (g, a, g, a), "pairs.csv:3: column 'gt_u': 'x' is not a finite number"),
             ('ground,aerial,gt_u,gt_v,gt_heading_deg,metres_per_pixel\n%s,%s,1,2,0,0\n' % (g, a),
-             "pairs.csv:2: column 'metres_per_pixel' must be positive"),
+             "pairs.csv:2: column 'metres_per_pixel': 0 is not in (0, 1000] metres"),
+            ('ground,aerial,gt_u,gt_v,gt_heading_deg,metres_per_pixel\n%s,%s,1,2,0,1e308\n' % (g, a),
+             "pairs.csv:2: column 'metres_per_pixel': 1e308 is not in (0, 1000] metres"),
             ('ground,aerial,gt_u,gt_v,gt_heading_deg,metres_per_pixel,heading_prior_deg,prior_halfwidth_deg\n'
              '%s,%s,1,2,0,0.1,30,\n' % (g, a), "pairs.csv:2: give both 'heading_prior_deg'"),
             ('ground,aerial,gt_u,gt_v,gt_heading_deg,metres_per_pixel,aerial_x,aerial_y,aerial_size\n'
@@ -282,6 +284,102 @@ class Eval(unittest.TestCase):
         self.assertEqual(rc, 2)
         rc, _, _ = run('eval-report')
         self.assertEqual(rc, 2)
+
+
+class NothingLost(unittest.TestCase):
+    """A day's run is never lost to its last row: what a header tells is checked before the model loads, a
+    failure later keeps the finished pairs in OUT.partial for --resume, and --keep-going records a pair's error."""
+
+    def setUp(self):
+        self.d = tempfile.mkdtemp()
+        self.corrupt = os.path.join(self.d, 'corrupt.png')
+        with open(GROUND, 'rb') as f:
+            good = f.read()
+        with open(self.corrupt, 'wb') as f:  # a valid PNG header over a body of garbage: only decoding finds it
+            f.write(good[:64] + bytes(range(256)) * 64)
+        self.out = os.path.join(self.d, 'results.jsonl')
+
+    def tearDown(self):
+        shutil.rmtree(self.d)
+
+    def write_pairs(self, grounds):
+        path = os.path.join(self.d, 'pairs.csv')
+        with open(path, 'w') as f:
+            f.write('ground,aerial,gt_u,gt_v,gt_heading_deg,metres_per_pixel\n')
+            for k, g in enumerate(grounds):
+                f.write('%s,%s,%r,%r,%d,0.1\n' % (g, AERIAL, 300.0 + k, 150.0, 10 * k))
+        return path
+
+    def eval(self, pairs, *extra):
+        return run('eval', '--model', VIGOR, '--pairs', pairs, '--out', self.out, '--threads', '2', *extra)
+
+    def pair_lines(self, path):
+        return {j['index']: {k: v for k, v in j.items() if k != 'seconds'} for j in read_jsonl(path)[1:]}
+
+    def test_a_bad_last_row_is_found_before_the_model_loads(self):
+        for last, message in ((os.path.join(self.d, 'missing.png'), 'missing.png'),
+                              (os.path.join(self.d, 'notes.txt'), 'notes.txt')):
+            with open(os.path.join(self.d, 'notes.txt'), 'w') as f:
+                f.write('not an image')
+            pairs = self.write_pairs([GROUND] * 3 + [last])
+            rc, _, stderr = self.eval(pairs)
+            self.assertEqual(rc, 1, stderr)
+            self.assertIn('pairs.csv:5: ', stderr)
+            self.assertIn(message, stderr)
+            self.assertEqual(sorted(os.listdir(self.d)), ['corrupt.png', 'notes.txt', 'pairs.csv'])  # no output
+
+    def test_a_failure_keeps_the_finished_pairs_and_resume_goes_on(self):
+        want = self.pair_lines(self.out) if self.eval(self.write_pairs([GROUND] * 4))[0] == 0 else None
+        self.assertEqual(sorted(want), [0, 1, 2, 3])
+        os.remove(self.out)
+        pairs = self.write_pairs([GROUND, GROUND, self.corrupt, GROUND])
+        rc, _, stderr = self.eval(pairs)
+        self.assertEqual(rc, 1)
+        self.assertIn('pairs.csv:4: ', stderr)
+        self.assertIn('corrupt.png', stderr)
+        self.assertIn('2 pairs done are in %s.partial: --resume' % self.out, stderr)
+        self.assertFalse(os.path.exists(self.out))
+        self.assertEqual(sorted(self.pair_lines(self.out + '.partial')), [0, 1])
+        with open(self.out + '.partial', 'a') as f:
+            f.write('{"index": 3, "err')  # a line cut off by a kill: dropped on resume
+        shutil.copy(GROUND, self.corrupt)  # the image mended
+        rc, stdout, stderr = self.eval(pairs, '--resume')
+        self.assertEqual(rc, 0, stderr)
+        self.assertIn('2 resumed from', stdout)
+        self.assertFalse(os.path.exists(self.out + '.partial'))
+        got = self.pair_lines(self.out)
+        for k in want:
+            self.assertEqual({x: y for x, y in got[k].items() if x != 'ground'},
+                             {x: y for x, y in want[k].items() if x != 'ground'})
+        rc, _, stderr = run('eval-report', self.out)
+        self.assertEqual(rc, 0, stderr)
+
+    def test_resume_refuses_another_evaluation(self):
+        pairs = self.write_pairs([GROUND, self.corrupt])
+        self.assertEqual(self.eval(pairs)[0], 1)
+        rc, _, stderr = run('eval', '--model', VIGOR, '--pairs', pairs, '--out', self.out, '--fov', '90',
+                            '--resume')
+        self.assertEqual(rc, 1)
+        self.assertIn('partial results of another', stderr)
+
+    def test_keep_going_records_the_error_and_goes_on(self):
+        pairs = self.write_pairs([GROUND, self.corrupt, GROUND])
+        rc, stdout, stderr = self.eval(pairs, '--keep-going')
+        self.assertEqual(rc, 0, stderr)
+        self.assertIn('1 failed', stdout)
+        self.assertIn('pairs.csv:3: ', stderr)
+        lines = read_jsonl(self.out)[1:]
+        self.assertEqual([j['index'] for j in lines], [0, 1, 2])
+        self.assertIn('corrupt', lines[1]['error'])
+        self.assertEqual(lines[1]['line'], 3)
+        report = os.path.join(self.d, 'report.json')
+        rc, stdout, stderr = run('eval-report', self.out, '--json', report)
+        self.assertEqual(rc, 0, stderr)
+        with open(report) as f:
+            j = json.load(f)
+        self.assertEqual((j['pairs'], j['failed'], j['missing']), (2, [1], []))
+        rc, stdout, _ = run('eval-report', self.out)
+        self.assertIn('failed in eval (--keep-going): 1 pair(s), index 1', stdout)
 
 
 class FixedReport(unittest.TestCase):

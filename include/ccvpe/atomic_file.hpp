@@ -9,8 +9,21 @@
 #include <cstdint>
 #include <cstdio>
 #include <string>
+#include <vector>
 
 namespace ccvpe {
+
+// Throws ccvpe::Error ("OPTION OUTPUT is the same file as the input INPUT")
+// when output names the same file as one of inputs: the same device and
+// inode, through symbolic and hard links. An output that does not exist yet,
+// "-" (stdout), an empty input and a non-regular output (/dev/null) pass.
+void refuse_output_onto_inputs(const std::string& option, const std::string& output,
+                               const std::vector<std::string>& inputs);
+
+// Installs handlers of SIGINT and SIGTERM that unlink the temporary file of
+// every AtomicFile not yet committed and exit with 128 + the signal (130,
+// 143). Idempotent.
+void remove_temporaries_on_signals();
 
 class AtomicFile {
  public:
@@ -27,6 +40,7 @@ class AtomicFile {
  private:
   std::string path_;
   std::string tmp_;
+  int slot_ = -1;  // in the signal handlers' table of temporaries
   std::FILE* file_ = nullptr;
   uint64_t position_ = 0;
   bool committed_ = false;

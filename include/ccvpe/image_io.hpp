@@ -57,4 +57,11 @@ cv::Mat decode_image(const void* bytes, std::size_t size, const std::string& wha
 // declares more than kMaxImagePixels pixels, or does not decode.
 cv::Mat read_image(const std::string& path);
 
+// The header of an image file (read_image_header) without decoding it: the
+// first MiB is read (the whole file where a JPEG's frame header lies further
+// in); the same checks as read_image up to the decoder (a regular file of 1 ..
+// kMaxImageFileBytes bytes, a known format, at most kMaxImagePixels pixels).
+// For checking a list of images before a long run.
+ImageHeader read_image_file_header(const std::string& path);
+
 }  // namespace ccvpe

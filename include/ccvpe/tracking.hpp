@@ -411,7 +411,9 @@ class PoseTracker {
  public:
   explicit PoseTracker(const TrackerOptions& options = {});  // bad options throw ccvpe::Error
 
-  // dt_s >= 0 (finite); before the first update these do nothing.
+  // dt_s in [0, 86400] (a day); odometry within 1000 m and 360 deg a step.
+  // Other motion, which could take the state beyond the doubles, throws
+  // ccvpe::Error before anything moves. Before the first update these do nothing.
   void predict(double dt_s);
   void predict(double dt_s, const Odometry& odometry);
   // heatmap [N, M, 1], orientation [N, M, 2], where.cell_m > 0; other

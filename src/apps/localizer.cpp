@@ -166,6 +166,8 @@ FrameReport Localizer::step(const ImageView& ground, const LocalizerFrame& f) {
 
   const TrackState& s = r.filtered;
   r.filtered_pose.point = frame->locate(s.x, s.y, s.heading_deg);
+  require(std::isfinite(r.filtered_pose.point.geo.lat) && std::isfinite(r.filtered_pose.point.geo.lon),
+          "the filter's pose (" + number_text(s.x) + ", " + number_text(s.y) + ") m has no coordinates");
   r.filtered_pose.heading_image_deg = s.heading_deg;
   const GeoPose& g = r.filtered_pose.point.geo;
   const double heading_std_rad = s.heading_std_deg * kPi / 180;

@@ -197,8 +197,19 @@ PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
   scratch_.reserve(particles_.size());
 }
 
+namespace {
+// Motion the filter takes in one step; beyond it the state could leave the
+// doubles (1e300 m of odometry), so it is refused before anything moves.
+constexpr double kMaxStepS = 86400, kMaxOdometryM = 1000, kMaxOdometryYawDeg = 360;
+
+void check_step(double dt) {
+  if (!(dt >= 0 && dt <= kMaxStepS))
+    throw Error("tracker predict: time step " + number_text(dt) + " s is not in [0, 86400] (a day)");
+}
+}  // namespace
+
 void PoseTracker::predict(double dt) {
-  if (!std::isfinite(dt) || dt < 0) throw Error("tracker predict: time step " + std::to_string(dt) + " s is not >= 0");
+  check_step(dt);
   if (!initialized_) return;
   std::normal_distribution<double> n01(0.0, 1.0);
   const double walk = options_.position_noise_m * std::sqrt(dt);
@@ -255,10 +266,11 @@ void PoseTracker::predict(double dt) {
 }
 
 void PoseTracker::predict(double dt, const Odometry& odo) {
-  if (!std::isfinite(dt) || dt < 0) throw Error("tracker predict: time step " + std::to_string(dt) + " s is not >= 0");
-  if (!std::isfinite(odo.forward_m) || !std::isfinite(odo.right_m) || !std::isfinite(odo.yaw_deg))
-    throw Error("tracker predict: odometry (" + std::to_string(odo.forward_m) + ", " + std::to_string(odo.right_m) +
-                ", " + std::to_string(odo.yaw_deg) + ") is not finite");
+  check_step(dt);
+  if (!(std::fabs(odo.forward_m) <= kMaxOdometryM && std::fabs(odo.right_m) <= kMaxOdometryM &&
+        std::fabs(odo.yaw_deg) <= kMaxOdometryYawDeg))
+    throw Error("tracker predict: odometry (" + number_text(odo.forward_m) + ", " + number_text(odo.right_m) +
+                ", " + number_text(odo.yaw_deg) + ") is not within 1000 m and 360 deg a step");
   if (!initialized_) return;
   std::normal_distribution<double> n01(0.0, 1.0);
   const double sigma_xy = options_.odom_noise_m + options_.odom_noise_fraction * std::hypot(odo.forward_m, odo.right_m);

@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <functional>
 #include <iostream>
 #include <string>
@@ -40,6 +41,24 @@ inline void write_text_atomically(const std::string& path, const std::string& te
   AtomicFile out(path);
   out.write(text);
   out.commit();
+}
+
+// A number option's check: finite (CLI11's ranges let NaN through, and
+// CLI11 itself refuses trailing characters).
+inline CLI::Validator finite_number() {
+  return CLI::Validator(
+      [](std::string& s) {
+        char* end = nullptr;
+        const double x = std::strtod(s.c_str(), &end);
+        return std::isfinite(x) ? std::string() : "'" + s + "' is not a finite number";
+      },
+      "FINITE");
+}
+// An output option's check: not empty (an empty path would write nothing).
+inline CLI::Validator output_path() {
+  return CLI::Validator(
+      [](std::string& s) { return s.empty() ? std::string("an output path must not be empty") : std::string(); },
+      "PATH");
 }
 
 // "\r<label> [#####     ] 12/40  1.90 <unit>/s  ETA 0:00:15" on stderr, only

@@ -4,7 +4,13 @@
 #include <cinttypes>
 #include <cstdio>
 #include <filesystem>
+#include <cerrno>
+#include <cstring>
+#include <fstream>
 #include <optional>
+#include <set>
+
+#include <unistd.h>
 
 #include "ccvpe/csv.hpp"
 #include "ccvpe/error.hpp"
@@ -26,6 +32,7 @@ struct EvalArgs {
   std::string model, pairs, out, shard = "0/1";
   double fov = 0, crop_fov = 0, prior = 0, halfwidth = 0;
   int threads = 1;
+  bool resume = false, keep_going = false;
 };
 
 json options_json(const EvalArgs& a, bool cli_prior) {
@@ -34,9 +41,57 @@ json options_json(const EvalArgs& a, bool cli_prior) {
   return o;
 }
 
+// The pairs a partial results file of an earlier run already holds (their
+// indexes), after checking that it is the same evaluation; a last line cut
+// short (the run was killed while writing it) is dropped from the file.
+std::set<int64_t> resume_from(const std::string& partial, const ResultsHeader& header) {
+  std::ifstream in(partial, std::ios::binary);
+  if (!in) throw Error(partial + ": cannot open to resume");
+  std::set<int64_t> done;
+  std::string text;
+  uint64_t good_bytes = 0;
+  int line_no = 0;
+  while (std::getline(in, text)) {
+    ++line_no;
+    const std::string where = partial + ":" + std::to_string(line_no);
+    const bool complete = !in.eof();  // ended by a newline
+    json j;
+    try {
+      j = json::parse(text);
+    } catch (const json::parse_error&) {
+      if (complete) throw Error(where + ": not JSON: not a partial results file of ccvpe eval");
+      break;  // the cut-off last line
+    }
+    if (!complete) break;
+    if (line_no == 1) {
+      const ResultsHeader h = results_header_from_json(j, where);
+      if (const auto bad = identity_mismatch(header, h))
+        throw Error(partial + ": the partial results of another " + bad->second + " ('" + bad->first +
+                    "' differs): remove it, or run without --resume to start again");
+    } else if (j.contains("error")) {
+      // a pair --keep-going gave up on: tried again
+    } else {
+      done.insert(pair_result_from_json(j, header.pairs_rows, where).index);
+    }
+    good_bytes += text.size() + 1;
+  }
+  if (line_no == 0 || good_bytes == 0) throw Error(partial + ": empty, not a partial results file of ccvpe eval");
+  in.close();
+  fs::resize_file(partial, good_bytes);
+  return done;
+}
+
 int run_eval(const EvalArgs& a, bool cli_prior) {
   const Shard shard = parse_shard(a.shard).value();  // checked by the option's validator
   const std::vector<PairSpec> all = read_pairs(a.pairs);
+  const std::string partial = a.out + ".partial";
+  std::vector<std::string> inputs{a.model, a.pairs};
+  for (const PairSpec& p : all) inputs.push_back(p.ground_path.string()), inputs.push_back(p.aerial_path.string());
+  refuse_output_onto_inputs("--out", a.out, inputs);
+  refuse_output_onto_inputs("--out", partial, inputs);
+  // Everything a header tells, for every pair, before the model loads: a bad
+  // last row costs seconds, not the run.
+  check_pair_images(all);
   const ccvpe::Model model = ccvpe::Model::load(a.model);
   const auto t0 = Clock::now();
 
@@ -55,8 +110,19 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
   header.options = options_json(a, cli_prior);
   header.shard = shard;
   header.shard_pairs = mine.size();
-  AtomicFile out(a.out);
-  out.write(to_json(header).dump() + "\n");
+
+  // Every pair's line goes to OUT.partial as it is done (flushed), which is
+  // renamed to OUT at the end: a run stopped by a bad pair, a signal or a
+  // crash keeps what it did, and --resume goes on from there.
+  std::set<int64_t> done;
+  if (a.resume && fs::exists(partial)) done = resume_from(partial, header);
+  std::FILE* out = std::fopen(partial.c_str(), done.empty() ? "wb" : "ab");
+  if (!out) throw Error(partial + ": cannot open for writing: " + std::strerror(errno));
+  auto write_line = [&](const std::string& line) {
+    if (std::fputs((line + "\n").c_str(), out) < 0 || std::fflush(out) != 0)
+      throw Error(partial + ": write failed: " + std::strerror(errno));
+  };
+  if (done.empty()) write_line(to_json(header).dump());
 
   // The last decoded aerial image, and the encoding of the last (image, window).
   fs::path cached_path;
@@ -64,28 +130,28 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
   std::optional<std::pair<fs::path, std::optional<Window>>> encoded_key;
   ccvpe::AerialEncoding encoding;
   int encoded_w = 0, encoded_h = 0;
-  int64_t encodings = 0;
+  int64_t encodings = 0, failed = 0, resumed = 0;
 
   ProgressBar progress("eval", "pairs", mine.size());
   progress.step(0);
   for (std::size_t k = 0; k < mine.size(); ++k) {
     const PairSpec& p = *mine[k];
+    if (done.count(p.index)) {
+      ++resumed;
+      continue;
+    }
     const auto tp = Clock::now();
+    std::string line;
     try {
       if (!encoded_key || encoded_key->first != p.aerial_path || !(encoded_key->second == p.window)) {
+        encoded_key.reset();
         if (cached_path != p.aerial_path || cached_image.empty()) {
+          cached_path.clear();
           cached_image = ccvpe::read_image(p.aerial_path.string());
           cached_path = p.aerial_path;
         }
         cv::Mat aerial = cached_image;
-        if (p.window) {
-          const Window& w = *p.window;
-          if (w.x + w.size > aerial.cols || w.y + w.size > aerial.rows)
-            throw Error("aerial window x " + std::to_string(w.x) + ", y " + std::to_string(w.y) + ", size " +
-                        std::to_string(w.size) + " does not fit in " + p.aerial + " (" +
-                        std::to_string(aerial.cols) + " x " + std::to_string(aerial.rows) + " pixels)");
-          aerial = cached_image(cv::Rect(w.x, w.y, w.size, w.size)).clone();
-        }
+        if (p.window) aerial = cached_image(cv::Rect(p.window->x, p.window->y, p.window->size, p.window->size)).clone();
         encoding = model.encode_aerial(model.aerial_input(ccvpe::view_of(aerial)), a.threads);
         encoded_w = aerial.cols;
         encoded_h = aerial.rows;
@@ -131,18 +197,33 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
       r.gt = {p.gt_u, p.gt_v, p.gt_heading, gt.row, gt.col};
       r.warnings = e.warnings;
       r.seconds = seconds_since(tp);
-      out.write(to_json(r).dump() + "\n");
+      line = to_json(r).dump();
     } catch (const std::exception& ex) {
-      throw Error(p.location + ": " + ex.what());
+      const std::string why = p.location + ": " + ex.what();
+      if (!a.keep_going) {
+        progress.end_line();
+        std::fclose(out);
+        throw Error(why + " (" + std::to_string(k - failed) + " pairs done are in " + partial +
+                    ": --resume goes on from there)");
+      }
+      std::fprintf(stderr, "%sccvpe: warning: %s (kept going)\n", isatty(STDERR_FILENO) ? "\n" : "", why.c_str());
+      line = json{{"index", p.index}, {"id", p.id}, {"line", p.line}, {"error", ex.what()}}.dump();
+      ++failed;
     }
+    write_line(line);
     progress.step(k + 1);
   }
-  out.commit();
+  if (std::fclose(out) != 0) throw Error(partial + ": write failed: " + std::strerror(errno));
+  if (std::rename(partial.c_str(), a.out.c_str()) != 0)
+    throw Error(a.out + ": cannot rename " + partial + " into place: " + std::strerror(errno));
   const double s = seconds_since(t0);
   std::printf("%zu of %zu pairs (shard %" PRId64 "/%" PRId64 "), %" PRId64
-              " aerial encodings, %.1f s (%.2f pairs/s) -> %s\n",
+              " aerial encodings, %.1f s (%.2f pairs/s) -> %s",
               mine.size(), all.size(), shard.index, shard.count, encodings, s, mine.size() / std::max(s, 1e-9),
               a.out.c_str());
+  if (resumed) std::printf("; %" PRId64 " resumed from %s", resumed, partial.c_str());
+  if (failed) std::printf("; %" PRId64 " failed (their errors are in the file)", failed);
+  std::printf("\n");
   return 0;
 }
 
@@ -154,18 +235,24 @@ void add_eval_commands(CLI::App& app, Commands& commands) {
   ev->add_option("--model", ea->model, "converted weight file")->required();
   ev->add_option("--pairs", ea->pairs, "CSV: ground,aerial,gt_u,gt_v,gt_heading_deg,metres_per_pixel[,...]")
       ->required();
-  ev->add_option("--out", ea->out, "results, one JSON object per line (written when all pairs are done)")
+  ev->add_option("--out", ea->out,
+                 "results, one JSON object per line (OUT.partial while running, flushed per pair; OUT when all are "
+                 "done)")->check(output_path())
       ->required();
-  auto fov = ev->add_option("--fov", ea->fov, "VIGOR: the ground images show only F degrees")
+  auto fov = ev->add_option("--fov", ea->fov, "VIGOR: the ground images show only F degrees")->check(finite_number())
                  ->check(CLI::Range(1.0, 360.0));
-  ev->add_option("--crop-fov", ea->crop_fov, "VIGOR: crop panoramas to their first F degrees (reference evaluation)")
+  ev->add_option("--crop-fov", ea->crop_fov, "VIGOR: crop panoramas to their first F degrees (reference evaluation)")->check(finite_number())
       ->check(CLI::Range(1.0, 360.0))
       ->excludes(fov);
   auto prior = ev->add_option("--heading-prior", ea->prior,
-                              "known heading, degrees clockwise from aerial up (a pair's own columns win)");
-  ev->add_option("--prior-halfwidth", ea->halfwidth, "half-width of the heading prior, degrees")
+                              "known heading, degrees clockwise from aerial up (a pair's own columns win)")->check(finite_number());
+  ev->add_option("--prior-halfwidth", ea->halfwidth, "half-width of the heading prior, degrees")->check(finite_number())
       ->check(CLI::Range(0.0, 180.0))
       ->needs(prior);
+  ev->add_flag("--resume", ea->resume,
+              "go on from OUT.partial of an earlier run of the same evaluation (its pairs are not estimated again)");
+  ev->add_flag("--keep-going", ea->keep_going,
+               "a pair that fails (a corrupt image body) gets its error in the results, and the run goes on");
   ev->add_option("--threads", ea->threads, "threads for one estimate")->check(CLI::Range(1, 256));
   ev->add_option("--shard", ea->shard, "I/N: evaluate only the rows with index % N == I (0-based)")
       ->check(CLI::Validator(
@@ -178,8 +265,8 @@ void add_eval_commands(CLI::App& app, Commands& commands) {
   auto ra = std::make_shared<ReportArgs>();
   CLI::App* rep = app.add_subcommand("eval-report", "merge eval results (shards) and print the paper's metrics");
   rep->add_option("results", ra->inputs, "results files of ccvpe eval (the shards of one pair list)")->required();
-  rep->add_option("--json", ra->json_out, "write the metrics as JSON to this file ('-' = stdout)");
-  rep->add_option("--plot", ra->plot_out, "write the error-vs-confidence plot (Fig. 8) as PNG");
+  rep->add_option("--json", ra->json_out, "write the metrics as JSON to this file ('-' = stdout)")->check(output_path());
+  rep->add_option("--plot", ra->plot_out, "write the error-vs-confidence plot (Fig. 8) as PNG")->check(output_path());
   commands.push_back({rep, [ra] { return run_report(*ra); }});
 }
 

@@ -7,6 +7,7 @@
 
 #include "ccvpe/csv.hpp"
 #include "ccvpe/error.hpp"
+#include "ccvpe/image_io.hpp"
 #include "ccvpe/preprocess.hpp"
 
 namespace ccvpe::cli {
@@ -76,7 +77,9 @@ std::vector<PairSpec> read_pairs(const std::string& path) {
     p.gt_heading = t.number(r, "gt_heading_deg");
     p.mpp = t.number(r, "metres_per_pixel");
     if (p.gt_u < 0 || p.gt_v < 0) throw Error(p.location + ": gt_u and gt_v must not be negative");
-    if (!(p.mpp > 0)) throw Error(p.location + ": column 'metres_per_pixel' must be positive");
+    if (!(p.mpp > 0 && p.mpp <= kMaxMetresPerPixel))
+      throw Error(p.location + ": column 'metres_per_pixel': " + t.text(r, "metres_per_pixel") +
+                  " is not in (0, 1000] metres");
     const auto prior = t.optional_number(r, "heading_prior_deg");
     const auto halfwidth = t.optional_number(r, "prior_halfwidth_deg");
     if (prior.has_value() != halfwidth.has_value())
@@ -101,6 +104,31 @@ std::vector<PairSpec> read_pairs(const std::string& path) {
     pairs.push_back(std::move(p));
   }
   return pairs;
+}
+
+void check_pair_images(const std::vector<PairSpec>& pairs) {
+  fs::path last_ground, last_aerial;  // consecutive rows often share an image: read each header once
+  ImageHeader aerial;
+  for (const PairSpec& p : pairs) {
+    try {
+      if (p.ground_path != last_ground) read_image_file_header(p.ground_path.string()), last_ground = p.ground_path;
+      if (p.aerial_path != last_aerial) aerial = read_image_file_header(p.aerial_path.string()), last_aerial = p.aerial_path;
+    } catch (const Error& e) {
+      last_ground.clear(), last_aerial.clear();
+      throw Error(p.location + ": " + e.what());
+    }
+    if (p.window) {
+      const Window& w = *p.window;
+      if (w.x + w.size > aerial.width || w.y + w.size > aerial.height)
+        throw Error(p.location + ": aerial window x " + std::to_string(w.x) + ", y " + std::to_string(w.y) +
+                    ", size " + std::to_string(w.size) + " does not fit in " + p.aerial + " (" +
+                    std::to_string(aerial.width) + " x " + std::to_string(aerial.height) + " pixels)");
+    } else if (p.gt_u >= aerial.width || p.gt_v >= aerial.height) {
+      throw Error(p.location + ": position (" + number_text(p.gt_u) + ", " + number_text(p.gt_v) +
+                  ") is outside the " + std::to_string(aerial.width) + " x " + std::to_string(aerial.height) +
+                  " pixel image " + p.aerial);
+    }
+  }
 }
 
 }  // namespace ccvpe::cli

@@ -37,7 +37,15 @@ struct PairSpec {
   std::optional<Window> window;
 };
 
+// A pixel of an aerial image is at most a kilometre on the ground.
+constexpr double kMaxMetresPerPixel = 1000;
+
 // Every row of the list at `path`, checked (ccvpe::Error naming PATH:LINE).
 std::vector<PairSpec> read_pairs(const std::string& path);
+
+// Every pair's images checked by their headers (read_image_file_header):
+// they exist and are images, the window fits in the aerial image and the
+// ground truth lies in it. ccvpe::Error naming PATH:LINE and the file.
+void check_pair_images(const std::vector<PairSpec>& pairs);
 
 }  // namespace ccvpe::cli

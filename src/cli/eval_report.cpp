@@ -2,6 +2,7 @@
 // job array) and print the paper's metrics (include/ccvpe/evaluation.hpp).
 #include "eval_report.hpp"
 
+#include <algorithm>
 #include <cinttypes>
 #include <cmath>
 #include <cstdio>
@@ -31,7 +32,7 @@ std::string percent(double share) {
 }
 
 std::string format_report(const std::vector<ResultFile>& files, const ccvpe::Metrics& m,
-                          const std::vector<int64_t>& missing, int64_t rows) {
+                          const std::vector<int64_t>& missing, const std::vector<int64_t>& failed, int64_t rows) {
   std::ostringstream o;
   char buf[256];
   const ResultsHeader& h = *files.front().header;
@@ -47,6 +48,13 @@ std::string format_report(const std::vector<ResultFile>& files, const ccvpe::Met
     const std::size_t shown = std::min<std::size_t>(missing.size(), 20);
     for (std::size_t k = 0; k < shown; ++k) o << (k ? ", " : " ") << missing[k];
     if (shown < missing.size()) o << ", ...";
+    o << "\n";
+  }
+  if (!failed.empty()) {
+    o << "failed in eval (--keep-going): " << failed.size() << " pair(s), index";
+    const std::size_t shown = std::min<std::size_t>(failed.size(), 20);
+    for (std::size_t k = 0; k < shown; ++k) o << (k ? ", " : " ") << failed[k];
+    if (shown < failed.size()) o << ", ...";
     o << "\n";
   }
   o << "\n";
@@ -90,9 +98,12 @@ json stats_json(const ccvpe::ErrorStats& s, const std::array<double, 3>& thresho
 }  // namespace
 
 int run_report(const ReportArgs& a) {
+  refuse_output_onto_inputs("--json", a.json_out, a.inputs);
+  refuse_output_onto_inputs("--plot", a.plot_out, a.inputs);
   std::vector<ResultFile> files;
   std::vector<ccvpe::PairResult> results;
   std::map<int64_t, std::string> seen;  // pair index -> FILE:LINE
+  std::vector<int64_t> failed;          // pairs eval --keep-going gave up on
   for (const std::string& path : a.inputs) {
     std::ifstream in(path);
     if (!in) throw Error(path + ": cannot open");
@@ -121,6 +132,16 @@ int run_report(const ReportArgs& a) {
         }
         continue;
       }
+      if (j.is_object() && j.contains("error")) {  // a pair eval --keep-going could not estimate
+        const json index = j.value("index", json());
+        if (!index.is_number_integer() || index.get<int64_t>() < 0 ||
+            index.get<uint64_t>() >= f.header->pairs_rows)
+          throw Error(where + ": an error line without a pair index of the list");
+        const auto [it, fresh] = seen.emplace(index.get<int64_t>(), where);
+        if (!fresh) throw Error(where + ": pair " + index.dump() + " is also in " + it->second);
+        failed.push_back(index.get<int64_t>());
+        continue;
+      }
       const ccvpe::PairResult r = pair_result_from_json(j, f.header->pairs_rows, where);
       const Shard& shard = f.header->shard;
       if (shard.count < 1 || r.index % shard.count != shard.index)
@@ -143,13 +164,15 @@ int run_report(const ReportArgs& a) {
     if (!seen.count(i)) missing.push_back(i);
 
   const ccvpe::Metrics m = ccvpe::summarize(results);
-  const std::string text = format_report(files, m, missing, rows);
+  std::sort(failed.begin(), failed.end());
+  const std::string text = format_report(files, m, missing, failed, rows);
 
   if (!a.json_out.empty()) {
     const ResultsHeader& h = *files.front().header;
     json j{{"pairs", m.pairs},
            {"pairs_rows", rows},
            {"missing", missing},
+           {"failed", failed},
            {"pair_list", h.pairs},
            {"pairs_fnv1a64", h.pairs_fnv1a64},
            {"model", h.model_name},

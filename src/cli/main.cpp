@@ -114,7 +114,21 @@ ccvpe::EstimateOptions options_of(const EstimateArgs& a, CLI::Option* prior_opt)
   return o;
 }
 
+// The files estimate and bench read.
+std::vector<std::string> inputs_of(const EstimateArgs& a) {
+  return {a.model, a.ground, a.aerial, a.map.path, a.map.world_file};
+}
+
 int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
+  const std::vector<std::string> inputs = inputs_of(a);
+  ccvpe::refuse_output_onto_inputs("--json", a.json_out, inputs);
+  ccvpe::refuse_output_onto_inputs("--viz", a.viz_out, inputs);
+  ccvpe::refuse_output_onto_inputs("--heatmap", a.heatmap_out, inputs);
+  if (!a.dump_dir.empty())
+    for (const char* name : {"logits", "heatmap", "orientation", "scores1", "scores2", "scores3", "scores4", "scores5",
+                             "scores6"})
+      ccvpe::refuse_output_onto_inputs("--dump", (fs::path(a.dump_dir) / (std::string(name) + ".npy")).string(),
+                                       inputs);
   const ccvpe::Model model = ccvpe::Model::load(a.model);
   const ccvpe::ModelConfig& cfg = model.config();
   const cv::Mat ground = ccvpe::read_image(a.ground);
@@ -211,6 +225,7 @@ int run_info(const std::string& path) {
 // one Model::estimate call from decoded images, where the two encoders, and
 // then the two decoders, run side by side when there are two threads or more.
 int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
+  ccvpe::refuse_output_onto_inputs("--json", a.json_out, inputs_of(a));
   auto t0 = Clock::now();
   const ccvpe::Model model = ccvpe::Model::load(a.model);
   const double load_s = seconds_since(t0);
@@ -296,6 +311,7 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  ccvpe::remove_temporaries_on_signals();  // SIGINT / SIGTERM: no OUT.tmp.PID.N left, status 130 / 143
   CLI::App app{"ccvpe: cross-view camera pose estimation (CCVPE, Xia et al., T-PAMI 2023)"};
   app.require_subcommand(1);
   EstimateArgs a;
@@ -305,13 +321,13 @@ int main(int argc, char** argv) {
     s->add_option("--model", a.model, "converted weight file (tools/ccvpe-convert)")->required();
     s->add_option("--ground", a.ground, "ground image (any size; resized as in training)")->required();
     s->add_option("--aerial", a.aerial, "aerial image (any size; resized to 512x512)");
-    auto fov = s->add_option("--fov", a.fov, "VIGOR: the ground image shows only F degrees")->check(
+    auto fov = s->add_option("--fov", a.fov, "VIGOR: the ground image shows only F degrees")->check(finite_number())->check(
         CLI::Range(1.0, 360.0));
-    s->add_option("--crop-fov", a.crop_fov, "VIGOR: crop a panorama to its first F degrees (reference evaluation)")
+    s->add_option("--crop-fov", a.crop_fov, "VIGOR: crop a panorama to its first F degrees (reference evaluation)")->check(finite_number())
         ->check(CLI::Range(1.0, 360.0))
         ->excludes(fov);
-    auto prior = s->add_option("--heading-prior", a.prior, "known heading, degrees clockwise from aerial up");
-    s->add_option("--prior-halfwidth", a.halfwidth, "half-width of the heading prior, degrees")
+    auto prior = s->add_option("--heading-prior", a.prior, "known heading, degrees clockwise from aerial up")->check(finite_number());
+    s->add_option("--prior-halfwidth", a.halfwidth, "half-width of the heading prior, degrees")->check(finite_number())
         ->check(CLI::Range(0.0, 180.0))
         ->needs(prior);
     s->add_option("--threads", a.threads, "threads for one estimate")->check(CLI::Range(1, 256));
@@ -319,8 +335,8 @@ int main(int argc, char** argv) {
   };
   CLI::App* est = app.add_subcommand("estimate", "estimate the pose of a ground image in an aerial image");
   CLI::Option* est_prior = add_common(est);
-  est->add_option("--json", a.json_out, "write the result as JSON to this file ('-' = stdout)");
-  est->add_option("--dump", a.dump_dir, "write logits, heatmap, orientation and scores1..6 as .npy here");
+  est->add_option("--json", a.json_out, "write the result as JSON to this file ('-' = stdout)")->check(output_path());
+  est->add_option("--dump", a.dump_dir, "write logits, heatmap, orientation and scores1..6 as .npy here")->check(output_path());
   auto map = est->add_option("--map", a.map.path,
                              "cut the aerial patch from this map around --gnss: with --world-file or --geo-tile an "
                              "image, else any GDAL raster with a geotransform and a CRS (GeoTIFF, VRT, MBTiles...)");
@@ -331,15 +347,15 @@ int main(int argc, char** argv) {
   map->needs(gnss);
   gnss->needs(map);
   est->add_option("--top-k", a.top_k, "report this many hypotheses (modes of the heatmap)")->check(CLI::Range(1, 100));
-  est->add_option("--nms-radius-m", a.nms_radius_m, "hypotheses are at least this far apart, metres")
+  est->add_option("--nms-radius-m", a.nms_radius_m, "hypotheses are at least this far apart, metres")->check(finite_number())
       ->check(CLI::PositiveNumber);
-  est->add_option("--confidence-radius-m", a.confidence_radius_m, "confidence = probability mass within this radius")
+  est->add_option("--confidence-radius-m", a.confidence_radius_m, "confidence = probability mass within this radius")->check(finite_number())
       ->check(CLI::PositiveNumber);
-  est->add_option("--min-confidence", a.min_confidence, "exit with status 3 when the confidence is below this")
+  est->add_option("--min-confidence", a.min_confidence, "exit with status 3 when the confidence is below this")->check(finite_number())
       ->check(CLI::Range(0.0, 1.0));
   est->add_flag("--refine", a.refine, "sub-cell refinement of the positions (quadratic fit of the log-probability)");
-  est->add_option("--viz", a.viz_out, "write a picture: aerial image, probability, orientation, hypotheses, ground");
-  est->add_option("--heatmap", a.heatmap_out, "write the bare probability map as a picture");
+  est->add_option("--viz", a.viz_out, "write a picture: aerial image, probability, orientation, hypotheses, ground")->check(output_path());
+  est->add_option("--heatmap", a.heatmap_out, "write the bare probability map as a picture")->check(output_path());
 
   CLI::App* info = app.add_subcommand("info", "print a weight file's family, sizes and conventions");
   info->add_option("--model", info_model, "converted weight file (without: only the CPU's kernel levels)");
@@ -347,7 +363,7 @@ int main(int argc, char** argv) {
   CLI::App* bench = app.add_subcommand("bench", "time every stage of the forward pass");
   CLI::Option* bench_prior = add_common(bench);
   bench->add_option("--runs", a.runs, "timed runs after one warm-up")->check(CLI::Range(1, 1000));
-  bench->add_option("--json", a.json_out, "write the figures as JSON to this file");
+  bench->add_option("--json", a.json_out, "write the figures as JSON to this file")->check(output_path());
   bench->add_flag("--layers", a.layers, "also time each layer algorithm within estimate (one more estimate per run)");
 
   Commands commands;

@@ -202,6 +202,9 @@ int run_track(const TrackArgs& a) {
   const std::vector<FrameRow> rows =
       read_frames(a.frames, a.odometry, a.no_fix_measurement ? -1.0 : a.fix_sigma_m, a.skip_bad_frames);
 
+  std::vector<std::string> inputs{a.model, a.frames, a.map.path, a.map.world_file};
+  for (const FrameRow& row : rows) inputs.push_back(row.ground_path);
+  refuse_output_onto_inputs("--out", a.out, inputs);
   const Model model = Model::load(a.model);
   Localizer localizer(model, MapSource::open(a.map.path, a.map.options(static_cast<int>(model.config().aerial_size))),
                       lo);
@@ -281,18 +284,18 @@ void add_track_command(CLI::App& app, Commands& commands) {
   s->add_flag("--odometry", a->odometry, "use the odom_forward_m, odom_right_m, odom_yaw_deg columns");
   s->add_option("--fix-sigma-m", a->fix_sigma_m,
                 "standard deviation of the GNSS fixes per axis, metres, where FRAMES.csv has no fix_sigma_m (0: "
-                "unknown, not weighed)")
+                "unknown, not weighed)")->check(finite_number())
       ->check(CLI::NonNegativeNumber);
   s->add_flag("--skip-bad-frames", a->skip_bad_frames,
               "log a row that cannot be used (a missing or corrupt image, a bad fix or timestamp, a fix off the map) "
               "and go on; later frames are as they would be without it");
   s->add_flag("--no-fix-measurement", a->no_fix_measurement,
               "use the fixes only to cut the crops, not as a measurement of the filter");
-  s->add_option("--out", a->out, "POSES.jsonl: one JSON object per frame")->required();
+  s->add_option("--out", a->out, "POSES.jsonl: one JSON object per frame")->check(output_path())->required();
   s->add_option("--threads", a->threads, "threads for one estimate")->check(CLI::Range(1, 256));
   s->add_option("--particles", a->particles, "particles of the filter")->check(CLI::Range(1, 10'000'000));
   s->add_option("--seed", a->seed, "seed of the filter's random draws");
-  s->add_option("--floor", a->floor, "outlier floor of the filter's likelihood")->check(CLI::Range(0.0, 0.999));
+  s->add_option("--floor", a->floor, "outlier floor of the filter's likelihood")->check(finite_number())->check(CLI::Range(0.0, 0.999));
   s->add_option("--motion", a->motion, "motion model without odometry: heading, planar or random-walk")
       ->check(CLI::IsMember({"heading", "planar", "random-walk"}));
   s->add_option("--tracker-option", a->tracker_options,
@@ -300,9 +303,9 @@ void add_track_command(CLI::App& app, Commands& commands) {
                 "repeatable; after --particles, --seed, --floor and --motion)");
   s->add_option("--recrop-m", a->recrop_m,
                 "keep the aerial crop (and its encoding) while the fix stays within this many metres of the fix it "
-                "was cut around (0: cut around every fix)")
+                "was cut around (0: cut around every fix)")->check(finite_number())
       ->check(CLI::NonNegativeNumber);
-  s->add_option("--confidence-radius-m", a->confidence_radius_m, "single-frame confidence radius, metres")
+  s->add_option("--confidence-radius-m", a->confidence_radius_m, "single-frame confidence radius, metres")->check(finite_number())
       ->check(CLI::PositiveNumber);
   commands.push_back(Command{s, [a]() { return run_track(*a); }});
 }

@@ -6,6 +6,8 @@
 
 #include <atomic>
 #include <cerrno>
+#include <csignal>
+#include <cstdlib>
 #include <cstring>
 
 #include "ccvpe/error.hpp"
@@ -13,7 +15,56 @@
 namespace ccvpe {
 namespace {
 std::string errno_text() { return std::strerror(errno); }
+
+// The temporaries of live AtomicFiles, for the signal handlers: each slot
+// holds a malloc'd path or null (the handlers only load and unlink).
+constexpr int kSlots = 256;
+std::atomic<char*> g_temporaries[kSlots];
+
+int register_temporary(const std::string& path) {
+  char* copy = static_cast<char*>(std::malloc(path.size() + 1));
+  if (!copy) return -1;
+  std::memcpy(copy, path.c_str(), path.size() + 1);
+  for (int i = 0; i < kSlots; ++i) {
+    char* expected = nullptr;
+    if (g_temporaries[i].compare_exchange_strong(expected, copy)) return i;
+  }
+  std::free(copy);
+  return -1;  // more than kSlots files at once: this one is left to the destructor
+}
+
+void unregister_temporary(int slot) {
+  if (slot >= 0) std::free(g_temporaries[slot].exchange(nullptr));
+}
+
+extern "C" void remove_temporaries_and_exit(int sig) {
+  for (auto& t : g_temporaries)
+    if (char* p = t.load()) ::unlink(p);
+  ::_exit(128 + sig);
+}
 }  // namespace
+
+void remove_temporaries_on_signals() {
+  struct sigaction sa {};
+  sa.sa_handler = remove_temporaries_and_exit;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+}
+
+void refuse_output_onto_inputs(const std::string& option, const std::string& output,
+                               const std::vector<std::string>& inputs) {
+  if (output.empty() || output == "-") return;
+  struct stat out {};
+  if (::stat(output.c_str(), &out) != 0 || !S_ISREG(out.st_mode)) return;
+  for (const std::string& in : inputs) {
+    struct stat st {};
+    if (in.empty() || ::stat(in.c_str(), &st) != 0) continue;
+    if (st.st_dev == out.st_dev && st.st_ino == out.st_ino)
+      throw Error(option + " " + output + " is the same file as the input " + in +
+                  ": writing it would destroy the input (choose another output)");
+  }
+}
 
 AtomicFile::AtomicFile(std::string path) : path_(std::move(path)) {
   // An existing target that is not a regular file (/dev/null, /dev/stdout, a
@@ -48,6 +99,7 @@ AtomicFile::AtomicFile(std::string path) : path_(std::move(path)) {
       throw Error(path_ + ": cannot open temporary file: " + why);
     }
     tmp_ = std::move(tmp);
+    slot_ = register_temporary(tmp_);
     return;
   }
   throw Error(path_ + ": cannot create a unique temporary file");
@@ -56,6 +108,7 @@ AtomicFile::AtomicFile(std::string path) : path_(std::move(path)) {
 AtomicFile::~AtomicFile() {
   if (file_) std::fclose(file_);
   if (!committed_ && !tmp_.empty()) ::unlink(tmp_.c_str());
+  unregister_temporary(slot_);
 }
 
 void AtomicFile::write(const void* data, std::size_t n) {
@@ -76,6 +129,8 @@ void AtomicFile::commit() {
   if (!tmp_.empty() && std::rename(tmp_.c_str(), path_.c_str()) != 0)
     throw Error(path_ + ": cannot rename temporary file into place: " + errno_text());
   committed_ = true;
+  unregister_temporary(slot_);
+  slot_ = -1;
 }
 
 }  // namespace ccvpe

@@ -1,6 +1,7 @@
 // Image files: header sniffing, decoding with OpenCV, cv::Mat views.
 #include "ccvpe/image_io.hpp"
 
+#include <sys/stat.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -283,6 +284,45 @@ cv::Mat decode_image(const void* bytes, std::size_t size, const std::string& wha
                 std::to_string(m.rows) + " (WxH), the header declares " + std::to_string(h.width) + "x" +
                 std::to_string(h.height));
   return m;
+}
+
+namespace {
+// The first n bytes of an image file, after read_file's checks of the whole.
+std::string read_prefix(const std::string& path, std::size_t n) {
+  const std::string at = path + ": cannot read image: ";
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0)
+    throw Error(at + "cannot open: " + (errno == ENOENT ? "no such file" : std::strerror(errno)));
+  if (S_ISDIR(st.st_mode)) throw Error(at + "is a directory");
+  if (!S_ISREG(st.st_mode)) throw Error(at + "not a regular file");
+  if (st.st_size == 0) throw Error(at + "empty file");
+  if (static_cast<std::uint64_t>(st.st_size) > kMaxImageFileBytes)
+    throw Error(at + std::to_string(st.st_size) + " bytes, more than the limit of " +
+                std::to_string(kMaxImageFileBytes));
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(at + "cannot open: " + std::strerror(errno));
+  std::string bytes(std::min<std::size_t>(n, static_cast<std::size_t>(st.st_size)), '\0');
+  in.read(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  if (static_cast<std::size_t>(in.gcount()) != bytes.size()) throw Error(at + "read error");
+  return bytes;
+}
+}  // namespace
+
+ImageHeader read_image_file_header(const std::string& path) {
+  constexpr std::size_t kFirst = std::size_t{1} << 20;
+  std::string bytes = read_prefix(path, kFirst);
+  ImageHeader h;
+  try {
+    h = read_image_header(bytes.data(), bytes.size(), path);
+  } catch (const Error&) {
+    if (bytes.size() < kFirst) throw;
+    bytes = read_file(path, kMaxImageFileBytes, "cannot read image: ", false);  // a frame header further in
+    h = read_image_header(bytes.data(), bytes.size(), path);
+  }
+  if (static_cast<std::int64_t>(h.width) * h.height > kMaxImagePixels)
+    throw Error(path + ": cannot read image: " + std::to_string(h.width) + "x" + std::to_string(h.height) +
+                " pixels are more than " + std::to_string(kMaxImagePixels));
+  return h;
 }
 
 cv::Mat read_image(const std::string& path) {
