@@ -91,6 +91,12 @@ add_test(NAME cli_track COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_track PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 
+# The hostile trial as a table (tests/hostile/run_hostile.py): outputs onto inputs, bad last rows, VRT gaps,
+# signals, extreme motion, options; each row's status, message and the files it must leave alone.
+add_test(NAME hostile COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/hostile/run_hostile.py
+  $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data ${PROJECT_SOURCE_DIR}/tools/ccvpe-convert)
+set_tests_properties(hostile PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+
 # GDAL maps in estimate and track: rasters made with gdal-bin, errors, seams, peak RSS on a 30 x 30 tile VRT.
 add_test(NAME cli_maps COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_maps_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)

@@ -738,3 +738,47 @@ def test_tracker_bad_input_is_refused_by_name():
         t.update_fix(1.0, 2.0, -1.0)
     with pytest.raises(ccvpe.Error, match='time step'):
         t.predict(float('nan'))
+
+
+# ---- hostile inputs (issue 28) -------------------------------------------------
+
+def test_pil_images_of_any_mode_are_their_rgb_conversion(models):
+    # The reference's loader reads Image.open(p).convert('RGB'): a CMYK JPEG, a palette PNG, 16-bit grey...
+    # are estimated bit for bit as Pillow's RGB conversion of them (before: read as raw channels).
+    m = models['vigor']
+    enc = m.encode_aerial(AERIAL, threads=2)
+    with Image.open(GROUND) as im:
+        rgb = im.convert('RGB')
+    for mode in ('CMYK', 'YCbCr', 'LAB', 'HSV', 'P', 'I;16', 'F', 'LA'):
+        pil = rgb.convert('L').convert(mode) if mode in ('I;16', 'F', 'LA') else rgb.convert(mode)
+        got = m.estimate(pil, enc, threads=2)
+        want = m.estimate(np.asarray(pil.convert('RGB')), enc, threads=2)
+        assert_same_maps(got, want)
+
+
+def test_paths_with_nul_and_file_objects_are_refused(models, tmp_path):
+    m = models['vigor']
+    for call in (lambda: m.estimate(GROUND + '\0.jpg', AERIAL), lambda: ccvpe.read_image(GROUND + '\0x'),
+                 lambda: ccvpe.Model(os.path.join(MODELS, 'vigor-s1.ccvpe') + '\0x'),
+                 lambda: m.estimate(GROUND, AERIAL, world_file=str(tmp_path / 'a.pgw') + '\0', utm_zone='32N')):
+        with pytest.raises(ValueError, match='NUL'):
+            call()
+    with open(GROUND, 'rb') as f:
+        with pytest.raises(TypeError, match='file object .*PIL.Image.open'):
+            m.estimate(f, AERIAL)
+    with pytest.raises(TypeError, match='expected a numpy uint8 array, a PIL image or a path'):
+        m.estimate(object(), AERIAL)
+
+
+def test_tracker_refuses_motion_that_would_leave_the_doubles():
+    t = ccvpe.Tracker(particles=64)
+    h, o = blob_maps(20, 20, 0)
+    t.update(h, o, x0=0, y0=0, cell_m=0.5, convention=(1, 0))
+    before = t.particles
+    for dt, odo in ((1e300, None), (86401.0, None), (0.5, (1e300, 0.0, 0.0)), (0.5, (0.0, 0.0, 400.0))):
+        with pytest.raises(ccvpe.Error, match='time step|odometry'):
+            t.predict(dt, odo)
+    assert np.array_equal(t.particles, before)  # nothing moved
+    assert np.isfinite([t.state().x, t.state().y]).all()
+    with pytest.raises(ValueError, match='particles: 1000000000000 is out of range'):
+        ccvpe.Tracker(particles=10 ** 12)

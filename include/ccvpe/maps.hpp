@@ -36,7 +36,9 @@
 // reads; no geotransform; no CRS and no MapOptions::crs; an unknown CRS;
 // bands other than 1 (grey), 3 (RGB), 4 (RGBA) of 8 bits; a fix off the
 // map; a read that fails (corrupt / truncated file, a VRT source missing);
-// more than max_nodata_fraction of the crop nodata (below it, a warning in
+// more than max_nodata_fraction of the crop nodata -- pixels the map's mask
+// marks, or in a VRT mosaic those outside all its sources, nodata value or
+// not -- (below it, a warning in
 // RasterCrop::warnings); a crop upsampled more than max_upsampling times
 // to the network's side (the map's GSD too coarse for the model); a crop
 // side over kMaxCropSide (too fine: checked before anything is allocated).
@@ -127,6 +129,7 @@ class GeoRaster {
   int width_ = 0, height_ = 0, bands_ = 0;
   std::shared_ptr<void> dataset_;  // GDALDatasetH
   std::shared_ptr<const maps_detail::Grid> grid_;
+  std::vector<cv::Rect2d> footprint_;  // a VRT with gaps: its sources' rectangles (map pixels), else empty
 };
 
 }  // namespace ccvpe

@@ -111,6 +111,9 @@ void set_tracker_option(TrackerOptions& o, const std::string& name, const std::s
   // the whole text as a T (locale-independent), or throw
   auto parse = [&](auto v, const std::string& expected) {
     const auto [end, err] = std::from_chars(value.data(), value.data() + value.size(), v);
+    if (err == std::errc::result_out_of_range)
+      throw Error("tracker option " + name + ": " + value + " is out of range (" + expected + " of " +
+                  std::to_string(sizeof v * 8) + " bits)");
     if (err != std::errc() || end != value.data() + value.size()) throw bad(expected);
     return v;
   };

@@ -9,6 +9,7 @@
 
 #include <cpl_conv.h>
 #include <cpl_error.h>
+#include <cpl_minixml.h>
 #include <gdal.h>
 #include <gdalwarper.h>
 #include <ogr_spatialref.h>
@@ -159,6 +160,51 @@ MapPoint RasterCrop::locate(double u, double v, double heading_image_deg) const 
   return locate_in(*grid, *map_grid, u, v, heading_image_deg);
 }
 
+// A VRT's footprint: the destination rectangles of band 1's sources, in map
+// pixels; empty when the sources cover the whole raster (or it is no VRT).
+// A VRT without a nodata value reads its gaps as valid black pixels, and its
+// mask band says "all valid": the footprint is what tells them apart.
+std::vector<cv::Rect2d> vrt_footprint(GDALDatasetH ds, int width, int height) {
+  if (std::string(GDALGetDriverShortName(GDALGetDatasetDriver(ds))) != "VRT") return {};
+  char** xml = GDALGetMetadata(ds, "xml:VRT");
+  if (!xml || !xml[0]) return {};
+  std::unique_ptr<CPLXMLNode, void (*)(CPLXMLNode*)> root(CPLParseXMLString(xml[0]), CPLDestroyXMLNode);
+  const CPLXMLNode* vrt = root ? CPLGetXMLNode(root.get(), "=VRTDataset") : nullptr;
+  std::vector<cv::Rect2d> rects;
+  for (const CPLXMLNode* band = vrt ? vrt->psChild : nullptr; band; band = band->psNext) {
+    if (band->eType != CXT_Element || std::string(band->pszValue) != "VRTRasterBand" ||
+        std::string(CPLGetXMLValue(band, "band", "1")) != "1")
+      continue;
+    for (const CPLXMLNode* src = band->psChild; src; src = src->psNext) {
+      const CPLXMLNode* dst = src->eType == CXT_Element ? CPLGetXMLNode(src, "DstRect") : nullptr;
+      if (!dst) continue;
+      rects.emplace_back(CPLAtof(CPLGetXMLValue(dst, "xOff", "0")), CPLAtof(CPLGetXMLValue(dst, "yOff", "0")),
+                         CPLAtof(CPLGetXMLValue(dst, "xSize", "0")), CPLAtof(CPLGetXMLValue(dst, "ySize", "0")));
+    }
+  }
+  // Covered whole? Test pixel centres on a grid fine enough for tile-sized rectangles.
+  auto covered = [&](double u, double v) {
+    for (const cv::Rect2d& r : rects)
+      if (u >= r.x && u < r.x + r.width && v >= r.y && v < r.y + r.height) return true;
+    return false;
+  };
+  const int step = std::max(1, std::min(width, height) / 256);
+  for (int y = 0; y < height; y += step)
+    for (int x = 0; x < width; x += step)
+      if (!covered(x + 0.5, y + 0.5)) return rects.empty() ? std::vector<cv::Rect2d>{cv::Rect2d()} : rects;
+  for (int y = 0; y < height; y += step)  // and along the last row and column
+    if (!covered(width - 0.5, y + 0.5)) return rects;
+  for (int x = 0; x < width; x += step)
+    if (!covered(x + 0.5, height - 0.5)) return rects;
+  return {};
+}
+
+bool in_footprint(const std::vector<cv::Rect2d>& rects, double u, double v) {
+  for (const cv::Rect2d& r : rects)
+    if (u >= r.x && u < r.x + r.width && v >= r.y && v < r.y + r.height) return true;
+  return false;
+}
+
 GeoRaster GeoRaster::open(const std::string& path, const MapOptions& options) {
   init_gdal();
   QuietGdal quiet;
@@ -185,6 +231,14 @@ GeoRaster GeoRaster::open(const std::string& path, const MapOptions& options) {
   if (!GDALInvGeoTransform(grid->gt, grid->inv)) throw Error(path + ": the geotransform is not invertible");
   OGRSpatialReference srs;
   if (!options.crs.empty()) {
+    // AUTHORITY:CODE strictly: PROJ reads "EPSG:28992abc" as EPSG:28992.
+    const std::size_t colon = options.crs.find(':');
+    if (colon != std::string::npos && options.crs.find(':', colon + 1) == std::string::npos &&
+        options.crs.find_first_of(" [{") == std::string::npos) {
+      const std::string code = options.crs.substr(colon + 1);
+      if (code.empty() || code.find_first_not_of("0123456789") != std::string::npos)
+        throw Error("--map-crs " + options.crs + ": expected AUTHORITY:CODE with a number for CODE (EPSG:28992)");
+    }
     if (srs.SetFromUserInput(options.crs.c_str(), OGRSpatialReference::SET_FROM_USER_INPUT_LIMITATIONS) !=
         OGRERR_NONE)
       throw Error("--map-crs " + options.crs + ": unknown CRS (" + gdal_message() + ")");
@@ -195,6 +249,7 @@ GeoRaster GeoRaster::open(const std::string& path, const MapOptions& options) {
   }
   grid->crs = make_crs(srs, path);
   r.grid_ = grid;
+  r.footprint_ = vrt_footprint(ds, r.width_, r.height_);
   return r;
 }
 
@@ -282,6 +337,10 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
       err = GDALRasterIO(GDALGetMaskBand(b1), GF_Read, c.roi.x, c.roi.y, side, side, valid.data(), side, side, GDT_Byte,
                          0, 0);
     if (err != CE_None) throw Error(path_ + ": cannot read the " + window + ": " + gdal_message());
+    if (!footprint_.empty())
+      for (int y = 0; y < side; ++y)
+        for (int x = 0; x < side; ++x)
+          if (!in_footprint(footprint_, c.roi.x + x + 0.5, c.roi.y + y + 0.5)) valid[y * side + x] = 0;
     auto g = std::make_shared<Grid>(*grid_);
     const double* gt = grid_->gt;
     g->gt[0] = gt[0] + c.roi.x * gt[1] + c.roi.y * gt[2];
@@ -357,6 +416,30 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
       g->lat_lon(cu, cv, la, lo);
       const auto [mu, mv] = pixel_of(la, lo);
       lo_u = std::min(lo_u, mu), hi_u = std::max(hi_u, mu), lo_v = std::min(lo_v, mv), hi_v = std::max(hi_v, mv);
+    }
+    if (!footprint_.empty()) {
+      // Each crop pixel's map pixel, bilinear between exact ones every 1/8 of the side (the warp is smooth
+      // over a crop): a pixel outside the VRT's sources is nodata, as it would be with a nodata value.
+      constexpr int kGrid = 8;
+      std::vector<std::pair<double, double>> knots((kGrid + 1) * (kGrid + 1));
+      for (int j = 0; j <= kGrid; ++j)
+        for (int i = 0; i <= kGrid; ++i) {
+          double la = lat, lo = lon;
+          g->lat_lon(side * i / double(kGrid), side * j / double(kGrid), la, lo);
+          knots[j * (kGrid + 1) + i] = pixel_of(la, lo);
+        }
+      for (int y = 0; y < side; ++y)
+        for (int x = 0; x < side; ++x) {
+          const double fx = (x + 0.5) * kGrid / side, fy = (y + 0.5) * kGrid / side;
+          const int i = std::min(static_cast<int>(fx), kGrid - 1), j = std::min(static_cast<int>(fy), kGrid - 1);
+          const double ax = fx - i, ay = fy - j;
+          auto at = [&](int di, int dj) { return knots[(j + dj) * (kGrid + 1) + i + di]; };
+          const double u = (1 - ay) * ((1 - ax) * at(0, 0).first + ax * at(1, 0).first) +
+                           ay * ((1 - ax) * at(0, 1).first + ax * at(1, 1).first);
+          const double v = (1 - ay) * ((1 - ax) * at(0, 0).second + ax * at(1, 0).second) +
+                           ay * ((1 - ax) * at(0, 1).second + ax * at(1, 1).second);
+          if (!in_footprint(footprint_, u, v)) valid[y * side + x] = 0;
+        }
     }
     const int x0 = std::clamp(static_cast<int>(std::floor(lo_u)), 0, width_);
     const int y0 = std::clamp(static_cast<int>(std::floor(lo_v)), 0, height_);
