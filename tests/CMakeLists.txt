@@ -96,6 +96,9 @@ set_tests_properties(cli_track PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 add_test(NAME hostile COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/hostile/run_hostile.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data ${PROJECT_SOURCE_DIR}/tools/ccvpe-convert)
 set_tests_properties(hostile PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+if(CCVPE_SANITIZE)  # shadow memory counts in peak RSS: the memory bounds are the release build's
+  set_tests_properties(hostile PROPERTIES ENVIRONMENT CCVPE_SANITIZED=1)
+endif()
 
 # GDAL maps in estimate and track: rasters made with gdal-bin, errors, seams, peak RSS on a 30 x 30 tile VRT.
 add_test(NAME cli_maps COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_maps_test.py

@@ -1,5 +1,10 @@
 #include <catch2/catch.hpp>
 
+#include <unistd.h>
+
+#include <cstdio>
+#include <fstream>
+
 #include "ccvpe/csv.hpp"
 #include "ccvpe/error.hpp"
 
@@ -61,4 +66,52 @@ TEST_CASE("csv: errors name the file, the line and the column") {
   CHECK(number_error(0, "c") == "f.csv: no column 'c' in the header");
   CHECK_THROWS_WITH(t.require_columns({"a", "zz"}), "f.csv: no column 'zz' in the header");
   CHECK_THROWS_WITH(ccvpe::read_csv("/nonexistent/x.csv"), "/nonexistent/x.csv: cannot open: no such file");
+}
+
+TEST_CASE("csv: CsvReader reads a file row by row as read_csv does, errors included") {
+  const std::string path = std::string("/tmp/ccvpe-csv-") + std::to_string(::getpid()) + ".csv";
+  const std::vector<std::string> texts = {
+      "# a comment\r\n ground , u,v\r\n\r\na.png,1.5, -2e3\r\n\"b, \"\"quoted\"\"\nname.png\",  7 ,\n",
+      "a,b\n1,2\n#x\n\n3,4",  // no newline at the end
+      "a\n\r\n\rx\n",        // a lone CR starts a field
+      "", "a,b\n1\n", "a,a\n", "a,,b\n", "a\n\"open\n", "a\nx\"y\n", "a\n\"x\"y\n", std::string("a\nok\nx\0y\n", 10)};
+  auto outcome = [](auto&& read) {
+    try {
+      return read();
+    } catch (const ccvpe::Error& e) {
+      return std::string("error: ") + e.what();
+    }
+  };
+  for (const std::string& text : texts) {
+    INFO(text);
+    {
+      std::ofstream f(path, std::ios::binary);
+      f << text;
+    }
+    // Every row as "LINE:field|field" after the header, or the error.
+    const std::string want = outcome([&] {
+      const ccvpe::CsvTable t = parse_csv(text, path);
+      std::string s;
+      for (const std::string& h : t.header()) s += h + "|";
+      for (std::size_t r = 0; r < t.rows(); ++r) {
+        s += "\n" + std::to_string(t.line(r)) + ":";
+        for (const std::string& h : t.header()) s += t.text(r, h) + "|";
+      }
+      return s;
+    });
+    const std::string got = outcome([&] {
+      ccvpe::CsvReader reader(path);
+      std::string s;
+      for (const std::string& h : reader.row().header()) s += h + "|";
+      while (reader.next()) {
+        const ccvpe::CsvTable& t = reader.row();
+        s += "\n" + std::to_string(t.line(0)) + ":";
+        for (const std::string& h : t.header()) s += t.text(0, h) + "|";
+      }
+      return s;
+    });
+    CHECK(got == want);
+  }
+  std::remove(path.c_str());
+  CHECK_THROWS_WITH(ccvpe::CsvReader("/nonexistent/x.csv"), "/nonexistent/x.csv: cannot open: no such file");
 }

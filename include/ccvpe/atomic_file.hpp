@@ -19,6 +19,18 @@ namespace ccvpe {
 // "-" (stdout), an empty input and a non-regular output (/dev/null) pass.
 void refuse_output_onto_inputs(const std::string& option, const std::string& output,
                                const std::vector<std::string>& inputs);
+// The same, one input at a time (a list of a million images, checked as it
+// is read): the output is looked at once.
+class OutputGuard {
+ public:
+  OutputGuard(std::string option, std::string output);
+  void check(const std::string& input) const;  // throws as refuse_output_onto_inputs
+
+ private:
+  std::string option_, output_;
+  bool exists_ = false;
+  unsigned long long device_ = 0, inode_ = 0;
+};
 
 // Installs handlers of SIGINT and SIGTERM that unlink the temporary file of
 // every AtomicFile not yet committed and exit with 128 + the signal (130,

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstddef>
+#include <fstream>
 #include <optional>
 #include <string>
 #include <vector>
@@ -42,6 +43,7 @@ class CsvTable {
 
  private:
   friend CsvTable parse_csv(const std::string& text, const std::string& path);
+  friend class CsvReader;
   std::string path_;
   std::vector<std::string> header_;
   std::vector<std::vector<std::string>> rows_;
@@ -52,5 +54,24 @@ class CsvTable {
 // must be non-empty and distinct.
 CsvTable parse_csv(const std::string& text, const std::string& path);
 CsvTable read_csv(const std::string& path);
+
+// The same file read a row at a time, in memory bounded by the longest row
+// (lists too long to hold: a day's frames, a data set's pairs). After a
+// next() that returned true, row() is a table of that one row (row 0), with
+// the header's columns and the row's line; the same rules and messages as
+// read_csv, without its size limit.
+class CsvReader {
+ public:
+  explicit CsvReader(const std::string& path);  // opens the file and reads the header
+  bool next();                                  // false at the end
+  const CsvTable& row() const { return row_; }
+  std::size_t rows() const { return rows_; }    // rows read so far
+
+ private:
+  std::ifstream in_;
+  CsvTable row_;
+  int line_ = 1;
+  std::size_t rows_ = 0;
+};
 
 }  // namespace ccvpe

@@ -8,7 +8,6 @@
 #include <cstring>
 #include <fstream>
 #include <optional>
-#include <set>
 
 #include <unistd.h>
 
@@ -41,13 +40,12 @@ json options_json(const EvalArgs& a, bool cli_prior) {
   return o;
 }
 
-// The pairs a partial results file of an earlier run already holds (their
-// indexes), after checking that it is the same evaluation; a last line cut
+// Marks the pairs a partial results file of an earlier run already holds,
+// after checking that it is the same evaluation; a last line cut
 // short (the run was killed while writing it) is dropped from the file.
-std::set<int64_t> resume_from(const std::string& partial, const ResultsHeader& header) {
+void resume_from(const std::string& partial, const ResultsHeader& header, std::vector<bool>& done) {
   std::ifstream in(partial, std::ios::binary);
   if (!in) throw Error(partial + ": cannot open to resume");
-  std::set<int64_t> done;
   std::string text;
   uint64_t good_bytes = 0;
   int line_no = 0;
@@ -71,58 +69,58 @@ std::set<int64_t> resume_from(const std::string& partial, const ResultsHeader& h
     } else if (j.contains("error")) {
       // a pair --keep-going gave up on: tried again
     } else {
-      done.insert(pair_result_from_json(j, header.pairs_rows, where).index);
+      done[static_cast<std::size_t>(pair_result_from_json(j, header.pairs_rows, where).index)] = true;
     }
     good_bytes += text.size() + 1;
   }
   if (line_no == 0 || good_bytes == 0) throw Error(partial + ": empty, not a partial results file of ccvpe eval");
   in.close();
   fs::resize_file(partial, good_bytes);
-  return done;
 }
 
 int run_eval(const EvalArgs& a, bool cli_prior) {
   const Shard shard = parse_shard(a.shard).value();  // checked by the option's validator
-  const std::vector<PairSpec> all = read_pairs(a.pairs);
   const std::string partial = a.out + ".partial";
-  std::vector<std::string> inputs{a.model, a.pairs};
-  for (const PairSpec& p : all) inputs.push_back(p.ground_path.string()), inputs.push_back(p.aerial_path.string());
-  refuse_output_onto_inputs("--out", a.out, inputs);
-  refuse_output_onto_inputs("--out", partial, inputs);
-  // Everything a header tells, for every pair, before the model loads: a bad
-  // last row costs seconds, not the run.
-  check_pair_images(all);
+  const OutputGuard out_guard("--out", a.out), partial_guard("--out", partial);
+  for (const std::string& f : {a.model, a.pairs}) out_guard.check(f), partial_guard.check(f);
+  // One pass over the list before the model loads, in memory bounded by a
+  // row: every row parsed, and what each pair's image headers tell checked
+  // (a bad last row costs seconds, not the run), and no output onto an image.
+  ImageHeaderCache headers;
+  uint64_t mine_count = 0;
+  const int64_t rows = for_each_pair(a.pairs, [&](const PairSpec& p) {
+    for (const fs::path* f : {&p.ground_path, &p.aerial_path}) out_guard.check(f->string()), partial_guard.check(f->string());
+    check_pair_image(p, headers);
+    mine_count += p.index % shard.count == shard.index;
+  });
   const ccvpe::Model model = ccvpe::Model::load(a.model);
   const auto t0 = Clock::now();
 
-  std::vector<const PairSpec*> mine;
-  for (const PairSpec& p : all)
-    if (p.index % shard.count == shard.index) mine.push_back(&p);
-
   ResultsHeader header;
   header.pairs = a.pairs;
-  header.pairs_rows = all.size();
-  header.pairs_fnv1a64 = fnv1a64_hex(ccvpe::read_file(a.pairs, ccvpe::kMaxCsvBytes));
+  header.pairs_rows = static_cast<uint64_t>(rows);
+  header.pairs_fnv1a64 = fnv1a64_file_hex(a.pairs);
   header.model = a.model;
   header.model_name = fs::path(a.model).filename().string();
   header.model_bytes = fs::file_size(a.model);
   header.family = model.config().family_name;
   header.options = options_json(a, cli_prior);
   header.shard = shard;
-  header.shard_pairs = mine.size();
+  header.shard_pairs = mine_count;
 
   // Every pair's line goes to OUT.partial as it is done (flushed), which is
   // renamed to OUT at the end: a run stopped by a bad pair, a signal or a
   // crash keeps what it did, and --resume goes on from there.
-  std::set<int64_t> done;
-  if (a.resume && fs::exists(partial)) done = resume_from(partial, header);
-  std::FILE* out = std::fopen(partial.c_str(), done.empty() ? "wb" : "ab");
+  std::vector<bool> done(static_cast<std::size_t>(rows), false);
+  const bool resuming = a.resume && fs::exists(partial);
+  if (resuming) resume_from(partial, header, done);
+  std::FILE* out = std::fopen(partial.c_str(), resuming ? "ab" : "wb");
   if (!out) throw Error(partial + ": cannot open for writing: " + std::strerror(errno));
   auto write_line = [&](const std::string& line) {
     if (std::fputs((line + "\n").c_str(), out) < 0 || std::fflush(out) != 0)
       throw Error(partial + ": write failed: " + std::strerror(errno));
   };
-  if (done.empty()) write_line(to_json(header).dump());
+  if (!resuming) write_line(to_json(header).dump());
 
   // The last decoded aerial image, and the encoding of the last (image, window).
   fs::path cached_path;
@@ -132,13 +130,15 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
   int encoded_w = 0, encoded_h = 0;
   int64_t encodings = 0, failed = 0, resumed = 0;
 
-  ProgressBar progress("eval", "pairs", mine.size());
+  ProgressBar progress("eval", "pairs", mine_count);
   progress.step(0);
-  for (std::size_t k = 0; k < mine.size(); ++k) {
-    const PairSpec& p = *mine[k];
-    if (done.count(p.index)) {
+  std::size_t k = 0;  // pairs of this shard so far
+  for_each_pair(a.pairs, [&](const PairSpec& p) {  // the list again, a row at a time
+    if (p.index % shard.count != shard.index) return;
+    ++k;
+    if (done[static_cast<std::size_t>(p.index)]) {
       ++resumed;
-      continue;
+      return;
     }
     const auto tp = Clock::now();
     std::string line;
@@ -203,7 +203,7 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
       if (!a.keep_going) {
         progress.end_line();
         std::fclose(out);
-        throw Error(why + " (" + std::to_string(k - failed) + " pairs done are in " + partial +
+        throw Error(why + " (" + std::to_string(k - 1 - failed) + " pairs done are in " + partial +
                     ": --resume goes on from there)");
       }
       std::fprintf(stderr, "%sccvpe: warning: %s (kept going)\n", isatty(STDERR_FILENO) ? "\n" : "", why.c_str());
@@ -211,15 +211,16 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
       ++failed;
     }
     write_line(line);
-    progress.step(k + 1);
-  }
+    progress.step(k);
+  });
   if (std::fclose(out) != 0) throw Error(partial + ": write failed: " + std::strerror(errno));
   if (std::rename(partial.c_str(), a.out.c_str()) != 0)
     throw Error(a.out + ": cannot rename " + partial + " into place: " + std::strerror(errno));
   const double s = seconds_since(t0);
   std::printf("%zu of %zu pairs (shard %" PRId64 "/%" PRId64 "), %" PRId64
               " aerial encodings, %.1f s (%.2f pairs/s) -> %s",
-              mine.size(), all.size(), shard.index, shard.count, encodings, s, mine.size() / std::max(s, 1e-9),
+              static_cast<std::size_t>(mine_count), static_cast<std::size_t>(rows), shard.index, shard.count, encodings,
+              s, mine_count / std::max(s, 1e-9),
               a.out.c_str());
   if (resumed) std::printf("; %" PRId64 " resumed from %s", resumed, partial.c_str());
   if (failed) std::printf("; %" PRId64 " failed (their errors are in the file)", failed);

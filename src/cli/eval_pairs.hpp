@@ -1,13 +1,16 @@
 // ccvpe eval's pair list (README "Evaluating on a dataset"): the CSV schema,
-// read and checked whole before the first estimate, and the shards of a job
-// array.
+// checked whole before the first estimate and read again as the run goes
+// (a row at a time), and the shards of a job array.
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
+
+#include "ccvpe/image_io.hpp"
 
 namespace ccvpe::cli {
 
@@ -19,6 +22,8 @@ std::optional<Shard> parse_shard(const std::string& s);
 
 // FNV-1a, 64 bits, as 16 hex digits: identifies the pair list a shard was made from.
 std::string fnv1a64_hex(const std::string& bytes);
+// The same of a file's bytes, read in blocks.
+std::string fnv1a64_file_hex(const std::string& path);
 
 struct Window {
   int x = 0, y = 0, size = 0;
@@ -40,12 +45,19 @@ struct PairSpec {
 // A pixel of an aerial image is at most a kilometre on the ground.
 constexpr double kMaxMetresPerPixel = 1000;
 
-// Every row of the list at `path`, checked (ccvpe::Error naming PATH:LINE).
-std::vector<PairSpec> read_pairs(const std::string& path);
+// Every row of the list at `path`, checked (ccvpe::Error naming PATH:LINE),
+// a row at a time in memory bounded by a row: visit(pair) for each row in
+// order; the number of rows.
+int64_t for_each_pair(const std::string& path, const std::function<void(const PairSpec&)>& visit);
 
-// Every pair's images checked by their headers (read_image_file_header):
-// they exist and are images, the window fits in the aerial image and the
-// ground truth lies in it. ccvpe::Error naming PATH:LINE and the file.
-void check_pair_images(const std::vector<PairSpec>& pairs);
+// A pair's images checked by their headers (read_image_file_header): they
+// exist and are images, the window fits in the aerial image and the ground
+// truth lies in it. ccvpe::Error naming PATH:LINE and the file. The cache
+// holds the last pair's images (consecutive rows often share one).
+struct ImageHeaderCache {
+  std::filesystem::path ground, aerial;
+  ImageHeader aerial_header;
+};
+void check_pair_image(const PairSpec& pair, ImageHeaderCache& cache);
 
 }  // namespace ccvpe::cli

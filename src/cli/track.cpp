@@ -2,7 +2,7 @@
 // filtered (ccvpe::PoseTracker), cut from one geo-referenced map around each
 // frame's coarse GNSS fix.
 //
-// FRAMES.csv (ccvpe::read_csv; one row per frame, in time order):
+// FRAMES.csv (ccvpe::CsvReader, a row at a time; one row per frame, in time order):
 //   ground              ground image, relative to the CSV's folder (or absolute)
 //   timestamp           seconds, increasing (non-decreasing with --no-fix-measurement)
 //   lat, lon            coarse GNSS fix, degrees WGS 84: the aerial crop is cut around it,
@@ -63,6 +63,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -103,20 +104,23 @@ struct FrameRow {
   std::string bad;    // with --skip-bad-frames: why the row cannot be used
 };
 
-// fix_sigma_m < 0: the fixes are not weighed (--no-fix-measurement), else the default sigma.
-// Without skip_bad every row is checked here, before the first (slow)
-// estimate; with it, a row that fails is kept with its reason, and the order
-// of the timestamps is left to the Localizer (which compares with the last
-// frame it accepted).
-std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry, double fix_sigma_m, bool skip_bad) {
-  const CsvTable t = read_csv(path);
+// Every row of FRAMES.csv in order, a row at a time (memory bounded by a
+// row), to visit(row). fix_sigma_m < 0: the fixes are not weighed
+// (--no-fix-measurement), else the default sigma. Without skip_bad a bad row
+// throws (the first pass, before the model loads, finds them all); with it,
+// a row that fails is passed on with its reason, and the order of the
+// timestamps is left to the Localizer (which compares with the last frame it
+// accepted). The number of rows.
+std::size_t for_each_frame(const std::string& path, bool want_odometry, double fix_sigma_m, bool skip_bad,
+                           const std::function<void(const FrameRow&)>& visit) {
+  CsvReader reader(path);
+  const CsvTable& t = reader.row();
   t.require_columns({"ground", "timestamp", "lat", "lon"});
   if (want_odometry) t.require_columns({"odom_forward_m", "odom_right_m", "odom_yaw_deg"});
-  if (t.rows() == 0) throw Error(path + ": no frames");
   const fs::path folder = fs::path(path).parent_path();
-  std::vector<FrameRow> rows;
-  const FrameRow* previous = nullptr;  // the last good row
-  for (std::size_t r = 0; r < t.rows(); ++r) {
+  std::optional<double> previous;  // the last good row's timestamp
+  const std::size_t r = 0;         // the reader's one row
+  while (reader.next()) {
     FrameRow row;
     row.line = t.line(r);
     row.where = t.location(r);
@@ -129,10 +133,10 @@ std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry, d
         throw Error(row.where + ": column 'ground': " + row.ground_path + " is not a file");
       LocalizerFrame& f = row.frame;
       f.timestamp = t.number(r, "timestamp");
-      if (!skip_bad && previous && f.timestamp < previous->frame.timestamp)
+      if (!skip_bad && previous && f.timestamp < *previous)
         throw Error(row.where + ": column 'timestamp': " + t.text(r, "timestamp") +
                     " is before the previous frame's (frames must be in time order)");
-      if (!skip_bad && fix_sigma_m >= 0 && previous && f.timestamp == previous->frame.timestamp)
+      if (!skip_bad && fix_sigma_m >= 0 && previous && f.timestamp == *previous)
         throw Error(row.where + ": column 'timestamp': " + t.text(r, "timestamp") +
                     " repeats the previous frame's (a fix is weighed once per time; --no-fix-measurement allows it)");
       if (fix_sigma_m >= 0) {
@@ -154,7 +158,7 @@ std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry, d
         throw Error(row.where + ": column 'prior_halfwidth_deg': " + t.text(r, "prior_halfwidth_deg") +
                     " is not in [0, 180]");
       f.prior_halfwidth_deg = hw.value_or(0);
-      if (want_odometry && r > 0)
+      if (want_odometry && reader.rows() > 1)
         f.odometry = Odometry{t.number(r, "odom_forward_m"), t.number(r, "odom_right_m"), t.number(r, "odom_yaw_deg")};
       f.truth_lat = t.optional_number(r, "gt_lat");
       f.truth_lon = t.optional_number(r, "gt_lon");
@@ -168,10 +172,11 @@ std::vector<FrameRow> read_frames(const std::string& path, bool want_odometry, d
       if (!skip_bad) throw;
       row.bad = e.what();
     }
-    rows.push_back(row);
-    if (row.bad.empty()) previous = &rows.back();
+    if (row.bad.empty()) previous = row.frame.timestamp;
+    visit(row);
   }
-  return rows;
+  if (reader.rows() == 0) throw Error(path + ": no frames");
+  return reader.rows();
 }
 
 int run_track(const TrackArgs& a) {
@@ -199,24 +204,25 @@ int run_track(const TrackArgs& a) {
   lo.confidence_radius_m = a.confidence_radius_m;
   lo.threads = a.threads;
   if (!a.enu_origin.empty()) lo.enu_origin = parse_enu_origin_arg(a.enu_origin);
-  const std::vector<FrameRow> rows =
-      read_frames(a.frames, a.odometry, a.no_fix_measurement ? -1.0 : a.fix_sigma_m, a.skip_bad_frames);
-
-  std::vector<std::string> inputs{a.model, a.frames, a.map.path, a.map.world_file};
-  for (const FrameRow& row : rows) inputs.push_back(row.ground_path);
-  refuse_output_onto_inputs("--out", a.out, inputs);
+  // One pass over FRAMES.csv before the model loads: every row checked, and
+  // no output onto an input.
+  const OutputGuard guard("--out", a.out);
+  for (const std::string& f : {a.model, a.frames, a.map.path, a.map.world_file}) guard.check(f);
+  const double fix_sigma_m = a.no_fix_measurement ? -1.0 : a.fix_sigma_m;
+  const std::size_t rows = for_each_frame(a.frames, a.odometry, fix_sigma_m, a.skip_bad_frames,
+                                          [&](const FrameRow& row) { guard.check(row.ground_path); });
   const Model model = Model::load(a.model);
   Localizer localizer(model, MapSource::open(a.map.path, a.map.options(static_cast<int>(model.config().aerial_size))),
                       lo);
 
   AtomicFile out(a.out);
-  ProgressBar progress("track", "frames", rows.size());
+  ProgressBar progress("track", "frames", rows);
   const Clock::time_point t0 = Clock::now();
   int with_gt = 0, with_gt_heading = 0, skipped = 0;
   double sum_single_m = 0, sum_filtered_m = 0, sum_single_deg = 0, sum_filtered_deg = 0;
   std::vector<double> filter_s;
-  for (std::size_t k = 0; k < rows.size(); ++k) {
-    const FrameRow& row = rows[k];
+  std::size_t k = 0;  // the row's index (POSES.jsonl's frame)
+  for_each_frame(a.frames, a.odometry, fix_sigma_m, a.skip_bad_frames, [&](const FrameRow& row) {
     FrameReport r;
     try {
       if (!row.bad.empty()) throw Error(row.bad);
@@ -230,8 +236,8 @@ int run_track(const TrackArgs& a) {
       if (!a.skip_bad_frames) throw;
       std::fprintf(stderr, "ccvpe: warning: skipped: %s\n", e.what());
       ++skipped;
-      progress.step(k + 1);
-      continue;
+      progress.step(++k);
+      return;
     }
     if (!r.aerial_reused)
       for (const std::string& w : r.crop.warnings)
@@ -246,8 +252,8 @@ int run_track(const TrackArgs& a) {
     }
     filter_s.push_back(r.filter_s);
     out.write(j.dump() + "\n");
-    progress.step(k + 1);
-  }
+    progress.step(++k);
+  });
   if (localizer.frames() == 0) throw Error(a.frames + ": every frame was skipped");
   out.commit();
   const double seconds = seconds_since(t0);

@@ -52,18 +52,26 @@ void remove_temporaries_on_signals() {
   sigaction(SIGTERM, &sa, nullptr);
 }
 
+OutputGuard::OutputGuard(std::string option, std::string output)
+    : option_(std::move(option)), output_(std::move(output)) {
+  if (output_.empty() || output_ == "-") return;
+  struct stat out {};
+  if (::stat(output_.c_str(), &out) != 0 || !S_ISREG(out.st_mode)) return;
+  exists_ = true, device_ = out.st_dev, inode_ = out.st_ino;
+}
+
+void OutputGuard::check(const std::string& input) const {
+  struct stat st {};
+  if (!exists_ || input.empty() || ::stat(input.c_str(), &st) != 0) return;
+  if (st.st_dev == device_ && st.st_ino == inode_)
+    throw Error(option_ + " " + output_ + " is the same file as the input " + input +
+                ": writing it would destroy the input (choose another output)");
+}
+
 void refuse_output_onto_inputs(const std::string& option, const std::string& output,
                                const std::vector<std::string>& inputs) {
-  if (output.empty() || output == "-") return;
-  struct stat out {};
-  if (::stat(output.c_str(), &out) != 0 || !S_ISREG(out.st_mode)) return;
-  for (const std::string& in : inputs) {
-    struct stat st {};
-    if (in.empty() || ::stat(in.c_str(), &st) != 0) continue;
-    if (st.st_dev == out.st_dev && st.st_ino == out.st_ino)
-      throw Error(option + " " + output + " is the same file as the input " + in +
-                  ": writing it would destroy the input (choose another output)");
-  }
+  const OutputGuard guard(option, output);
+  for (const std::string& in : inputs) guard.check(in);
 }
 
 AtomicFile::AtomicFile(std::string path) : path_(std::move(path)) {

@@ -10,7 +10,8 @@ A row: name; args (the ccvpe arguments, or ['CONVERT', ...] for the
 converter); status (expected exit status); message (a regular expression the
 output must match); unchanged (files whose bytes must not change); signal
 (optional: send it once a file matching `after` appears in the sandbox);
-absent / present (files that must not / must exist afterwards). No row may
+absent / present (files that must not / must exist afterwards); max_rss_mb
+(the command's peak RSS, not checked under sanitizers: CCVPE_SANITIZED). No row may
 leave a temporary (NAME.tmp.PID.N) behind. Names in args are files of the sandbox, made by
 make_sandbox; '{MODEL}' is the seeded VIGOR model.
 """
@@ -81,6 +82,13 @@ CASES = [
          absent=['long-r.jsonl'], present=['long-r.jsonl.partial']),
     dict(name='SIGTERM during estimate --json', args=ESTIMATE + ['--json', 'pose.json', '--threads', '1'],
          signal=signal.SIGTERM, after=None, status=143, message='', absent=['pose.json']),
+    # 5. Long lists are checked in one pass in memory bounded by a row (a bad last row of 1.5 million).
+    dict(name='eval: a 50 MB pair list with a bad last row', args=EVAL + ['--pairs', 'pairs-big.csv', '--out',
+         'big.jsonl'], status=1, message=r'pairs-big.csv:1500002: .*missing.png', max_rss_mb=150,
+         absent=['big.jsonl.partial']),
+    dict(name='track: a 60 MB frame list with a bad last row', args=TRACK + ['--frames', 'frames-big.csv', '--out',
+         'big.jsonl'], status=1, message=r"frames-big.csv:1000002: column 'lat': 'x' is not a finite number",
+         max_rss_mb=150, absent=['big.jsonl']),
     # 6. Extreme but finite motion.
     dict(name='track: odometry of 1e300 m', args=TRACK + ['--frames', 'frames-odometry.csv', '--out', 'o.jsonl',
          '--odometry'], status=1, message=r'frames-odometry.csv:3: odometry \(1e\+300, 0\) m is not within 1 km',
@@ -129,6 +137,17 @@ def make_sandbox(d):
     row = 'ground.png,%s,' + FIX + ',%s,0,0\n'
     write(os.path.join(d, 'frames.csv'), frames + row % (0, 1) + row % (0.5, 1))
     write(os.path.join(d, 'frames-long.csv'), frames + ''.join(row % (0.5 * k, 1) for k in range(400)))
+    # Written in blocks: the runner's own peak RSS must stay small (a child's peak counts its parent's at the fork).
+    with open(os.path.join(d, 'pairs-big.csv'), 'w') as f:
+        f.write(header)
+        for _ in range(150):
+            f.write(good * 10000)
+        f.write('missing.png,map.png,300,150,10,0.1\n')
+    with open(os.path.join(d, 'frames-big.csv'), 'w') as f:
+        f.write(frames)
+        for block in range(100):
+            f.write(''.join(row % ('%d.5' % (10000 * block + k), 1) for k in range(10000)))
+        f.write('ground.png,1e6,x,1,1,0,0\n')
     write(os.path.join(d, 'frames-odometry.csv'), frames + row % (0, 1) + row % (0.5, '1e300'))
     write(os.path.join(d, 'frames-jump.csv'), frames + row % (0, 1) + row % ('1e300', 1))
     subprocess.run([CCVPE, 'eval', '--model', 'model.ccvpe', '--pairs', 'pairs.csv', '--out', 'results.jsonl'],
@@ -166,9 +185,19 @@ def run_case(case, d):
         output, _ = p.communicate(timeout=60)
         status = p.returncode
     else:
-        r = subprocess.run(cmd, cwd=d, capture_output=True, text=True, timeout=600)
-        status, output = r.returncode, r.stdout + r.stderr
-    problems = []
+        with tempfile.TemporaryFile('w+') as log:
+            p = subprocess.Popen(cmd, cwd=d, stdout=log, stderr=subprocess.STDOUT, text=True)
+            _, wait_status, usage = os.wait4(p.pid, 0)
+            p.returncode = os.waitstatus_to_exitcode(wait_status)
+            log.seek(0)
+            status, output = p.returncode, log.read()
+        case = dict(case, rss_mb=usage.ru_maxrss / 1024)
+        if 'max_rss_mb' in case and not os.environ.get('CCVPE_SANITIZED'):  # shadow memory counts in RSS
+            if usage.ru_maxrss / 1024 > case['max_rss_mb']:
+                problems_rss = 'peak RSS %.0f MB, more than %d MB' % (usage.ru_maxrss / 1024, case['max_rss_mb'])
+                output += '\n' + problems_rss
+                case = dict(case, rss_problem=problems_rss)
+    problems = [case['rss_problem']] if 'rss_problem' in case else []
     if status != case['status']:
         problems.append('exit status %d, expected %d' % (status, case['status']))
     if case['message'] and not re.search(case['message'], output):
@@ -185,7 +214,7 @@ def run_case(case, d):
     left = [n for n in os.listdir(d) if '.tmp.' in n]
     if left:
         problems.append('temporaries left: %s' % ', '.join(left))
-    return problems, output
+    return problems, output + ('\n(peak RSS %.0f MB)' % case['rss_mb'] if 'max_rss_mb' in case else '')
 
 
 def main():
@@ -199,7 +228,7 @@ def main():
                 print('FAIL %s: %s\n  output: %s' % (case['name'], '; '.join(problems), output.strip()[-600:]))
             else:
                 passed += 1
-                print('ok   %s' % case['name'])
+                print('ok   %s%s' % (case['name'], ' ' + output.splitlines()[-1] if 'max_rss_mb' in case else ''))
     print('%d passed, %d failed' % (passed, failed))
     return 1 if failed else 0
 
