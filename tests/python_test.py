@@ -575,46 +575,62 @@ def test_an_array_deleted_while_estimating_stays_alive(models, golden):
 # ---- the GIL -------------------------------------------------------------------
 
 def test_two_threads_estimate_at_once_and_python_runs_meanwhile(models):
-    # While an estimate runs, a pure-Python ticker must keep ticking: were the
-    # GIL held for the computation, no tick could fall inside it (beyond a
-    # switch interval at either end). Two estimates on one model overlap. Each
-    # worker runs three in a row: one takes about 0.2 s on a quiet machine, at
-    # the edge of the 4 margins its span must exceed.
+    # Shown by counting, not by the clock: a pure-Python ticker counts while the GIL is free. Through a
+    # call that holds the GIL (sorting a list of ints, sized to last at least as long as an estimate)
+    # it can count only at the call's ends; through an estimate it must count many times more. Two
+    # estimates on one model overlap in the ticker's count, far beyond such ends.
     m = models['vigor']
     ground, aerial = rgb(GROUND), rgb(AERIAL)
-    ticks, spans, results = [], {}, {}
+    count = [0]
     done = threading.Event()
-    barrier = threading.Barrier(2)
 
     def ticker():
         while not done.is_set():
-            ticks.append(time.perf_counter())
-            time.sleep(0.001)
+            count[0] += 1
 
-    def work(k):
-        barrier.wait()
+    def counted(call):
+        c0 = count[0]
         t0 = time.perf_counter()
-        for _ in range(3):
-            results[k] = m.estimate(ground, aerial, threads=1)
-        spans[k] = (t0, time.perf_counter())
+        out = call()
+        return count[0] - c0, time.perf_counter() - t0, out
 
+    # A short switch interval keeps the counts at a held call's ends small against the estimate's, however
+    # fast the machine (ends ~ 3 intervals of counting, an estimate ~ its length).
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-4)
     tick = threading.Thread(target=ticker)
     tick.start()
-    workers = [threading.Thread(target=work, args=(k,)) for k in range(2)]
-    for w in workers:
-        w.start()
-    for w in workers:
-        w.join()
-    done.set()
-    tick.join()
-    margin = max(0.05, 10 * sys.getswitchinterval())
-    for k, (t0, t1) in spans.items():
-        assert t1 - t0 > 4 * margin, 'estimate %d took only %.3f s' % (k, t1 - t0)
-        inside = sum(t0 + margin < t < t1 - margin for t in ticks)
-        assert inside >= 10, 'estimate %d (%.3f s): %d ticks inside it' % (k, t1 - t0, inside)
-    # and the two spans overlap (with the ticks, not alone: the spans are taken in Python)
+    try:
+        during_estimate, seconds, _ = counted(lambda: m.estimate(ground, aerial, threads=1))
+        n = 1 << 16
+        while True:  # the control's length only sizes it; the assertion compares counts
+            data = [(i * 2654435761) % n for i in range(n)]  # a permutation of 0 .. n-1 (n a power of 2)
+            during_held, held_seconds, _ = counted(lambda: sorted(data))
+            if held_seconds >= seconds or n >= 1 << 26:
+                break
+            n *= 2
+        spans, results = {}, {}
+        barrier = threading.Barrier(2)
+
+        def work(k):
+            barrier.wait()
+            c0 = count[0]
+            results[k] = m.estimate(ground, aerial, threads=1)
+            spans[k] = (c0, count[0])
+
+        workers = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join()
+    finally:
+        done.set()
+        tick.join()
+        sys.setswitchinterval(interval)
+    ends = during_held + 100
+    assert during_estimate > 10 * ends, (during_estimate, during_held)
     (a0, a1), (b0, b1) = spans[0], spans[1]
-    assert max(a0, b0) + margin < min(a1, b1) - margin, spans
+    assert min(a1, b1) - max(a0, b0) > 10 * ends, (spans, during_held)
     assert not first_difference(results[0].logits, results[1].logits)
 
 

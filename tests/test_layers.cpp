@@ -14,6 +14,10 @@
 
 #include <catch2/catch.hpp>
 
+#include <mutex>
+
+#include <condition_variable>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -407,15 +411,30 @@ TEST_CASE("context: parallel_for runs every index once, on at most threads() wor
 }
 
 TEST_CASE("context: a worker stalled on its first index does not hold up the rest of its share") {
-  // Two threads, shares [0, 5) and [5, 10): while index 0 sleeps, the other
-  // thread finishes its share and takes 1 .. 4.
+  // Two threads, shares [0, 5) and [5, 10): index 0 waits (a latch, not a
+  // sleep) until every other index has finished, which happens only if the
+  // other thread takes 1 .. 4 from the stalled share. The wait gives up after
+  // 30 s, and the order then shows the stall.
   ccvpe::Context ctx(2);
   std::atomic<int> order{0};
   std::vector<int> finished(10, -1);
+  std::mutex m;
+  std::condition_variable others_done;
+  int done = 0;
+  bool released = false;
   ctx.parallel_for(10, [&](int64_t i, ccvpe::Scratch&) {
-    if (i == 0) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    if (i == 0) {
+      std::unique_lock<std::mutex> lock(m);
+      released = others_done.wait_for(lock, std::chrono::seconds(30), [&] { return done == 9; });
+    }
     finished[static_cast<std::size_t>(i)] = order++;
+    if (i != 0) {
+      const std::lock_guard<std::mutex> lock(m);
+      ++done;
+      others_done.notify_all();
+    }
   });
+  CHECK(released);
   for (int i = 1; i < 10; ++i) {
     INFO("index " << i << " finished " << finished[i] << "th, index 0 " << finished[0] << "th");
     CHECK(finished[i] < finished[0]);
@@ -770,7 +789,7 @@ TEST_CASE("layers: conv2d circular padding wider than the map wraps modulo W") {
   // a library that rejects these with ccvpe::Error is accepted, one that
   // computes them must wrap modulo W like repeated circular padding.
   Tally tally("conv2d circular wide pads");
-  int idx = 0;
+  int idx = 0, computed = 0, rejected = 0;
   for (int w : {1, 2, 3})
     for (int k : {3, 5})
       for (int stride : {1, 2})
@@ -793,12 +812,16 @@ TEST_CASE("layers: conv2d circular padding wider than the map wraps modulo W") {
           try {
             const ccvpe::Tensor got = run(build_conv(cc, d), in.hwc, 1);
             tally.check(compare(got, ref_conv(cc, d, in.chw), cc.name()));
+            ++computed;
           } catch (const ccvpe::Error&) {
-            tally.skip();  // rejected: accepted behaviour
+            tally.skip();  // rejected: accepted behaviour for a shape, but not for all of them
+            ++rejected;
           }
         }
-  // At least record that the test ran (all may be rejected).
-  CHECK(idx > 0);
+  // The grid must reach the library's wide-pad path: a test where every
+  // shape was skipped or refused would compare nothing.
+  INFO(computed << " shapes computed, " << rejected << " refused");
+  CHECK(computed > 0);
   if (std::getenv("CCVPE_TEST_VERBOSE")) tally.finish();
 }
 

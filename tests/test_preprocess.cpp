@@ -410,3 +410,31 @@ TEST_CASE("preprocess: resize speed, 2048x1024 -> 640x320", "[.][bench][preproce
   // Reported, not asserted (shared machines are noisy; README "Speed").
   std::printf("preprocess 2048x1024 -> 640x320: best of 20 %.2f ms\n", best);
 }
+
+TEST_CASE("preprocess: resize equals Pillow itself bit for bit, up and down", "[preprocess]") {
+  // tests/support/pillow_resize.py runs Pillow (python3-pil, which tools/setup.sh installs) on a grid of
+  // odd sizes; the library's resize of the same PNGs must give the same bytes.
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("ccvpe-pillow-" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string cmd = std::string("'") + CCVPE_PYTHON + "' '" + CCVPE_TEST_DATA +
+                          "/../support/pillow_resize.py' '" + dir.string() + "'";
+  REQUIRE(std::system(cmd.c_str()) == 0);  // needs Pillow: apt-get install python3-pil
+  std::ifstream cases(dir / "cases.txt");
+  int k = 0, w = 0, h = 0, ow = 0, oh = 0, n = 0;
+  while (cases >> k >> w >> h >> ow >> oh) {
+    ++n;
+    INFO("case " << k << ": " << w << " x " << h << " -> " << ow << " x " << oh);
+    const cv::Mat in = ccvpe::read_image((dir / ("in_" + std::to_string(k) + ".png")).string());
+    const RgbImage got = ccvpe::resize_bilinear_pil(ccvpe::view_of(in), oh, ow);
+    std::ifstream f(dir / ("out_" + std::to_string(k) + ".raw"), std::ios::binary);
+    const std::string want((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+    REQUIRE(want.size() == got.data.size());
+    std::size_t first = want.size();
+    for (std::size_t i = 0; i < want.size() && first == want.size(); ++i)
+      if (static_cast<uint8_t>(want[i]) != got.data[i]) first = i;
+    INFO("first differing byte " << first << " (pixel " << first / 3 << ", channel " << first % 3 << ")");
+    CHECK(first == want.size());
+  }
+  CHECK(n >= 40);
+  std::filesystem::remove_all(dir);
+}

@@ -527,3 +527,42 @@ TEST_CASE("tracking: options are set by name from text, and bad names and values
     CHECK_THROWS_WITH(set_tracker_option(t, name, value), Catch::Contains(want));
   }
 }
+
+TEST_CASE("tracking: today's default filter passes because of its floor, recovery and motion model", "[tracking]") {
+  // Each switched off alone from TrackerOptions{} (the ablations above switch them off from a frozen older
+  // configuration): on the synthetic sequence the floor and the motion model are what meet the bounds; on a
+  // kidnapping (a parked vehicle's maps jump 40 m) recovery is what brings the track back.
+  const Errors base = run_filter(sequence(), TrackerOptions{}, false);
+  INFO("default: mean " << base.filtered_mean << " m, max " << base.filtered_max << " m");
+  REQUIRE(base.filtered_mean < kMeanBoundM);
+  REQUIRE(base.filtered_max < kMaxBoundM);
+  for (const bool floor_off : {true, false}) {
+    TrackerOptions o;
+    if (floor_off) o.floor = 0;
+    else o.motion = TrackerOptions::Motion::RandomWalk;
+    const Errors e = run_filter(sequence(), o, false);
+    INFO((floor_off ? "no floor" : "no motion model (random walk)") << ": mean " << e.filtered_mean << " m, max "
+                                                                     << e.filtered_max << " m");
+    CHECK_FALSE((e.filtered_mean < kMeanBoundM && e.filtered_max < kMaxBoundM));
+  }
+  const GridPlacement g{0, 0, 0.15};
+  auto kidnapped = [&](bool recovery) {  // frames at B, 40 m from A, before the track is within 1 m of B
+    TrackerOptions o;
+    o.recovery = recovery;
+    PoseTracker t(o);
+    int far = 0;
+    for (int k = 0; k < 25; ++k) {
+      const double x = k < 10 ? 20 : 60;
+      Tensor h, ori;
+      draw({Blob{x, 38, 1.5, 1.0, 45}}, g, kConv, h, ori);
+      if (k > 0) t.predict(1.0);
+      t.update(h, ori, g, kConv);
+      far += k >= 10 && std::hypot(t.state().x - x, t.state().y - 38) > 1.0;
+    }
+    return far;
+  };
+  const int with = kidnapped(true), without = kidnapped(false);
+  INFO("frames off B after the jump: with recovery " << with << ", without " << without);
+  CHECK(with <= 1);
+  CHECK(without >= 8);  // measured 10 of the 15
+}
