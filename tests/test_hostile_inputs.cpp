@@ -157,13 +157,15 @@ TEST_CASE("hostile images: zero-size, truncated, corrupt and empty files give er
 
   const std::string full_png = encoded(gradient(32, 32), ".png", {cv::IMWRITE_PNG_COMPRESSION, 0});
   const std::string cut_png = dir.file("cut.png", full_png.substr(0, full_png.size() / 2));
-  REQUIRE_THROWS_WITH(ccvpe::read_image(cut_png), Contains(cut_png) && Contains("corrupt or truncated PNG"));
+  REQUIRE_THROWS_WITH(ccvpe::read_image(cut_png), Contains(cut_png) && Contains("truncated PNG (chunk IDAT"));
   const std::string header_only = dir.file("header-only.png", full_png.substr(0, 20));
   REQUIRE_THROWS_WITH(ccvpe::read_image(header_only), Contains(header_only) && Contains("truncated PNG header"));
   std::string flipped = full_png;
   flipped[full_png.size() / 2] = char(~flipped[full_png.size() / 2]);  // inside IDAT: its CRC fails
   const std::string bad_crc = dir.file("bad-crc.png", flipped);
-  REQUIRE_THROWS_WITH(ccvpe::read_image(bad_crc), Contains(bad_crc) && Contains("PNG"));
+  // Checked before libpng sees it (which would print "libpng error: ..." on stderr first).
+  REQUIRE_THROWS_WITH(ccvpe::read_image(bad_crc), Contains(bad_crc) && Contains("corrupt PNG (chunk IDAT") &&
+                                                       Contains("CRC mismatch"));
 
   // libjpeg fills a truncated scan with grey and only warns; read_image
   // refuses a JPEG without its end-of-image marker.

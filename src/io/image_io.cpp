@@ -12,6 +12,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "ccvpe/byte_order.hpp"
+#include "ccvpe/crc32.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/files.hpp"
 
@@ -251,6 +252,32 @@ ImageHeader read_image_header(const void* bytes, std::size_t n, const std::strin
   return h;
 }
 
+namespace {
+// Every chunk of a PNG up to IEND, its CRC-32 checked: libpng would print
+// "libpng error: ..." on stderr before failing, and a broken stream is told
+// here, naming the chunk, instead.
+void check_png_chunks(const uint8_t* p, std::size_t size, const std::string& what) {
+  std::size_t at = 8;  // after the signature
+  while (at + 12 <= size) {
+    const uint32_t length = static_cast<uint32_t>(p[at]) << 24 | static_cast<uint32_t>(p[at + 1]) << 16 |
+                            static_cast<uint32_t>(p[at + 2]) << 8 | p[at + 3];
+    const std::string type(reinterpret_cast<const char*>(p + at + 4), 4);
+    if (length > size - at - 12)
+      throw Error(what + ": cannot read image: truncated PNG (chunk " + type + " at byte " + std::to_string(at) +
+                  " runs past the end)");
+    const uint32_t stored = static_cast<uint32_t>(p[at + 8 + length]) << 24 |
+                            static_cast<uint32_t>(p[at + 9 + length]) << 16 |
+                            static_cast<uint32_t>(p[at + 10 + length]) << 8 | p[at + 11 + length];
+    if (crc32(0, p + at + 4, uint64_t{length} + 4) != stored)
+      throw Error(what + ": cannot read image: corrupt PNG (chunk " + type + " at byte " + std::to_string(at) +
+                  ": CRC mismatch)");
+    if (type == "IEND") return;
+    at += std::size_t{length} + 12;
+  }
+  throw Error(what + ": cannot read image: truncated PNG (no IEND chunk)");
+}
+}  // namespace
+
 cv::Mat decode_image(const void* bytes, std::size_t size, const std::string& what, std::int64_t max_pixels) {
   const ImageHeader h = read_image_header(bytes, size, what);
   const int64_t pixels = int64_t{h.width} * h.height;
@@ -270,6 +297,7 @@ cv::Mat decode_image(const void* bytes, std::size_t size, const std::string& wha
     for (std::size_t i = size; sos != 0 && !eoi && i-- > sos + 1;) eoi = p[i - 1] == 0xff && p[i] == 0xd9;
     if (!eoi) throw Error(what + ": cannot read image: truncated JPEG (no end-of-image marker after the scan)");
   }
+  if (h.format == "PNG") check_png_chunks(static_cast<const uint8_t*>(bytes), size, what);
   // imdecode does not write to the buffer.
   const cv::Mat buf(1, static_cast<int>(size), CV_8U, const_cast<void*>(bytes));
   cv::Mat m;

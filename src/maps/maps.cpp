@@ -228,6 +228,10 @@ GeoRaster GeoRaster::open(const std::string& path, const MapOptions& options) {
   auto grid = std::make_shared<Grid>();
   if (GDALGetGeoTransform(ds, grid->gt) != CE_None)
     throw MissingGeoreference(path + ": no geotransform (a GeoTIFF's tags, or a world file beside the image)");
+  for (int k = 0; k < 6; ++k)
+    if (!std::isfinite(grid->gt[k]))
+      throw Error(path + ": the geotransform (a GeoTIFF's tags, or the world file beside it) holds " +
+                  number_text(grid->gt[k]) + ": not a finite number");
   if (!GDALInvGeoTransform(grid->gt, grid->inv)) throw Error(path + ": the geotransform is not invertible");
   OGRSpatialReference srs;
   if (!options.crs.empty()) {
@@ -453,11 +457,16 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
     c.image = cv::Mat(side, side, CV_8UC3, rgb.data()).clone();
   }
   c.nodata_fraction = count_zeros(valid) / static_cast<double>(valid.size());
+  // Nodata that GDAL complained about while reading is more likely unreadable tiles (a corrupt MBTiles or
+  // COG tile comes back empty, with a warning) than a gap of the map: say so, with GDAL's words.
+  const std::string why = c.nodata_fraction > 0 && CPLGetLastErrorType() != CE_None
+                              ? " (GDAL, reading it: " + gdal_message() + "; corrupt tiles?)"
+                              : std::string();
+  const std::string percent = number_text(std::round(c.nodata_fraction * 1000) / 10);
   if (c.nodata_fraction > options_.max_nodata_fraction)
-    throw Error(path_ + ": the crop around the " + fix + " is " + number_text(std::round(c.nodata_fraction * 1000) / 10) +
-                "% nodata (more than " + number_text(options_.max_nodata_fraction * 100) + "%)");
-  if (c.nodata_fraction > 0)
-    c.warnings.push_back("map crop is " + number_text(std::round(c.nodata_fraction * 1000) / 10) + "% nodata");
+    throw Error(path_ + ": the crop around the " + fix + " is " + percent + "% nodata (more than " +
+                number_text(options_.max_nodata_fraction * 100) + "%)" + why);
+  if (c.nodata_fraction > 0) c.warnings.push_back("map crop is " + percent + "% nodata" + why);
   return c;
 }
 

@@ -20,6 +20,7 @@ import os
 import re
 import shutil
 import signal
+import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -74,6 +75,9 @@ CASES = [
          message=r'warning: map crop is 33\.1% nodata'),
     dict(name='track on a VRT gap without nodata', args=['track', '--model', 'model.ccvpe', '--map', 'gap.vrt',
          '--frames', 'frames.csv', '--out', 'gap.jsonl'], status=0, message=r'warning: .*% nodata'),
+    dict(name='estimate on an MBTiles map with corrupt tiles', args=['estimate', '--model', 'model.ccvpe', '--ground',
+         'ground.png', '--map', 'corrupt.mbtiles', '--gnss', FIX], status=1,
+         message=r'corrupt.mbtiles: .*% nodata .*\(GDAL, reading it: .*; corrupt tiles\?\)'),
     # 4. Signals leave no temporary.
     dict(name='SIGTERM during track', args=TRACK + ['--frames', 'frames-long.csv', '--out', 'long.jsonl'],
          signal=signal.SIGTERM, after=r'long\.jsonl\.tmp\.', status=143, message='', absent=['long.jsonl']),
@@ -91,10 +95,15 @@ CASES = [
          max_rss_mb=150, absent=['big.jsonl']),
     # 6. Extreme but finite motion.
     dict(name='track: odometry of 1e300 m', args=TRACK + ['--frames', 'frames-odometry.csv', '--out', 'o.jsonl',
-         '--odometry'], status=1, message=r'frames-odometry.csv:3: odometry \(1e\+300, 0\) m is not within 1 km',
+         '--odometry'], status=1, message=r"frames-odometry.csv:3: column 'odom_forward_m': 1e300 is not within 1000 m",
          absent=['o.jsonl']),
     dict(name='track: a timestamp jump to 1e300', args=TRACK + ['--frames', 'frames-jump.csv', '--out', 'o.jsonl'],
-         status=1, message=r'frames-jump.csv:3: timestamp 1e\+300 is .* \(more than a day\)', absent=['o.jsonl']),
+         status=1, message=r"frames-jump.csv:3: column 'timestamp': 1e300 is more than a day after",
+         absent=['o.jsonl']),
+    # 9. A corrupt PNG: one line, the library's, and no stray "libpng error:" before it.
+    dict(name='a PNG with a bad CRC, without a libpng line', args=['estimate', '--model', 'model.ccvpe', '--ground',
+         'bad-crc.png', '--aerial', 'map.png'], status=1,
+         message=r'^ccvpe: error: bad-crc\.png: cannot read image: corrupt PNG \(chunk IHDR at byte 8: CRC mismatch\)\n$'),
     # 9. Options, strictly.
     dict(name='estimate --json empty', args=ESTIMATE + ['--json', ''], status=2,
          message='--json: an output path must not be empty'),
@@ -124,6 +133,8 @@ def make_sandbox(d):
     os.mkdir(os.path.join(d, 'dumps'))
     os.link(os.path.join(d, 'ground.png'), os.path.join(d, 'dumps', 'heatmap.npy'))
     write(os.path.join(d, 'notes.png'), 'not an image at all\n')
+    with open(os.path.join(d, 'bad-crc.png'), 'wb') as f:  # IHDR of 16 x 16 RGB with a wrong CRC
+        f.write(b'\x89PNG\r\n\x1a\n\0\0\0\rIHDR\0\0\0\x10\0\0\0\x10\x08\x02\0\0\0garbage-garbage')
     write(os.path.join(d, 'map.pgw'), '0.2\n0\n0\n-0.2\n583000.1\n4507999.9\n')
     header = 'ground,aerial,gt_u,gt_v,gt_heading_deg,metres_per_pixel\n'
     good = 'ground.png,map.png,300,150,10,0.1\n'
@@ -158,6 +169,10 @@ def make_sandbox(d):
     subprocess.run(['gdal_translate', '-q', '-srcwin', '0', '0', '300', '640', tif, 'left.tif'], cwd=d, check=True)
     subprocess.run(['gdal_translate', '-q', '-srcwin', '420', '0', '220', '640', tif, 'right.tif'], cwd=d, check=True)
     subprocess.run(['gdalbuildvrt', '-q', 'gap.vrt', 'left.tif', 'right.tif'], cwd=d, check=True)
+    subprocess.run(['gdalwarp', '-q', '-t_srs', 'EPSG:3857', tif, 'm3857.tif'], cwd=d, check=True)
+    subprocess.run(['gdal_translate', '-q', '-of', 'MBTiles', 'm3857.tif', 'corrupt.mbtiles'], cwd=d, check=True)
+    with sqlite3.connect(os.path.join(d, 'corrupt.mbtiles')) as db:  # every tile a PNG signature and garbage
+        db.execute('update tiles set tile_data = ?', (b'\x89PNG\r\n\x1a\n' + b'garbage' * 10,))
 
 
 def digest(path):
