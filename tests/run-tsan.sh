@@ -42,7 +42,8 @@ tests=$build/tests/ccvpe_tests
 "$tests" "[threads]" 2>&1 | tee "$build/tsan-threads.log"
 grep -q "Archer detected OpenMP application" "$build/tsan-threads.log" ||
   { echo "run-tsan.sh: Archer did not load; OpenMP synchronisation would be invisible to TSan" >&2; exit 3; }
-# The rest, minus the minutes-long golden / model / weights / numerics cases (single-threaded estimates)
+# The rest, minus the minutes-long golden / model / weights / numerics / localizer cases (estimates
+# whose threads the [threads] cases above already cover)
 # and the resident-memory checks ([rss]: TSan's shadow memory grows with every new address range).
-"$tests" "~[threads]~[golden]~[model]~[weights]~[numerics]~[rss]"
+"$tests" "~[threads]~[golden]~[model]~[weights]~[numerics]~[rss]~[localizer]"
 echo "run-tsan.sh: no ThreadSanitizer reports"

@@ -73,6 +73,7 @@
 #include "ccvpe/csv.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/evaluation.hpp"
+#include "ccvpe/image_io.hpp"
 #include "ccvpe/localizer.hpp"
 #include "ccvpe/model.hpp"
 #include "ccvpe/tracking.hpp"
@@ -105,7 +106,8 @@ struct FrameRow {
 };
 
 // Every row of FRAMES.csv in order, a row at a time (memory bounded by a
-// row), to visit(row). fix_sigma_m < 0: the fixes are not weighed
+// row), to visit(row): its columns and ranges checked, and its ground image's
+// header (it exists and is an image of a sane size). fix_sigma_m < 0: the fixes are not weighed
 // (--no-fix-measurement), else the default sigma. Without skip_bad a bad row
 // throws (the first pass, before the model loads, finds them all); with it,
 // a row that fails is passed on with its reason, and the order of the
@@ -119,6 +121,7 @@ std::size_t for_each_frame(const std::string& path, bool want_odometry, double f
   if (want_odometry) t.require_columns({"odom_forward_m", "odom_right_m", "odom_yaw_deg"});
   const fs::path folder = fs::path(path).parent_path();
   std::optional<double> previous;  // the last good row's timestamp
+  std::string last_header;         // the last ground image whose header was read
   const std::size_t r = 0;         // the reader's one row
   while (reader.next()) {
     FrameRow row;
@@ -131,6 +134,15 @@ std::size_t for_each_frame(const std::string& path, bool want_odometry, double f
       row.ground_path = (g.is_absolute() ? g : folder / g).string();
       if (!fs::is_regular_file(row.ground_path))
         throw Error(row.where + ": column 'ground': " + row.ground_path + " is not a file");
+      if (row.ground_path != last_header) {  // consecutive frames may share an image: its header read once
+        last_header.clear();
+        try {
+          read_image_file_header(row.ground_path);
+        } catch (const Error& e) {
+          throw Error(row.where + ": column 'ground': " + e.what());
+        }
+        last_header = row.ground_path;
+      }
       LocalizerFrame& f = row.frame;
       f.timestamp = t.number(r, "timestamp");
       if (!skip_bad && previous && f.timestamp < *previous)

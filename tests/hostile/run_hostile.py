@@ -69,6 +69,9 @@ CASES = [
          status=1, message=r'pairs-text.csv:4: .*notes.png', absent=['r.jsonl.partial']),
     dict(name='eval: metres_per_pixel 1e308', args=EVAL + ['--pairs', 'pairs-mpp.csv', '--out', 'r.jsonl'], status=1,
          message=r"pairs-mpp.csv:2: column 'metres_per_pixel': 1e308 is not in \(0, 1000\]"),
+    dict(name='track: a text file as the last ground image', args=TRACK + ['--frames', 'frames-text.csv', '--out',
+         'o.jsonl'], status=1, message=r"frames-text.csv:4: column 'ground': .*notes.png: cannot read image",
+         absent=['o.jsonl']),
     # 3. A VRT gap is nodata.
     dict(name='estimate on a VRT gap without nodata', args=['estimate', '--model', 'model.ccvpe', '--ground',
          'ground.png', '--map', 'gap.vrt', '--gnss', FIX, '--json', 'gap.json'], status=0,
@@ -159,6 +162,8 @@ def make_sandbox(d):
         for block in range(100):
             f.write(''.join(row % ('%d.5' % (10000 * block + k), 1) for k in range(10000)))
         f.write('ground.png,1e6,x,1,1,0,0\n')
+    write(os.path.join(d, 'frames-text.csv'), frames + row % (0, 1) + row % (0.5, 1) +
+          ('notes.png,1,' + FIX + ',1,0,0\n'))
     write(os.path.join(d, 'frames-odometry.csv'), frames + row % (0, 1) + row % (0.5, '1e300'))
     write(os.path.join(d, 'frames-jump.csv'), frames + row % (0, 1) + row % ('1e300', 1))
     subprocess.run([CCVPE, 'eval', '--model', 'model.ccvpe', '--pairs', 'pairs.csv', '--out', 'results.jsonl'],
