@@ -416,9 +416,15 @@ TEST_CASE("preprocess: resize equals Pillow itself bit for bit, up and down", "[
   // odd sizes; the library's resize of the same PNGs must give the same bytes.
   const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("ccvpe-pillow-" + std::to_string(getpid()));
   std::filesystem::create_directories(dir);
-  const std::string cmd = std::string("'") + CCVPE_PYTHON + "' '" + CCVPE_TEST_DATA +
-                          "/../support/pillow_resize.py' '" + dir.string() + "'";
-  REQUIRE(std::system(cmd.c_str()) == 0);  // needs Pillow: apt-get install python3-pil
+  // The build's Python, or Debian's where that one has no Pillow (a sanitizer build configured without
+  // -DPython3_EXECUTABLE finds the first python3 on PATH).
+  std::string python;
+  for (const std::string p : {std::string(CCVPE_PYTHON), std::string("/usr/bin/python3")})
+    if (python.empty() && std::system(("'" + p + "' -c 'import PIL' 2> /dev/null").c_str()) == 0) python = p;
+  INFO("no Python with Pillow (" << CCVPE_PYTHON << ", /usr/bin/python3): apt-get install python3-pil");
+  REQUIRE_FALSE(python.empty());
+  const std::string cmd = "'" + python + "' '" + CCVPE_TEST_DATA + "/../support/pillow_resize.py' '" + dir.string() + "'";
+  REQUIRE(std::system(cmd.c_str()) == 0);
   std::ifstream cases(dir / "cases.txt");
   int k = 0, w = 0, h = 0, ow = 0, oh = 0, n = 0;
   while (cases >> k >> w >> h >> ow >> oh) {
