@@ -16,5 +16,9 @@ namespace ccvpe {
 // context, e.g. "cannot read image: ".
 std::string read_file(const std::string& path, std::uint64_t max_bytes, const std::string& what = "",
                       bool allow_empty = true);
+// The first `prefix` bytes (all of a shorter file), after the same checks of
+// the whole file as read_file.
+std::string read_file_prefix(const std::string& path, std::uint64_t max_bytes, std::size_t prefix,
+                             const std::string& what = "", bool allow_empty = true);
 
 }  // namespace ccvpe

@@ -406,6 +406,13 @@ struct TrackState {
   TrackStatus status = TrackStatus::Lost;  // see Status; Lost before the first map
 };
 
+// The motion PoseTracker::predict takes in one step; beyond it the state
+// could leave the doubles (1e300 m of odometry). The Localizer and ccvpe
+// track check frames against the same bounds before any work.
+constexpr double kMaxStepS = 86400;         // a day
+constexpr double kMaxOdometryM = 1000;      // per axis
+constexpr double kMaxOdometryYawDeg = 360;
+
 // Thread-compatible: one tracker per sequence; no global state.
 class PoseTracker {
  public:

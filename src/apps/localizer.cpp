@@ -17,9 +17,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-// Motion a frame may carry: a day between frames, a kilometre and a turn of odometry.
-constexpr double kMaxGapS = 86400, kMaxOdometryM = 1000, kMaxOdometryYawDeg = 360;
-
 void require(bool ok, const std::string& message) {
   if (!ok) throw Error(message);
 }
@@ -86,7 +83,7 @@ FrameReport Localizer::step(const ImageView& ground, const LocalizerFrame& f) {
     require(dt > 0 || !options_.fix_measurement,
             "timestamp " + number_text(f.timestamp) +
                 " repeats the previous frame's (a fix is weighed once per time; without fix measurement it may)");
-    require(dt <= kMaxGapS, "timestamp " + number_text(f.timestamp) + " is " + number_text(dt) +
+    require(dt <= kMaxStepS, "timestamp " + number_text(f.timestamp) + " is " + number_text(dt) +
                                 " s after the previous frame's (more than a day)");
   }
   const double fix_sigma_m = f.fix_sigma_m.value_or(options_.fix_sigma_m);

@@ -201,10 +201,7 @@ PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
 }
 
 namespace {
-// Motion the filter takes in one step; beyond it the state could leave the
-// doubles (1e300 m of odometry), so it is refused before anything moves.
-constexpr double kMaxStepS = 86400, kMaxOdometryM = 1000, kMaxOdometryYawDeg = 360;
-
+// Refused before anything moves (kMaxStepS, tracking.hpp).
 void check_step(double dt) {
   if (!(dt >= 0 && dt <= kMaxStepS))
     throw Error("tracker predict: time step " + number_text(dt) + " s is not in [0, 86400] (a day)");

@@ -173,12 +173,12 @@ std::size_t for_each_frame(const std::string& path, bool want_odometry, double f
       if (want_odometry && reader.rows() > 1) {
         f.odometry = Odometry{t.number(r, "odom_forward_m"), t.number(r, "odom_right_m"), t.number(r, "odom_yaw_deg")};
         for (const char* c : {"odom_forward_m", "odom_right_m"})
-          if (!(std::fabs(t.number(r, c)) <= 1000))
+          if (!(std::fabs(t.number(r, c)) <= kMaxOdometryM))
             throw Error(row.where + ": column '" + c + "': " + t.text(r, c) + " is not within 1000 m (a frame's motion)");
-        if (!(std::fabs(f.odometry->yaw_deg) <= 360))
+        if (!(std::fabs(f.odometry->yaw_deg) <= kMaxOdometryYawDeg))
           throw Error(row.where + ": column 'odom_yaw_deg': " + t.text(r, "odom_yaw_deg") + " is not within 360 deg");
       }
-      if (!skip_bad && previous && f.timestamp - *previous > 86400)
+      if (!skip_bad && previous && f.timestamp - *previous > kMaxStepS)
         throw Error(row.where + ": column 'timestamp': " + t.text(r, "timestamp") +
                     " is more than a day after the previous frame's");
       f.truth_lat = t.optional_number(r, "gt_lat");

@@ -1,12 +1,8 @@
 // Image files: header sniffing, decoding with OpenCV, cv::Mat views.
 #include "ccvpe/image_io.hpp"
 
-#include <sys/stat.h>
-
 #include <algorithm>
-#include <cerrno>
 #include <cstring>
-#include <fstream>
 #include <limits>
 
 #include <opencv2/imgcodecs.hpp>
@@ -314,31 +310,9 @@ cv::Mat decode_image(const void* bytes, std::size_t size, const std::string& wha
   return m;
 }
 
-namespace {
-// The first n bytes of an image file, after read_file's checks of the whole.
-std::string read_prefix(const std::string& path, std::size_t n) {
-  const std::string at = path + ": cannot read image: ";
-  struct stat st {};
-  if (::stat(path.c_str(), &st) != 0)
-    throw Error(at + "cannot open: " + (errno == ENOENT ? "no such file" : std::strerror(errno)));
-  if (S_ISDIR(st.st_mode)) throw Error(at + "is a directory");
-  if (!S_ISREG(st.st_mode)) throw Error(at + "not a regular file");
-  if (st.st_size == 0) throw Error(at + "empty file");
-  if (static_cast<std::uint64_t>(st.st_size) > kMaxImageFileBytes)
-    throw Error(at + std::to_string(st.st_size) + " bytes, more than the limit of " +
-                std::to_string(kMaxImageFileBytes));
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(at + "cannot open: " + std::strerror(errno));
-  std::string bytes(std::min<std::size_t>(n, static_cast<std::size_t>(st.st_size)), '\0');
-  in.read(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  if (static_cast<std::size_t>(in.gcount()) != bytes.size()) throw Error(at + "read error");
-  return bytes;
-}
-}  // namespace
-
 ImageHeader read_image_file_header(const std::string& path) {
   constexpr std::size_t kFirst = std::size_t{1} << 20;
-  std::string bytes = read_prefix(path, kFirst);
+  std::string bytes = read_file_prefix(path, kMaxImageFileBytes, kFirst, "cannot read image: ", false);
   ImageHeader h;
   try {
     h = read_image_header(bytes.data(), bytes.size(), path);

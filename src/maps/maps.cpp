@@ -160,6 +160,12 @@ MapPoint RasterCrop::locate(double u, double v, double heading_image_deg) const 
   return locate_in(*grid, *map_grid, u, v, heading_image_deg);
 }
 
+bool in_footprint(const std::vector<cv::Rect2d>& rects, double u, double v) {
+  for (const cv::Rect2d& r : rects)
+    if (u >= r.x && u < r.x + r.width && v >= r.y && v < r.y + r.height) return true;
+  return false;
+}
+
 // A VRT's footprint: the destination rectangles of band 1's sources, in map
 // pixels; empty when the sources cover the whole raster (or it is no VRT).
 // A VRT without a nodata value reads its gaps as valid black pixels, and its
@@ -182,27 +188,17 @@ std::vector<cv::Rect2d> vrt_footprint(GDALDatasetH ds, int width, int height) {
                          CPLAtof(CPLGetXMLValue(dst, "xSize", "0")), CPLAtof(CPLGetXMLValue(dst, "ySize", "0")));
     }
   }
-  // Covered whole? Test pixel centres on a grid fine enough for tile-sized rectangles.
-  auto covered = [&](double u, double v) {
-    for (const cv::Rect2d& r : rects)
-      if (u >= r.x && u < r.x + r.width && v >= r.y && v < r.y + r.height) return true;
-    return false;
-  };
+  if (rects.empty()) return {cv::Rect2d()};  // no sources: all nodata
+  // Covered whole? Pixel centres on a grid fine enough for tile-sized rectangles, the last row and column too.
   const int step = std::max(1, std::min(width, height) / 256);
-  for (int y = 0; y < height; y += step)
-    for (int x = 0; x < width; x += step)
-      if (!covered(x + 0.5, y + 0.5)) return rects.empty() ? std::vector<cv::Rect2d>{cv::Rect2d()} : rects;
-  for (int y = 0; y < height; y += step)  // and along the last row and column
-    if (!covered(width - 0.5, y + 0.5)) return rects;
-  for (int x = 0; x < width; x += step)
-    if (!covered(x + 0.5, height - 0.5)) return rects;
+  for (int y = 0;; y = std::min(y + step, height - 1)) {
+    for (int x = 0;; x = std::min(x + step, width - 1)) {
+      if (!in_footprint(rects, x + 0.5, y + 0.5)) return rects;
+      if (x == width - 1) break;
+    }
+    if (y == height - 1) break;
+  }
   return {};
-}
-
-bool in_footprint(const std::vector<cv::Rect2d>& rects, double u, double v) {
-  for (const cv::Rect2d& r : rects)
-    if (u >= r.x && u < r.x + r.width && v >= r.y && v < r.y + r.height) return true;
-  return false;
 }
 
 GeoRaster GeoRaster::open(const std::string& path, const MapOptions& options) {
