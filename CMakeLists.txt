@@ -130,10 +130,14 @@ add_library(ccvpe_io
   src/io/npy.cpp
   src/io/zip.cpp
   src/io/preprocess.cpp
+  src/io/image_transform.cpp
   src/io/weight_file.cpp
   src/io/weight_writer.cpp
 )
 target_link_libraries(ccvpe_io PUBLIC ccvpe_runtime PRIVATE ZLIB::ZLIB)
+# Pillow's geometry and the reference's metrics round every product and sum on
+# its own, as Python and Pillow do: no fused multiply-adds.
+set_source_files_properties(src/io/image_transform.cpp src/apps/evaluation.cpp PROPERTIES COMPILE_OPTIONS $<$<CXX_COMPILER_ID:GNU,Clang>:-ffp-contract=off>)
 if(CCVPE_WITH_OPENCV)
   # Image files (image_io.hpp, whose interface is cv::Mat).
   target_sources(ccvpe_io PRIVATE src/io/image_io.cpp)

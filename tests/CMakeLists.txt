@@ -87,6 +87,11 @@ add_test(NAME cli_eval COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_eval PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 
+# The paper's test protocols against the authors' own scripts' results (tests/data/protocol).
+add_test(NAME protocols COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_protocols.py
+  $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(protocols PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+
 add_test(NAME cli_track COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/cli_track_test.py
   $<TARGET_FILE:ccvpe-cli> ${CCVPE_MODELS_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/data)
 set_tests_properties(cli_track PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)

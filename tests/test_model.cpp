@@ -184,3 +184,32 @@ TEST_CASE("model: limited field of view options", "[model][vigor]") {
   CHECK_THROWS_WITH(zero.estimate(view_of(pano), view_of(aerial), both), Catch::Contains("either"));
   CHECK_THROWS_WITH(cached_model("kitti").ground_input(view_of(pano), narrow), Catch::Contains("VIGOR"));
 }
+
+TEST_CASE("model: ground_roll_deg rolls the resized panorama as torch.roll, halves to even", "[model][vigor]") {
+  // 50.90625 / 360 * 640 = 90.5 -> 90 (even); 51.46875 -> 91.5 -> 92; negative and beyond 360 wrap.
+  CHECK(ground_roll_columns(50.90625, 640) == 90);
+  CHECK(ground_roll_columns(51.46875, 640) == 92);
+  CHECK(ground_roll_columns(197.57286141, 640) == 351);
+  CHECK(ground_roll_columns(-90, 640) == -160);
+  CHECK(ground_roll_columns(720 + 45, 640) == 80);
+  const cv::Mat pano = read_image(golden_path("vigor-pano", "ground.png"));
+  const Model& m = cached_model("vigor");
+  const Tensor plain = m.ground_input(view_of(pano), EstimateOptions{});
+  EstimateOptions o;
+  o.ground_roll_deg = 50.90625;
+  const Tensor rolled = m.ground_input(view_of(pano), o);
+  REQUIRE(rolled.shape() == plain.shape());
+  const int w = static_cast<int>(plain.dim(1));
+  for (int y : {0, 159, 319})
+    for (int x : {0, 89, 90, 91, 639}) {
+      INFO("row " << y << ", column " << x);
+      CHECK(rolled.at(y, x, 1) == plain.at(y, (x - 90 + w) % w, 1));
+    }
+  // The crop comes after the roll; other families refuse it.
+  o.crop_fov_deg = 90;
+  const Tensor crop = cached_model("vigor-zero").ground_input(view_of(pano), o);
+  CHECK(crop.at(10, 0, 0) == rolled.at(10, 0, 0));
+  EstimateOptions k;
+  k.ground_roll_deg = 10;
+  CHECK_THROWS_WITH(cached_model("kitti").ground_input(view_of(pano), k), Catch::Contains("VIGOR family only"));
+}

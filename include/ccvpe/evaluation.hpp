@@ -17,6 +17,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -45,6 +46,40 @@ struct GridCell {
   int row = 0, col = 0;
 };
 GridCell grid_cell_at(double u, double v, int width, int height, int rows, int cols);
+
+// ---- The reference's own test loops (CCVPE train_VIGOR.py, train_KITTI.py),
+// quirks included, for reproducing the paper's tables (eval-report
+// --protocol reference; docs/reproducing.md).
+//
+// The ground-truth cell is the arg-max of the reference's Gaussian label
+// exp(-d^2 / 32) (float32) over np.meshgrid(np.linspace(x0, x0 + cols, cols),
+// np.linspace(y0, y0 + rows, rows)), the first of equal maxima in row-major
+// order; (x0, y0) come from the loader (ccvpe-lists writes them as the
+// ref_label_x0, ref_label_y0 columns).
+GridCell reference_label_peak(double x0, double y0, int rows, int cols);
+
+// The loops' angle of an orientation vector: acos(cos), negated mod 360 when
+// sin < 0, degrees; nullopt when |cos| > 1 or |sin| > 1 (they skip the pair's
+// orientation then). The vector's components are float32, as theirs.
+std::optional<double> reference_angle_deg(float cos_value, float sin_value);
+
+enum class ReferenceProtocol { Vigor, Kitti };
+struct ReferencePair {
+  GridCell gt, pred;
+  double localization_m = 0;
+  // Only when the predicted vector passes the filter (reference_angle_deg).
+  std::optional<double> orientation_deg;
+  // KITTI only: |cos|, |sin| of the angle between the true heading and the
+  // cell offset (as arctan2(|dcol|, |drow|)) times the distance.
+  double lateral_m = 0, longitudinal_m = 0;
+};
+// One pair's errors as the loop computes them: the distance in cells times
+// metres_per_pixel (VIGOR: the city's metres per 640-px pixel, then / 512 *
+// 640; KITTI: the satmap's); the orientation between the predicted vector
+// and the label's (cos, sin of gt_angle_deg in float32, the loader's
+// orientation_angle, in the model's own angle convention).
+ReferencePair reference_pair(ReferenceProtocol protocol, GridCell gt, GridCell pred, double metres_per_pixel,
+                             double gt_angle_deg, float pred_cos, float pred_sin);
 
 // One evaluated pair, what the summary needs.
 struct PairResult {

@@ -23,6 +23,13 @@ struct EstimateOptions {
   // VIGOR family only, at most one of the two (both 0 = the model's full 360 deg input):
   double fov_deg = 0;       // the ground image shows only this many degrees (docs/reference.md section 7)
   double crop_fov_deg = 0;  // crop a full panorama to its first F degrees, as the reference evaluation does
+  // VIGOR family only: roll the resized panorama right by round(deg / 360 * W)
+  // columns (halves to even; W the model's ground width), before any crop, as
+  // the reference's unknown-orientation test rolls every panorama by its
+  // rotation (ccvpe-lists vigor --orientation-test). The estimate then
+  // describes the rolled panorama: its centre looks about `deg` degrees
+  // counter-clockwise of the stored one's.
+  double ground_roll_deg = 0;
   // Known heading (clockwise from aerial up, of the ground image's centre) +- half-width.
   std::optional<double> heading_prior_deg;
   double prior_halfwidth_deg = 0;
@@ -30,6 +37,9 @@ struct EstimateOptions {
   bool keep_maps = false;    // fill Estimate::logits, heatmap, orientation
   bool keep_scores = false;  // fill Estimate::scores
 };
+
+// The columns ground_roll_deg rolls a panorama of `width` columns by (torch.roll's shift).
+int ground_roll_columns(double roll_deg, int width);
 
 // Numerical hazards an estimate met; its numbers stay finite. Bits of Estimate::flags.
 // (NaN or Inf in a stage's input, or produced by overflow, is a ccvpe::Error instead.)

@@ -134,6 +134,92 @@ GridCell grid_cell_at(double u, double v, int width, int height, int rows, int c
   return c;
 }
 
+namespace {
+
+constexpr double kRefPi = 3.141592653589793;  // numpy's and Python's pi
+
+// np.linspace(start, start + n, n): i * step + start, the last exactly the stop.
+std::vector<double> reference_linspace(double start, int n) {
+  std::vector<double> v(static_cast<std::size_t>(n));
+  const double stop = start + n;
+  const double step = n > 1 ? (stop - start) / (n - 1) : 0.0;
+  for (int i = 0; i < n; ++i) v[static_cast<std::size_t>(i)] = i * step + start;
+  if (n > 1) v.back() = stop;
+  return v;
+}
+
+// Python's float `a % b` for b > 0.
+double python_mod(double a, double b) {
+  double m = std::fmod(a, b);
+  if (m != 0 && m < 0) m += b;
+  return m == 0 ? 0.0 : m;
+}
+
+std::size_t index_of_smallest_magnitude(const std::vector<double>& v) {
+  std::size_t best = 0;
+  for (std::size_t i = 1; i < v.size(); ++i)
+    if (std::fabs(v[i]) < std::fabs(v[best])) best = i;
+  return best;
+}
+
+}  // namespace
+
+GridCell reference_label_peak(double x0, double y0, int rows, int cols) {
+  if (rows < 1 || cols < 1) throw Error("reference_label_peak: the grid must not be empty");
+  if (!std::isfinite(x0) || !std::isfinite(y0)) throw Error("reference_label_peak: the label grid is not finite");
+  const std::vector<double> xs = reference_linspace(x0, cols), ys = reference_linspace(y0, rows);
+  // The label only falls with the distance, and float32 only merges values
+  // within a cell or two of its centre, so the first maximum of the whole
+  // grid lies next to the cell nearest the centre; far outside the grid
+  // (every value 0 or denormal), the whole grid is searched.
+  auto value = [&](int r, int c) {
+    const double x = xs[static_cast<std::size_t>(c)], y = ys[static_cast<std::size_t>(r)];
+    const double d = std::sqrt(x * x + y * y);
+    return static_cast<float>(std::exp(-(d * d / 32.0)));
+  };
+  const int r0 = static_cast<int>(index_of_smallest_magnitude(ys)), c0 = static_cast<int>(index_of_smallest_magnitude(xs));
+  const bool near = value(r0, c0) > 1e-30f;
+  const int ra = near ? std::max(0, r0 - 3) : 0, rb = near ? std::min(rows - 1, r0 + 3) : rows - 1;
+  const int ca = near ? std::max(0, c0 - 3) : 0, cb = near ? std::min(cols - 1, c0 + 3) : cols - 1;
+  GridCell best{ra, ca};
+  float top = -1;
+  for (int r = ra; r <= rb; ++r)
+    for (int c = ca; c <= cb; ++c)
+      if (const float g = value(r, c); g > top) top = g, best = {r, c};
+  return best;
+}
+
+std::optional<double> reference_angle_deg(float cos_value, float sin_value) {
+  if (!(std::fabs(cos_value) <= 1 && std::fabs(sin_value) <= 1)) return std::nullopt;
+  const double a = std::acos(static_cast<double>(cos_value));
+  constexpr double kRadToDeg = 180.0 / kRefPi;  // math.degrees
+  return sin_value < 0 ? python_mod(-a * kRadToDeg, 360.0) : a * kRadToDeg;
+}
+
+ReferencePair reference_pair(ReferenceProtocol protocol, GridCell gt, GridCell pred, double metres_per_pixel,
+                             double gt_angle_deg, float pred_cos, float pred_sin) {
+  ReferencePair p;
+  p.gt = gt;
+  p.pred = pred;
+  const int dr = gt.row - pred.row, dc = gt.col - pred.col;
+  const double cells = std::sqrt(static_cast<double>(dr * dr + dc * dc));
+  p.localization_m = protocol == ReferenceProtocol::Vigor ? cells * metres_per_pixel / 512 * 640 : cells * metres_per_pixel;
+  if (protocol == ReferenceProtocol::Kitti) {
+    const double towards = std::atan2(std::abs(dc), std::abs(dr)) * 180 / kRefPi;
+    const double diff = std::fabs(gt_angle_deg - towards);
+    p.longitudinal_m = std::fabs(std::cos(diff * kRefPi / 180) * cells) * metres_per_pixel;
+    p.lateral_m = std::fabs(std::sin(diff * kRefPi / 180) * cells) * metres_per_pixel;
+  }
+  const auto pred_angle = reference_angle_deg(pred_cos, pred_sin);
+  if (pred_angle) {
+    const double r = gt_angle_deg * kRefPi / 180;
+    const double gt_angle = *reference_angle_deg(static_cast<float>(std::cos(r)), static_cast<float>(std::sin(r)));
+    const double d = std::fabs(gt_angle - *pred_angle);
+    p.orientation_deg = std::min(d, 360 - d);
+  }
+  return p;
+}
+
 double mean_of(const std::vector<double>& values) {
   if (values.empty()) return 0;
   return std::accumulate(values.begin(), values.end(), 0.0) / static_cast<double>(values.size());

@@ -11,11 +11,14 @@
 
 #include <unistd.h>
 
+#include <opencv2/imgproc.hpp>
+
 #include "ccvpe/csv.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/evaluation.hpp"
 #include "ccvpe/files.hpp"
 #include "ccvpe/image_io.hpp"
+#include "ccvpe/image_transform.hpp"
 #include "ccvpe/model.hpp"
 #include "common.hpp"
 #include "eval_pairs.hpp"
@@ -94,6 +97,15 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
     mine_count += p.index % shard.count == shard.index;
   });
   const ccvpe::Model model = ccvpe::Model::load(a.model);
+  const PairListColumns protocol = pair_list_columns(a.pairs);
+  const std::string& family = model.config().family_name;
+  auto refuse = [&](const std::string& columns, const std::string& wanted) {
+    throw Error(a.pairs + ": its " + columns + " columns are for " + wanted + " models; " + a.model + " is a " +
+                family + " model");
+  };
+  if (protocol.ground_roll && model.config().family != ccvpe::Family::Vigor) refuse("ground_roll_deg", "VIGOR");
+  if (protocol.kitti && model.config().family != ccvpe::Family::Kitti) refuse("kitti_*", "KITTI");
+  if (protocol.reference && model.config().family == ccvpe::Family::Oxford) refuse("ref_*", "VIGOR and KITTI");
   const auto t0 = Clock::now();
 
   ResultsHeader header;
@@ -105,6 +117,9 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
   header.model_bytes = fs::file_size(a.model);
   header.family = model.config().family_name;
   header.options = options_json(a, cli_prior);
+  header.options["protocol_columns"] = {{"ground_roll_deg", protocol.ground_roll},
+                                        {"kitti_test_aerial", protocol.kitti},
+                                        {"reference", protocol.reference}};
   header.shard = shard;
   header.shard_pairs = mine_count;
 
@@ -143,7 +158,7 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
     const auto tp = Clock::now();
     std::string line;
     try {
-      if (!encoded_key || encoded_key->first != p.aerial_path || !(encoded_key->second == p.window)) {
+      if (p.kitti || !encoded_key || encoded_key->first != p.aerial_path || !(encoded_key->second == p.window)) {
         encoded_key.reset();
         if (cached_path != p.aerial_path || cached_image.empty()) {
           cached_path.clear();
@@ -152,6 +167,11 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
         }
         cv::Mat aerial = cached_image;
         if (p.window) aerial = cached_image(cv::Rect(p.window->x, p.window->y, p.window->size, p.window->size)).clone();
+        if (p.kitti) {
+          const ccvpe::RgbImage turned = ccvpe::kitti_test_aerial(ccvpe::view_of(cached_image), *p.kitti);
+          aerial = cv::Mat(turned.height, turned.width, CV_8UC3, const_cast<uint8_t*>(turned.data.data())).clone();
+          cv::cvtColor(aerial, aerial, cv::COLOR_RGB2BGR);  // view_of reads cv::Mat as BGR
+        }
         encoding = model.encode_aerial(model.aerial_input(ccvpe::view_of(aerial)), a.threads);
         encoded_w = aerial.cols;
         encoded_h = aerial.rows;
@@ -165,6 +185,7 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
       o.crop_fov_deg = a.crop_fov;
       o.threads = a.threads;
       o.keep_maps = true;
+      o.ground_roll_deg = p.ground_roll_deg;
       if (p.prior) {
         o.heading_prior_deg = p.prior;
         o.prior_halfwidth_deg = p.halfwidth;
@@ -196,6 +217,16 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
       r.prediction = {e.u, e.v, e.heading_deg, e.row, e.col};
       r.gt = {p.gt_u, p.gt_v, p.gt_heading, gt.row, gt.col};
       r.warnings = e.warnings;
+      const int64_t best = static_cast<int64_t>(e.row) * e.orientation.dim(1) + e.col;
+      r.prediction_vector = {e.orientation[best * 2], e.orientation[best * 2 + 1]};
+      r.grid_rows = static_cast<int>(e.heatmap.dim(0));
+      r.grid_cols = static_cast<int>(e.heatmap.dim(1));
+      r.reference = p.reference;
+      if (p.reference) {
+        const ccvpe::GridCell c =
+            ccvpe::reference_label_peak(p.reference->label_x0, p.reference->label_y0, r.grid_rows, r.grid_cols);
+        r.reference_probability_at_gt = e.heatmap.at(c.row, c.col, 0);
+      }
       r.seconds = seconds_since(tp);
       line = to_json(r).dump();
     } catch (const std::exception& ex) {
@@ -267,7 +298,12 @@ void add_eval_commands(CLI::App& app, Commands& commands) {
   CLI::App* rep = app.add_subcommand("eval-report", "merge eval results (shards) and print the paper's metrics");
   rep->add_option("results", ra->inputs, "results files of ccvpe eval (the shards of one pair list)")->required();
   rep->add_option("--json", ra->json_out, "write the metrics as JSON to this file ('-' = stdout)")->check(output_path());
-  rep->add_option("--plot", ra->plot_out, "write the error-vs-confidence plot (Fig. 8) as PNG")->check(output_path());
+  auto plot = rep->add_option("--plot", ra->plot_out, "write the error-vs-confidence plot (Fig. 8) as PNG")->check(output_path());
+  rep->add_option("--protocol", ra->protocol,
+                  "project: this project's metrics (default); reference: the authors' test loops' (train_VIGOR.py, "
+                  "train_KITTI.py), for the paper's tables")
+      ->check(CLI::IsMember({"project", "reference"}))
+      ->excludes(plot);
   commands.push_back({rep, [ra] { return run_report(*ra); }});
 }
 

@@ -68,7 +68,28 @@ namespace {
 // The list's layout, from its header.
 struct PairColumns {
   bool window = false;
+  PairListColumns protocol;
 };
+
+constexpr const char* kKittiColumns[] = {"kitti_heading_rotation_deg", "kitti_align_dx", "kitti_align_dy",
+                                         "kitti_shift_dx", "kitti_shift_dy", "kitti_test_rotation_deg",
+                                         "kitti_crop_size"};
+constexpr const char* kReferenceColumns[] = {"ref_label_x0", "ref_label_y0", "ref_angle_deg",
+                                             "ref_metres_per_pixel"};
+
+// true when the list has all of `names`, false when none; an error for some.
+template <std::size_t N>
+bool column_group(const CsvTable& t, const std::string& path, const char* const (&names)[N], const char* what) {
+  std::size_t have = 0;
+  for (const char* n : names) have += t.has_column(n);
+  if (have != 0 && have != N)
+    throw Error(path + ": the " + what + " columns go together: " + [&] {
+      std::string all;
+      for (const char* n : names) all += (all.empty() ? "" : ", ") + std::string(n);
+      return all;
+    }());
+  return have == N;
+}
 
 PairColumns pair_columns(const CsvTable& t, const std::string& path) {
   t.require_columns({"ground", "aerial", "gt_u", "gt_v", "gt_heading_deg", "metres_per_pixel"});
@@ -77,6 +98,10 @@ PairColumns pair_columns(const CsvTable& t, const std::string& path) {
   if (c.window) t.require_columns({"aerial_x", "aerial_y", "aerial_size"});
   if (t.has_column("heading_prior_deg") != t.has_column("prior_halfwidth_deg"))
     throw Error(path + ": columns 'heading_prior_deg' and 'prior_halfwidth_deg' go together");
+  c.protocol.ground_roll = t.has_column("ground_roll_deg");
+  c.protocol.kitti = column_group(t, path, kKittiColumns, "KITTI test aerial (kitti_*)");
+  c.protocol.reference = column_group(t, path, kReferenceColumns, "reference protocol (ref_*)");
+  if (c.protocol.kitti && c.window) throw Error(path + ": give a window (aerial_x, ...) or kitti_* columns, not both");
   return c;
 }
 
@@ -111,6 +136,31 @@ PairSpec parse_pair(const CsvTable& t, std::size_t r, int64_t index, const PairC
     p.prior = *prior;
     p.halfwidth = *halfwidth;
   }
+  if (cols.protocol.ground_roll) p.ground_roll_deg = t.number(r, "ground_roll_deg");
+  if (cols.protocol.kitti) {
+    KittiTestAerial k;
+    k.heading_rotation_deg = t.number(r, "kitti_heading_rotation_deg");
+    k.align_dx = t.number(r, "kitti_align_dx");
+    k.align_dy = t.number(r, "kitti_align_dy");
+    k.shift_dx = t.number(r, "kitti_shift_dx");
+    k.shift_dy = t.number(r, "kitti_shift_dy");
+    k.test_rotation_deg = t.number(r, "kitti_test_rotation_deg");
+    k.crop_size = whole_number(t, r, "kitti_crop_size", 1);
+    if (p.gt_u >= k.crop_size || p.gt_v >= k.crop_size)
+      throw Error(p.location + ": the ground truth lies outside the " + std::to_string(k.crop_size) +
+                  "-pixel KITTI test aerial image");
+    p.kitti = k;
+  }
+  if (cols.protocol.reference) {
+    PairSpec::Reference ref;
+    ref.label_x0 = t.number(r, "ref_label_x0");
+    ref.label_y0 = t.number(r, "ref_label_y0");
+    ref.angle_deg = t.number(r, "ref_angle_deg");
+    ref.metres_per_pixel = t.number(r, "ref_metres_per_pixel");
+    if (!(ref.metres_per_pixel > 0 && ref.metres_per_pixel <= kMaxMetresPerPixel))
+      throw Error(p.location + ": column 'ref_metres_per_pixel' is not in (0, 1000] metres");
+    p.reference = ref;
+  }
   if (cols.window) {
     const bool any =
         !t.text(r, "aerial_x").empty() || !t.text(r, "aerial_y").empty() || !t.text(r, "aerial_size").empty();
@@ -126,6 +176,11 @@ PairSpec parse_pair(const CsvTable& t, std::size_t r, int64_t index, const PairC
 }
 
 }  // namespace
+
+PairListColumns pair_list_columns(const std::string& path) {
+  CsvReader reader(path);
+  return pair_columns(reader.row(), path).protocol;
+}
 
 int64_t for_each_pair(const std::string& path, const std::function<void(const PairSpec&)>& visit) {
   CsvReader reader(path);
@@ -154,7 +209,11 @@ void check_pair_image(const PairSpec& p, ImageHeaderCache& cache) {
   } catch (const Error& e) {
     throw Error(p.location + ": " + e.what());
   }
-  if (p.window) {
+  if (p.kitti) {
+    if (p.kitti->crop_size > aerial.width || p.kitti->crop_size > aerial.height)
+      throw Error(p.location + ": the " + std::to_string(p.kitti->crop_size) + "-pixel KITTI test crop does not fit in " +
+                  p.aerial + " (" + std::to_string(aerial.width) + " x " + std::to_string(aerial.height) + " pixels)");
+  } else if (p.window) {
     const Window& w = *p.window;
     if (w.x + w.size > aerial.width || w.y + w.size > aerial.height)
       throw Error(p.location + ": aerial window x " + std::to_string(w.x) + ", y " + std::to_string(w.y) +

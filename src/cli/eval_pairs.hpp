@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "ccvpe/image_io.hpp"
+#include "ccvpe/image_transform.hpp"
 
 namespace ccvpe::cli {
 
@@ -40,7 +41,21 @@ struct PairSpec {
   std::optional<double> prior;
   double halfwidth = 0;
   std::optional<Window> window;
+  // The reference's test protocols (ccvpe-lists ... --help, docs/reproducing.md):
+  double ground_roll_deg = 0;                // ground_roll_deg: VIGOR's unknown-orientation roll
+  std::optional<KittiTestAerial> kitti;      // kitti_*: SatGrdDatasetTest's aerial image of the satmap
+  struct Reference {                         // ref_*: what its test loop measures against
+    double label_x0 = 0, label_y0 = 0, angle_deg = 0, metres_per_pixel = 0;
+  };
+  std::optional<Reference> reference;
 };
+
+// Which protocol columns a list has (all pairs of a list share them).
+struct PairListColumns {
+  bool ground_roll = false, kitti = false, reference = false;
+};
+// The columns of the list at `path`, from its header row.
+PairListColumns pair_list_columns(const std::string& path);
 
 // A pixel of an aerial image is at most a kilometre on the ground.
 constexpr double kMaxMetresPerPixel = 1000;

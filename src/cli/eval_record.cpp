@@ -112,6 +112,14 @@ json to_json(const PairRecord& r) {
   if (r.window) line["window"] = {{"x", r.window->x}, {"y", r.window->y}, {"size", r.window->size}};
   if (r.heading_prior)
     line["heading_prior"] = {{"heading_deg", r.heading_prior->first}, {"halfwidth_deg", r.heading_prior->second}};
+  line["prediction"]["vector"] = {r.prediction_vector[0], r.prediction_vector[1]};
+  line["grid"] = {{"rows", r.grid_rows}, {"cols", r.grid_cols}};
+  if (r.reference)
+    line["reference"] = {{"label_x0", r.reference->label_x0},
+                         {"label_y0", r.reference->label_y0},
+                         {"angle_deg", r.reference->angle_deg},
+                         {"metres_per_pixel", r.reference->metres_per_pixel},
+                         {"probability_at_gt", r.reference_probability_at_gt}};
   return line;
 }
 
@@ -126,6 +134,34 @@ ccvpe::PairResult pair_result_from_json(const json& j, uint64_t rows, const std:
   for (const ErrorField& f : kErrorFields) r.errors.*f.value = number_at(e, f.key, where);
   r.probability_at_gt = number_at(j, "probability_at_gt", where);
   r.confidence = number_at(j, "confidence", where);
+  return r;
+}
+
+ReferenceRecord reference_record_from_json(const json& j, const std::string& where) {
+  if (!j.contains("reference"))
+    throw Error(where + ": no 'reference' block: the pair list had no ref_* columns (ccvpe-lists vigor "
+                "--orientation-test, or kitti with its test file, writes them)");
+  ReferenceRecord r;
+  r.id = j.value("id", std::string());
+  const json& pred = member(j, "prediction", where);
+  const json& grid = member(j, "grid", where);
+  const json& vec = member(pred, "vector", where);
+  if (!vec.is_array() || vec.size() != 2 || !vec[0].is_number() || !vec[1].is_number())
+    throw Error(where + ": 'prediction.vector' is not [cos, sin]");
+  r.prediction_vector = {vec[0].get<float>(), vec[1].get<float>()};
+  r.grid_rows = static_cast<int>(number_at(grid, "rows", where));
+  r.grid_cols = static_cast<int>(number_at(grid, "cols", where));
+  r.pred.row = static_cast<int>(number_at(pred, "row", where));
+  r.pred.col = static_cast<int>(number_at(pred, "col", where));
+  if (r.grid_rows < 1 || r.grid_cols < 1 || r.pred.row < 0 || r.pred.row >= r.grid_rows || r.pred.col < 0 ||
+      r.pred.col >= r.grid_cols)
+    throw Error(where + ": the predicted cell is not in its grid");
+  const json& ref = member(j, "reference", where);
+  r.reference.label_x0 = number_at(ref, "label_x0", where);
+  r.reference.label_y0 = number_at(ref, "label_y0", where);
+  r.reference.angle_deg = number_at(ref, "angle_deg", where);
+  r.reference.metres_per_pixel = number_at(ref, "metres_per_pixel", where);
+  r.probability_at_gt = number_at(ref, "probability_at_gt", where);
   return r;
 }
 

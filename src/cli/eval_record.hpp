@@ -3,6 +3,7 @@
 // to write them and by eval-report to read them back.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -58,6 +59,10 @@ struct PairRecord {
   double metres_per_pixel = 0;
   std::optional<std::pair<double, double>> heading_prior;  // heading, half-width, degrees
   Pose prediction, gt;
+  std::array<float, 2> prediction_vector{};  // the orientation field (cos, sin) at the predicted cell
+  int grid_rows = 0, grid_cols = 0;           // of the heatmap
+  std::optional<PairSpec::Reference> reference;  // the list's ref_* columns
+  double reference_probability_at_gt = 0;        // heatmap at the reference's ground-truth cell
   std::vector<std::string> warnings;
   double seconds = 0;
 };
@@ -65,5 +70,18 @@ json to_json(const PairRecord& r);
 // The `result` part of a line of a file whose pair list has `rows` rows;
 // throws ccvpe::Error naming `where`.
 ccvpe::PairResult pair_result_from_json(const json& j, uint64_t rows, const std::string& where);
+
+// What eval-report --protocol reference reads of a line: the pair's id, its
+// cells and the inputs of the reference's metrics. ccvpe::Error naming
+// `where` when the line has no "reference" block (a list without ref_*).
+struct ReferenceRecord {
+  std::string id;
+  ccvpe::GridCell pred;
+  int grid_rows = 0, grid_cols = 0;
+  std::array<float, 2> prediction_vector{};
+  PairSpec::Reference reference;
+  double probability_at_gt = 0;  // at the reference's ground-truth cell
+};
+ReferenceRecord reference_record_from_json(const json& j, const std::string& where);
 
 }  // namespace ccvpe::cli

@@ -32,7 +32,8 @@ std::string percent(double share) {
 }
 
 std::string format_report(const std::vector<ResultFile>& files, const ccvpe::Metrics& m,
-                          const std::vector<int64_t>& missing, const std::vector<int64_t>& failed, int64_t rows) {
+                          const std::vector<int64_t>& missing, const std::vector<int64_t>& failed, int64_t rows,
+                          bool along_across = true) {
   std::ostringstream o;
   char buf[256];
   const ResultsHeader& h = *files.front().header;
@@ -67,8 +68,10 @@ std::string format_report(const std::vector<ResultFile>& files, const ccvpe::Met
   std::snprintf(buf, sizeof buf, "%-19s %9s %9s %9s %9s %9s\n", "", "mean", "median", "< 1 m", "< 3 m", "< 5 m");
   o << buf;
   row("localization (m)", m.localization);
-  row("lateral (m)", m.lateral);
-  row("longitudinal (m)", m.longitudinal);
+  if (along_across) {
+    row("lateral (m)", m.lateral);
+    row("longitudinal (m)", m.longitudinal);
+  }
   std::snprintf(buf, sizeof buf, "%-19s %9s %9s %9s %9s %9s\n", "", "mean", "median", "< 1 deg", "< 3 deg",
                 "< 5 deg");
   o << buf;
@@ -76,6 +79,7 @@ std::string format_report(const std::vector<ResultFile>& files, const ccvpe::Met
   std::snprintf(buf, sizeof buf, "%-19s %9.3e %9.3e\n", "probability at GT", m.probability_at_gt_mean,
                 m.probability_at_gt_median);
   o << buf;
+  if (m.ranking.empty()) return o.str();
   o << "\nerror vs confidence (Fig. 8): pairs ranked by confidence (heatmap maximum), most confident first\n";
   std::snprintf(buf, sizeof buf, "%6s %6s %12s %12s %12s %12s\n", "kept", "pairs", "loc mean m", "loc median m",
                 "ori mean deg", "ori med deg");
@@ -95,6 +99,55 @@ json stats_json(const ccvpe::ErrorStats& s, const std::array<double, 3>& thresho
   return json{{"mean", s.mean}, {"median", s.median}, {"share_below", shares}};
 }
 
+// The authors' test loop over the pairs, in pair-index order.
+struct ReferenceSummary {
+  ccvpe::ReferenceProtocol protocol;
+  std::vector<std::pair<int64_t, ReferenceRecord>> records;  // (index, record), sorted
+  std::vector<ccvpe::ReferencePair> pairs;
+  ccvpe::ErrorStats localization, lateral, longitudinal, orientation;
+  double probability_at_gt_mean = 0, probability_at_gt_median = 0;
+};
+
+ccvpe::ErrorStats stats_of(const std::vector<double>& v, const std::array<double, 3>& thresholds) {
+  ccvpe::ErrorStats s;
+  s.mean = ccvpe::mean_of(v);
+  s.median = ccvpe::median_of(v);
+  for (std::size_t k = 0; k < thresholds.size(); ++k) s.share_below[k] = ccvpe::share_below(v, thresholds[k]);
+  return s;
+}
+
+ReferenceSummary reference_summary(const std::string& family,
+                                   std::vector<std::pair<int64_t, ReferenceRecord>> records) {
+  ReferenceSummary r;
+  if (family == "vigor") r.protocol = ccvpe::ReferenceProtocol::Vigor;
+  else if (family == "kitti") r.protocol = ccvpe::ReferenceProtocol::Kitti;
+  else throw Error("--protocol reference: the authors' test loops are reproduced for the vigor and kitti families, "
+                   "not " + family);
+  std::sort(records.begin(), records.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+  std::vector<double> loc, lat, lon, ori, prob;
+  for (const auto& [index, rec] : records) {
+    const ccvpe::GridCell gt =
+        ccvpe::reference_label_peak(rec.reference.label_x0, rec.reference.label_y0, rec.grid_rows, rec.grid_cols);
+    const ccvpe::ReferencePair p =
+        ccvpe::reference_pair(r.protocol, gt, rec.pred, rec.reference.metres_per_pixel, rec.reference.angle_deg,
+                              rec.prediction_vector[0], rec.prediction_vector[1]);
+    loc.push_back(p.localization_m);
+    lat.push_back(p.lateral_m);
+    lon.push_back(p.longitudinal_m);
+    if (p.orientation_deg) ori.push_back(*p.orientation_deg);
+    prob.push_back(rec.probability_at_gt);
+    r.pairs.push_back(p);
+  }
+  r.records = std::move(records);
+  r.localization = stats_of(loc, ccvpe::kMetreThresholds);
+  r.lateral = stats_of(lat, ccvpe::kMetreThresholds);
+  r.longitudinal = stats_of(lon, ccvpe::kMetreThresholds);
+  r.orientation = stats_of(ori, ccvpe::kDegreeThresholds);
+  r.probability_at_gt_mean = ccvpe::mean_of(prob);
+  r.probability_at_gt_median = ccvpe::median_of(prob);
+  return r;
+}
+
 }  // namespace
 
 int run_report(const ReportArgs& a) {
@@ -104,6 +157,7 @@ int run_report(const ReportArgs& a) {
   std::vector<ccvpe::PairResult> results;
   std::map<int64_t, std::string> seen;  // pair index -> FILE:LINE
   std::vector<int64_t> failed;          // pairs eval --keep-going gave up on
+  std::vector<std::pair<int64_t, ReferenceRecord>> reference_records;  // --protocol reference
   for (const std::string& path : a.inputs) {
     std::ifstream in(path);
     if (!in) throw Error(path + ": cannot open");
@@ -152,6 +206,7 @@ int run_report(const ReportArgs& a) {
         throw Error(where + ": pair " + std::to_string(r.index) + " is also in " + it->second +
                     " (overlapping shards?)");
       results.push_back(r);
+      if (a.protocol == "reference") reference_records.emplace_back(r.index, reference_record_from_json(j, where));
     }
     if (in.bad()) throw Error(path + ": read error");
     if (!f.header) throw Error(path + ": empty, not a ccvpe eval results file");
@@ -163,9 +218,33 @@ int run_report(const ReportArgs& a) {
   for (int64_t i = 0; i < rows; ++i)
     if (!seen.count(i)) missing.push_back(i);
 
-  const ccvpe::Metrics m = ccvpe::summarize(results);
+  ccvpe::Metrics m = ccvpe::summarize(results);
   std::sort(failed.begin(), failed.end());
-  const std::string text = format_report(files, m, missing, failed, rows);
+  std::optional<ReferenceSummary> ref;
+  if (a.protocol == "reference") {
+    ref = reference_summary(files.front().header->family, std::move(reference_records));
+    const bool kitti = ref->protocol == ccvpe::ReferenceProtocol::Kitti;
+    m.localization = ref->localization;
+    m.lateral = kitti ? ref->lateral : ccvpe::ErrorStats{};
+    m.longitudinal = kitti ? ref->longitudinal : ccvpe::ErrorStats{};
+    m.orientation = ref->orientation;
+    m.probability_at_gt_mean = ref->probability_at_gt_mean;
+    m.probability_at_gt_median = ref->probability_at_gt_median;
+    m.ranking.clear();
+  }
+  std::string text = format_report(files, m, missing, failed, rows,
+                                   !ref || ref->protocol == ccvpe::ReferenceProtocol::Kitti);
+  if (ref) {
+    char buf[200];
+    std::snprintf(buf, sizeof buf,
+                  "protocol: reference (the authors' %s test loop: their ground-truth cells and metres per cell; "
+                  "%zu of %zu pairs with an orientation)\n",
+                  ref->protocol == ccvpe::ReferenceProtocol::Vigor ? "train_VIGOR.py" : "train_KITTI.py",
+                  static_cast<std::size_t>(std::count_if(ref->pairs.begin(), ref->pairs.end(),
+                                                         [](const auto& p) { return p.orientation_deg.has_value(); })),
+                  ref->pairs.size());
+    text = buf + text;
+  }
 
   if (!a.json_out.empty()) {
     const ResultsHeader& h = *files.front().header;
@@ -192,6 +271,23 @@ int run_report(const ReportArgs& a) {
                          {"orientation_mean_deg", r.orientation_mean_deg},
                          {"orientation_median_deg", r.orientation_median_deg}});
     j["ranking"] = ranking;
+    j["protocol"] = a.protocol;
+    if (ref) {
+      j["ranking"] = nullptr;  // Fig. 8 is the project protocol's
+      if (ref->protocol == ccvpe::ReferenceProtocol::Vigor) j["lateral_m"] = j["longitudinal_m"] = nullptr;
+      json pairs = json::array();
+      for (std::size_t k = 0; k < ref->pairs.size(); ++k) {
+        const ccvpe::ReferencePair& p = ref->pairs[k];
+        pairs.push_back({{"index", ref->records[k].first},
+                         {"id", ref->records[k].second.id},
+                         {"gt_cell", {p.gt.row, p.gt.col}},
+                         {"pred_cell", {p.pred.row, p.pred.col}},
+                         {"localization_m", p.localization_m},
+                         {"orientation_deg", p.orientation_deg ? json(*p.orientation_deg) : json(nullptr)}});
+      }
+      j["pairs_count"] = m.pairs;
+      j["pairs"] = pairs;  // with --protocol reference, the pairs themselves
+    }
     write_text_atomically(a.json_out, j.dump(2) + "\n");
   }
   if (!a.plot_out.empty()) ccvpe::write_png_atomically(a.plot_out, ccvpe::render_ranking_plot(m.ranking));

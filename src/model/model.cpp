@@ -139,9 +139,20 @@ Model::Model(const ModelFile& file) : config_(file.config) {
   }
 }
 
+int ground_roll_columns(double roll_deg, int width) {
+  // The reference: torch.round(tensor(deg / 360) * W), float64, halves to even.
+  return static_cast<int>(std::fmod(std::nearbyint(roll_deg / 360.0 * width), width));
+}
+
 double Model::fov_of(const EstimateOptions& o) const {
   if (o.fov_deg != 0 && o.crop_fov_deg != 0) throw Error("options: give either fov or crop_fov, not both");
   const double f = o.fov_deg != 0 ? o.fov_deg : o.crop_fov_deg;
+  if (!std::isfinite(o.ground_roll_deg)) throw Error("options: ground_roll_deg is not finite");
+  if (o.ground_roll_deg != 0 && config_.family != Family::Vigor)
+    throw Error("options: a panorama roll (ground_roll_deg) applies to the VIGOR family only; this model is " +
+                config_.family_name);
+  if (o.ground_roll_deg != 0 && o.fov_deg != 0 && o.fov_deg != 360)
+    throw Error("options: a panorama roll (ground_roll_deg) needs full panoramas, not fov_deg images");
   if (f == 0 || f == 360) return 360.0;
   if (config_.family != Family::Vigor)
     throw Error("options: a field of view applies to the VIGOR family only; this model is " + config_.family_name);
@@ -162,6 +173,15 @@ Tensor Model::ground_input(const ImageView& ground, const EstimateOptions& o) co
   if (o.fov_deg != 0 && fov < 360.0)
     return preprocess(ground, h, cols, config_.normalize_mean, config_.normalize_std);
   Tensor x = preprocess(ground, h, full, config_.normalize_mean, config_.normalize_std);
+  if (const int k = ground_roll_columns(o.ground_roll_deg, full); k != 0) {
+    // [h, W, 3]: column c takes column (c - k) mod W, as torch.roll(x, k, dims=2)
+    Tensor rolled({h, full, 3});
+    for (int y = 0; y < h; ++y)
+      for (int c = 0; c < full; ++c)
+        std::copy_n(x.data() + (static_cast<int64_t>(y) * full + ((c - k) % full + full) % full) * 3, 3,
+                    rolled.data() + (static_cast<int64_t>(y) * full + c) * 3);
+    x = std::move(rolled);
+  }
   if (cols == full) return x;
   // Reference evaluation crop: the first `cols` columns of the resized panorama.
   Tensor crop({h, cols, 3});

@@ -172,6 +172,30 @@ class VigorTest(ListsTest):
         self.ok('vigor', root, '--area', 'crossarea', '--out', out2)
         self.assertEqual(sorted(r['id'] for r in read_csv(out2)), ['Chicago/p_c1.jpg', 'SanFrancisco/p_f1.jpg'])
 
+    def test_orientation_test_rolls_and_reference_columns(self):
+        root = self.tree(labels='splits_new', suffix='')
+        npy = os.path.join(self.dir, 'crossarea_orientation_test.npy')
+        write(npy, npy_f8([50.90625, 300.0]))
+        out = os.path.join(self.dir, 'rolled.csv')
+        self.ok('vigor', root, '--area', 'crossarea', '--orientation-test', npy, '--out', out)
+        f1, c1 = read_csv(out)    # the loader's order: SanFrancisco, then Chicago
+        self.assertEqual((f1['id'], c1['id']), ('SanFrancisco/p_f1.jpg', 'Chicago/p_c1.jpg'))
+        self.assertEqual(f1['ground_roll_deg'], '50.90625')
+        self.close(f1, 'gt_heading_deg', 360 - 50.90625)    # the rolled centre looks 50.9 deg counter-clockwise
+        self.close(c1, 'gt_heading_deg', 60.0)
+        self.close(c1, 'ref_angle_deg', 300.0, 1e-9)
+        # Chicago's DLAT 1.5, DLON 2.5 on its 640 px image: round(1.2) = 1, round(2.0) = 2
+        self.assertEqual((float(c1['ref_label_x0']), float(c1['ref_label_y0'])), (-254.0, -257.0))
+        self.close(c1, 'ref_metres_per_pixel', 0.111262, 1e-12)
+        write(npy, npy_f8([1.0]))
+        self.assertIn('1 rotations', self.fails('vigor', root, '--area', 'crossarea', '--orientation-test', npy,
+                                                '--out', out))
+        write(npy, npy_f8([1.0, 2.0, 3.0]))
+        self.assertIn('3 rotations for the 2 rows', self.fails('vigor', root, '--area', 'crossarea',
+                                                               '--orientation-test', npy, '--out', out))
+        self.assertIn('--subset test', self.fails('vigor', root, '--subset', 'train', '--orientation-test', npy,
+                                                  '--out', out))
+
     def test_prior_is_seeded_and_contains_the_truth(self):
         root = self.tree()
         a, b, c = (os.path.join(self.dir, n) for n in ('a.csv', 'b.csv', 'c.csv'))
@@ -245,7 +269,7 @@ class KittiTest(ListsTest):
     def test_test_split_windows_positions_headings(self):
         root, split = self.tree()
         out = os.path.join(self.dir, 'kitti.csv')
-        self.ok('kitti', root, '--split-file', split, '--prior-halfwidth', 10, '--out', out)
+        self.ok('kitti', root, '--split-file', split, '--prior-halfwidth', 10, '--north-up-window', '--out', out)
         r1, r2 = read_csv(out)
         # frame 1: yaw 0 (east). satmap 1280 px, centre (640, 640) = OXTS fix; camera
         # 1.08 m forward (+u), 0.26 m right (+v): 1.08/mpp = 5.515029, 0.26/mpp = 1.327692
@@ -272,6 +296,36 @@ class KittiTest(ListsTest):
         self.close(r2, 'gt_heading_deg', 0.0)
         self.close(r2, 'heading_prior_deg', 350.0)      # 0 + (-1) * 10, wrapped
 
+    def test_reference_test_aerial_columns(self):
+        root, split = self.tree(satmap_px=512)
+        out = os.path.join(self.dir, 'ref.csv')
+        self.ok('kitti', root, '--split-file', split, '--rotation-range', 10, '--prior-halfwidth', 10, '--out', out)
+        r1, r2 = read_csv(out)
+        # frame 1: yaw 0, SHIFT_X 0.5, SHIFT_Y -0.25, THETA 0.3: the loader's
+        # gt_shift = (-0.5, 0.25), 20 m = 102.130176 px; random_ori = 3 deg
+        px = 20 / KITTI_MPP
+        self.close(r1, 'kitti_heading_rotation_deg', 0.0, 1e-12)
+        self.close(r1, 'kitti_align_dx', 1.08 / KITTI_MPP, 1e-9)
+        self.close(r1, 'kitti_align_dy', 0.26 / KITTI_MPP, 1e-9)
+        self.close(r1, 'kitti_shift_dx', -0.5 * px, 1e-9)
+        self.close(r1, 'kitti_shift_dy', -0.25 * px, 1e-9)
+        self.close(r1, 'kitti_test_rotation_deg', 3.0, 1e-12)
+        self.assertEqual(r1['kitti_crop_size'], '512')
+        self.close(r1, 'gt_heading_deg', 87.0)
+        self.close(r1, 'ref_angle_deg', 87.0, 1e-12)
+        self.close(r1, 'heading_prior_deg', 90.0)
+        # the camera moves by -(shift) = (0.5, 0.25) * px, then turns 3 deg counter-clockwise
+        ox, oy = 0.5 * px, 0.25 * px
+        c, s_ = math.cos(math.radians(3)), math.sin(math.radians(3))
+        self.close(r1, 'gt_u', 256 + ox * c + oy * s_)
+        self.close(r1, 'gt_v', 256 - ox * s_ + oy * c)
+        # the loader's label offsets, truncated: x = int(-0.5 px cos - 0.25 px sin), y = int(-0.25 px cos + 0.5 px sin)
+        self.assertEqual(float(r1['ref_label_x0']), -256 + int(-0.5 * px * c - 0.25 * px * s_))
+        self.assertEqual(float(r1['ref_label_y0']), -256 + int(-0.25 * px * c + 0.5 * px * s_))
+        self.close(r2, 'kitti_heading_rotation_deg', -90.0, 1e-9)    # yaw pi/2: -yaw / pi * 180
+        self.close(r2, 'gt_heading_deg', 100.0)                     # 90 - (-1) * 10
+        self.assertNotIn('aerial_x', r1)
+
     def test_no_shift_and_train_lines(self):
         root, split = self.tree()
         out = os.path.join(self.dir, 'k.csv')
@@ -282,7 +336,7 @@ class KittiTest(ListsTest):
         self.close(r1, 'gt_v', 641.327692)
         train = os.path.join(self.dir, 'train_files.txt')
         write(train, DRIVE + '/0000000003.png\n')
-        self.ok('kitti', root, '--split-file', train, '--seed', 3, '--out', out)
+        self.ok('kitti', root, '--split-file', train, '--seed', 3, '--north-up-window', '--out', out)
         (r3,) = read_csv(out)
         # yaw pi (west): heading 270; camera (640 - 5.515029, 640 - 1.327692).  The
         # random shift keeps the camera within 20 m (102.13 px) per axis of the window
@@ -294,13 +348,13 @@ class KittiTest(ListsTest):
         self.assertAlmostEqual(cam_v, 640 - 1.327692, delta=1e-5)
         for k in ('gt_u', 'gt_v'):
             self.assertLessEqual(abs(float(r3[k]) - 256), 20 / KITTI_MPP + 0.5)
-        self.ok('kitti', root, '--split-file', train, '--seed', 3, '--out', out + '2')
+        self.ok('kitti', root, '--split-file', train, '--seed', 3, '--north-up-window', '--out', out + '2')
         self.assertEqual(read_csv(out), read_csv(out + '2'))
 
     def test_errors(self):
         root, split = self.tree(satmap_px=512)
         out = os.path.join(self.dir, 'k.csv')
-        err = self.fails('kitti', root, '--split-file', split, '--out', out)
+        err = self.fails('kitti', root, '--split-file', split, '--north-up-window', '--out', out)
         self.assertIn('%s:1: the 512 px window at (' % split, err)
         # 512 px satmap: corner u = round(256 + 5.515029 - 51.065088 - 256) = -46
         self.assertIn('window at (-46, ', err)
