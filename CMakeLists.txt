@@ -146,6 +146,7 @@ endif()
 
 # model: the family table (src/model/families.json, compiled in), the
 # encoders, matching, decoders and reading a pose.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS src/model/families.json)  # edits reconfigure
 file(READ ${CMAKE_CURRENT_SOURCE_DIR}/src/model/families.json CCVPE_FAMILIES_JSON)
 configure_file(src/model/families_json.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/families_json.cpp @ONLY)
 add_library(ccvpe_model

@@ -349,13 +349,16 @@ Result estimate(const std::shared_ptr<ccvpe::Model>& model, const py::object& gr
                 std::optional<double> prior_halfwidth, int threads, int top_k, double nms_radius_m,
                 double confidence_radius_m, bool refine, bool scores, const py::object& geo_tile,
                 const py::object& world_file, std::optional<std::string> utm_zone, const py::object& map_obj,
-                const py::object& gnss, std::optional<std::string> map_crs, const py::object& enu_origin) {
+                const py::object& gnss, std::optional<std::string> map_crs, const py::object& enu_origin,
+                std::optional<double> aerial_heading) {
   std::optional<std::string> world_file_path;
   if (!world_file.is_none()) world_file_path = path_of(world_file, "world_file");
   Options o = options_of(fov, crop_fov, heading_prior, prior_halfwidth, threads, top_k, nms_radius_m,
                          confidence_radius_m, refine, scores, geo_tile, std::move(world_file_path), std::move(utm_zone),
                          gnss);
   o.map_crs = std::move(map_crs);
+  if (aerial_heading && !std::isfinite(*aerial_heading)) throw py::value_error("aerial_heading: not a finite number");
+  o.estimate.aerial_heading_deg = aerial_heading;
   ccvpe::ReportOptions ro;
   ro.top_k = o.top_k, ro.nms_radius_m = o.nms_radius_m, ro.confidence_radius_m = o.confidence_radius_m;
   ro.refine = o.refine;
@@ -516,8 +519,10 @@ PyLocalizer make_localizer(const std::shared_ptr<ccvpe::Model>& model, const py:
                            const py::object& world_file, std::optional<std::string> utm_zone,
                            const py::object& geo_tile, std::optional<std::string> map_crs, const py::object& enu_origin,
                            int threads, double fix_sigma_m, double recrop_m, double confidence_radius_m,
-                           bool fix_measurement, const std::string& order, const py::kwargs& tracker_kwargs) {
+                           bool fix_measurement, const std::string& order, bool align_aerial,
+                           const py::kwargs& tracker_kwargs) {
   ccvpe::LocalizerOptions lo;
+  lo.align_aerial = align_aerial;
   lo.tracker = tracker_options(tracker_kwargs);
   try {
     ccvpe::PoseTracker{lo.tracker};  // a value out of its range
@@ -737,6 +742,7 @@ PYBIND11_MODULE(ccvpe, m) {
            py::arg("refine") = false, py::arg("scores") = false, py::arg("geo_tile") = py::none(),
            py::arg("world_file") = py::none(), py::arg("utm_zone") = py::none(), py::arg("map") = py::none(),
            py::arg("gnss") = py::none(), py::arg("map_crs") = py::none(), py::arg("enu_origin") = py::none(),
+           py::arg("aerial_heading") = py::none(),
            R"(The pose of the ground image in the aerial image, as `ccvpe estimate` computes it.
 
 ground, aerial: uint8 numpy arrays (or PIL images), RGB: (H, W) grey, (H, W, 3) RGB or
@@ -748,6 +754,9 @@ fov: VIGOR only: the ground image shows only this many degrees (1 .. 360).
 crop_fov: VIGOR only: crop a panorama to its first F degrees (reference evaluation).
 heading_prior, prior_halfwidth: known heading, degrees clockwise from aerial up, +- half-width
     (0 .. 180): the localisation looks only at orientations in that window.
+aerial_heading: KITTI only: the expected heading, degrees clockwise from aerial up; the aerial
+    image is turned so that it points east, as the model's training images (a model trained
+    with an orientation prior needs it); every result stays in the original image's frame.
 threads: threads for this one estimate (1 .. 256).
 top_k, nms_radius_m: report up to top_k modes of the heatmap at least nms_radius_m apart.
 confidence_radius_m: Estimate.confidence is the mass within this radius of the arg-max.
@@ -890,10 +899,11 @@ frame's GNSS fix, the estimate, the particle filter, and the poses in every fram
            py::arg("utm_zone") = py::none(), py::arg("geo_tile") = py::none(), py::arg("map_crs") = py::none(),
            py::arg("enu_origin") = py::none(), py::arg("threads") = 1, py::arg("fix_sigma_m") = 5.0,
            py::arg("recrop_m") = 0.0, py::arg("confidence_radius_m") = 3.0, py::arg("fix_measurement") = true,
-           py::arg("order") = "rgb",
+           py::arg("order") = "rgb", py::arg("align_aerial") = true,
            R"(Localizer(model, map, *, world_file=None, utm_zone=None, geo_tile=None, map_crs=None, enu_origin=None,
 threads=1, fix_sigma_m=5.0, recrop_m=0.0, confidence_radius_m=3.0, fix_measurement=True, order='rgb',
-**tracker_options): the options of `ccvpe track` with its defaults. map: a path (an image with
+align_aerial=True, **tracker_options): the options of `ccvpe track` with its defaults (align_aerial=False:
+--north-up-crops). map: a path (an image with
 world_file + utm_zone or geo_tile, or any GDAL raster) or an array with those. tracker_options: any
 ccvpe::TrackerOptions field by name (tracker_option_names()).)")
       .def("step", &localizer_step, py::arg("ground"), py::arg("timestamp"), py::arg("lat"), py::arg("lon"),

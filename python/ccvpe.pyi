@@ -237,6 +237,7 @@ class Model:
         gnss: Union[str, Sequence[float], None] = None,
         map_crs: Optional[str] = None,
         enu_origin: Union[str, Sequence[float], None] = None,
+        aerial_heading: Optional[float] = None,
     ) -> Estimate:
         """The pose of the ground image in the aerial image, as `ccvpe estimate` computes it.
 
@@ -387,6 +388,7 @@ class Localizer:
         confidence_radius_m: float = 3.0,
         fix_measurement: bool = True,
         order: str = "rgb",
+        align_aerial: bool = True,
         **tracker_options: Union[int, float, bool, str],
     ) -> None: ...
     def step(

@@ -217,6 +217,21 @@ def test_heading_prior_and_world_file_equal_the_cli(models):
 
 
 @needs_cli
+def test_aerial_heading_equals_the_cli(models):
+    folder = os.path.join(GOLDEN, 'kitti')
+    g, a = os.path.join(folder, 'ground.png'), os.path.join(folder, 'aerial.png')
+    e = models['kitti'].estimate(g, a, threads=2, aerial_heading=30)
+    j, dumps = run_cli('--model', os.path.join(MODELS, 'kitti-s1.ccvpe'), '--ground', g, '--aerial', a,
+                       '--threads', '2', '--aerial-heading', '30', dump=True)
+    assert e.to_dict() == without_names(j)
+    assert j['aerial_turn_deg'] == -60 and j['aerial_heading_deg'] == 30
+    with pytest.raises(ccvpe.Error, match='north-up'):
+        models['vigor'].estimate(GROUND, AERIAL, aerial_heading=30)
+    with pytest.raises(ValueError, match='aerial_heading'):
+        models['kitti'].estimate(g, a, aerial_heading=float('nan'))
+
+
+@needs_cli
 def test_map_crop_around_gnss_equals_the_cli(models):
     # aerial.png as a zoom-19 tile: VIGOR's 72.5 m are 320 px of it (cli_test.py)
     e = models['vigor'].estimate(GROUND, map=AERIAL, geo_tile=(40.75, -73.99, 19), gnss=(40.75, -73.99), threads=2)

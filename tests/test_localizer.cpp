@@ -260,3 +260,42 @@ TEST_CASE("localizer: the first frame's fix may be bad too, and bad options are 
   o.threads = 0;
   CHECK_THROWS_WITH(Localizer(vigor(), maps.open_png(), o), Contains("threads"));
 }
+
+TEST_CASE("localizer: a KITTI model's crops are turned to the prior, then to the filter's heading", "[localizer]") {
+  static const Model kitti = Model::load(std::string(CCVPE_TEST_MODELS) + "/kitti-s1.ccvpe");
+  const Maps maps;
+  const cv::Mat ground = read_image(std::string(CCVPE_TEST_DATA) + "/golden/kitti/ground.png");
+  const MapSource map = maps.open_png();
+  std::vector<LocalizerFrame> frames = drive(map);
+  LocalizerOptions o = options();
+  o.tracker.particles = 512;
+  Localizer aligned(kitti, maps.open_png(), o);
+  o.align_aerial = false;
+  Localizer north_up(kitti, maps.open_png(), o);
+  bool tracking = false;
+  double filter_heading = 0;
+  int turned = 0;
+  for (std::size_t k = 0; k < frames.size(); ++k) {
+    INFO("frame " << k);
+    const FrameReport a = aligned.step(view_of(ground), frames[k]);
+    const FrameReport n = north_up.step(view_of(ground), frames[k]);
+    CHECK(n.single.aerial_turn_deg == 0);
+    if (tracking) {
+      CHECK(a.single.aerial_turn_deg == filter_heading - 90);
+    } else if (frames[k].heading_prior_deg) {
+      REQUIRE(a.single.heading_prior_deg);
+      CHECK(a.single.aerial_turn_deg == *a.single.heading_prior_deg - 90);
+      CHECK(!a.aerial_reused);
+    } else {
+      CHECK(a.single.aerial_turn_deg == 0);
+    }
+    turned += a.single.aerial_turn_deg != 0;
+    CHECK(std::isfinite(a.filtered.x));
+    CHECK(std::isfinite(a.single.u));
+    CHECK(a.single.heading_deg >= 0);
+    CHECK(a.single.heading_deg < 360);
+    tracking = a.filtered.status == TrackStatus::Tracking;
+    filter_heading = a.filtered.heading_deg;
+  }
+  CHECK(turned >= 1);
+}

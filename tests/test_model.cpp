@@ -6,7 +6,9 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "ccvpe/angles.hpp"
 #include "ccvpe/image_io.hpp"
+#include "ccvpe/image_transform.hpp"
 #include "golden.hpp"
 
 using namespace ccvpe;
@@ -212,4 +214,46 @@ TEST_CASE("model: ground_roll_deg rolls the resized panorama as torch.roll, halv
   EstimateOptions k;
   k.ground_roll_deg = 10;
   CHECK_THROWS_WITH(cached_model("kitti").ground_input(view_of(pano), k), Catch::Contains("VIGOR family only"));
+}
+
+TEST_CASE("model: aerial_heading_deg equals the estimate on the turned image, mapped back", "[model][kitti]") {
+  const cv::Mat ground = read_image(golden_path("kitti", "ground.png"));
+  const cv::Mat aerial = read_image(golden_path("kitti", "aerial.png"));
+  const Model& m = cached_model("kitti");
+  EstimateOptions o;
+  o.threads = 2;
+  o.aerial_heading_deg = 30;
+  o.heading_prior_deg = 35;
+  o.prior_halfwidth_deg = 20;
+  const Estimate turned_est = m.estimate(view_of(ground), view_of(aerial), o);
+  // By hand: the family heads east (90), so the image turns by 30 - 90 = -60 degrees.
+  REQUIRE(m.aerial_turn_deg(30) == -60);
+  const RgbImage turned = rotate_pil(to_rgb(view_of(aerial)), -60);
+  EstimateOptions plain;
+  plain.threads = 2;
+  plain.heading_prior_deg = 35 + 60;  // the prior in the turned image
+  plain.prior_halfwidth_deg = 20;
+  const Estimate by_hand = m.estimate(view_of(ground), view(turned), plain);
+  const auto back = rotation_pil(-60, aerial.cols, aerial.rows).to_source(by_hand.u, by_hand.v);
+  CHECK(turned_est.row == by_hand.row);
+  CHECK(turned_est.col == by_hand.col);
+  CHECK(turned_est.u == back[0]);
+  CHECK(turned_est.v == back[1]);
+  CHECK(turned_est.heading_deg == wrap360(by_hand.heading_deg - 60));
+  CHECK(turned_est.aerial_turn_deg == -60);
+  CHECK(turned_est.probability == by_hand.probability);
+  // There and back through the turn, exact to 1e-9 px, for any angle.
+  for (double angle : {-60.0, 0.7, 90.0, 180.0, 233.3}) {
+    const PilRotation r = rotation_pil(angle, aerial.cols, aerial.rows);
+    for (auto [u, v] : {std::pair{0.0, 0.0}, {17.25, 400.5}, {511.9, 3.0}}) {
+      const auto t = r.to_turned(u, v);
+      const auto s = r.to_source(t[0], t[1]);
+      CHECK(std::fabs(s[0] - u) < 1e-9);
+      CHECK(std::fabs(s[1] - v) < 1e-9);
+    }
+  }
+  // North-up families refuse it, and so does an encoding (of one image).
+  CHECK_THROWS_WITH(cached_model("vigor").estimate(view_of(ground), view_of(aerial), o), Catch::Contains("north-up"));
+  const AerialEncoding enc = m.encode_aerial(m.aerial_input(view_of(aerial)));
+  CHECK_THROWS_WITH(m.estimate(view_of(ground), enc, aerial.cols, aerial.rows, o), Catch::Contains("needs the aerial image"));
 }

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <array>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -78,6 +79,10 @@ struct FamilySpec {
   // (transposed conv out, double conv out) of levels 6..2 of each decoder.
   std::array<std::pair<int, int>, 5> loc_decoder, ori_decoder;
   double metres_per_pixel;  // ground sampling of the 512 grid
+  // Where the training data's vehicle headed in its aerial images (clockwise
+  // from image up; KITTI: 90, east), for families trained on turned aerial
+  // images; none for north-up training (EstimateOptions::aerial_heading_deg).
+  std::optional<double> aligned_heading_deg;
 };
 const FamilySpec& family_spec(Family family);
 // The family a weight file names ("vigor", ...); false when none is.

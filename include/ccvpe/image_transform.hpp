@@ -6,6 +6,8 @@
 // Pixels the source does not cover are black, as Pillow fills them.
 #pragma once
 
+#include <array>
+
 #include "ccvpe/preprocess.hpp"
 
 namespace ccvpe {
@@ -14,6 +16,19 @@ namespace ccvpe {
 // nearest neighbour, same size. Pillow's shortcuts too: angles that are 0 or
 // 180 modulo 360 (and 90, 270 for a square image) are exact transposes.
 RgbImage rotate_pil(const RgbImage& image, double angle_deg);
+
+// The geometry of rotate_pil(angle_deg) on a width x height image, with the
+// matrix Pillow rounds (cos and sin to 15 decimals): a point (u, v) of the
+// turned image (pixels, (0, 0) the top-left corner) shows the source's point
+// to_source(u, v); to_turned is its inverse. A direction's angle clockwise
+// from image up is angle_deg less in the turned image.
+struct PilRotation {
+  std::array<double, 6> m{1, 0, 0, 0, 1, 0};  // source = (m0 u + m1 v + m2, m3 u + m4 v + m5)
+  double angle_deg = 0;                        // counter-clockwise, as given
+  std::array<double, 2> to_source(double u, double v) const;
+  std::array<double, 2> to_turned(double u, double v) const;
+};
+PilRotation rotation_pil(double angle_deg, int width, int height);
 
 // Image.transform(size, AFFINE, (1, 0, dx, 0, 1, dy), BILINEAR): output
 // pixel centre (x + 0.5, y + 0.5) samples the input at (x + 0.5 + dx,

@@ -42,6 +42,11 @@ struct LocalizerOptions {
   double confidence_radius_m = 3;  // the single-frame confidence radius, metres
   std::optional<EnuOrigin> enu_origin;  // the ENU blocks' frame (default: each pose's UTM zone)
   int threads = 1;                 // threads for one estimate, 1 .. 256
+  // Families trained on turned aerial images (FamilySpec::aligned_heading_deg,
+  // KITTI): each crop is turned (EstimateOptions::aerial_heading_deg) to the
+  // filter's heading once it is tracking, before that to the frame's heading
+  // prior, and not turned without either. false: never turned.
+  bool align_aerial = true;
 };
 
 // One frame's inputs besides the ground image.
@@ -105,6 +110,7 @@ class Localizer {
   CropPlacement crop_place_;
   std::pair<double, double> crop_fix_{0, 0};  // frame (x, y) of the fix the crop was cut around
   AerialEncoding encoding_;
+  bool encoding_of_crop_ = false;  // encoding_ is of crop_ as it is (not stale after a turned frame's new crop)
   std::optional<double> last_timestamp_;
   int encodings_ = 0, reused_ = 0, frames_ = 0;
 };

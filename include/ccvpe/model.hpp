@@ -30,6 +30,15 @@ struct EstimateOptions {
   // describes the rolled panorama: its centre looks about `deg` degrees
   // counter-clockwise of the stored one's.
   double ground_roll_deg = 0;
+  // Families trained on turned aerial images (FamilySpec::aligned_heading_deg;
+  // KITTI: the vehicle heads east): the expected heading, degrees clockwise
+  // from the aerial image's up. The aerial image is turned about its centre
+  // (rotate_pil, as the training data was) so that this heading points the
+  // family's way, and every output but the maps is given back in the
+  // original image's frame (Estimate::aerial_turn_deg). A heading prior is
+  // of the original image too. Only with the aerial image itself, not an
+  // AerialEncoding.
+  std::optional<double> aerial_heading_deg;
   // Known heading (clockwise from aerial up, of the ground image's centre) +- half-width.
   std::optional<double> heading_prior_deg;
   double prior_halfwidth_deg = 0;
@@ -57,6 +66,10 @@ struct Estimate {
   double heading_deg = 0;     // clockwise from aerial up, of the ground image's centre, [0, 360)
   double native_angle_deg = 0;  // atan2(sin, cos) of the orientation field at the cell, [0, 360)
   double probability = 0;     // heatmap value at the cell
+  // With EstimateOptions::aerial_heading_deg: the image was turned by this
+  // (counter-clockwise, rotate_pil); u, v and heading_deg are of the original
+  // image, row, col and the maps of the turned one (rotation_pil maps them).
+  double aerial_turn_deg = 0;
   Tensor logits;              // [512, 512, 1] before softmax      (keep_maps)
   Tensor heatmap;             // [512, 512, 1] softmax of logits    (keep_maps)
   Tensor orientation;         // [512, 512, 2] cos, sin             (keep_maps)
@@ -108,6 +121,11 @@ class Model {
   // "localization_decoder", "orientation_decoder") are always added.
   Estimate estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& options,
                     Context& ctx) const;
+
+  // The turn (counter-clockwise degrees) that makes `heading_deg` point the
+  // family's aligned way (EstimateOptions::aerial_heading_deg); ccvpe::Error
+  // for a family trained on north-up aerial images.
+  double aerial_turn_deg(double heading_deg) const;
 
   // Network input of the ground image for these options: [320, W, 3] etc.
   Tensor ground_input(const ImageView& ground, const EstimateOptions& options) const;

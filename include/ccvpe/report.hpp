@@ -45,7 +45,7 @@ struct ReportMode {
 struct EstimateReport {
   std::string family;
   int aerial_width = 0, aerial_height = 0;  // of the aerial image (or crop), pixels
-  int row = 0, col = 0;                     // arg-max cell of the heatmap grid
+  int row = 0, col = 0;                     // arg-max cell of the heatmap grid (of the turned image, if turned)
   double u = 0, v = 0, heading_deg = 0, native_angle_deg = 0, probability = 0;
   double metres_per_cell = 0;  // from the placement at the pose, else the family's
   double confidence = 0, confidence_radius_m = 0;
@@ -68,6 +68,8 @@ struct EstimateReport {
   // What the estimate was asked:
   std::optional<double> heading_prior_deg;
   double prior_halfwidth_deg = 0, fov_deg = 0, crop_fov_deg = 0;
+  std::optional<double> aerial_heading_deg;  // the aerial image turned for this heading
+  double aerial_turn_deg = 0;                // by this much (Estimate::aerial_turn_deg)
   unsigned flags = 0;
   std::vector<std::string> warnings;  // the crop's, then the estimate's (Estimate::warnings)
 };

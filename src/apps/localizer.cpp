@@ -10,6 +10,7 @@
 #include "ccvpe/evaluation.hpp"
 #include "ccvpe/family.hpp"
 #include "ccvpe/image_io.hpp"
+#include "ccvpe/image_transform.hpp"
 
 namespace ccvpe {
 namespace {
@@ -50,6 +51,36 @@ void check_frame(const LocalizerFrame& f) {
   if (f.truth_heading_deg)
     require(std::isfinite(*f.truth_heading_deg),
             "ground-truth heading " + number_text(*f.truth_heading_deg) + " is not a finite number");
+}
+
+// Maps of an aerial image turned by turn_deg (rotate_pil) read back on the
+// unturned image's grid, nearest cell: each cell takes the turned cell its
+// centre falls in (none: probability 0), and the orientation vector turned
+// by the same angle, so that its heading is the unturned image's.
+std::pair<Tensor, Tensor> unturned_maps(const Tensor& heatmap, const Tensor& orientation, double turn_deg,
+                                        const ModelConfig& config) {
+  const int rows = static_cast<int>(heatmap.dim(0)), cols = static_cast<int>(heatmap.dim(1));
+  const PilRotation turn = rotation_pil(turn_deg, cols, rows);  // in cells: the turn is about the centre
+  Tensor h({rows, cols, 1}), o({rows, cols, 2});
+  // heading = sign * native + offset: the heading grows by turn_deg when the native angle grows by sign * turn_deg
+  const double a = heading_convention_of(config).sign * turn_deg * kPi / 180;
+  const double ca = std::cos(a), sa = std::sin(a);
+  for (int r = 0; r < rows; ++r)
+    for (int c = 0; c < cols; ++c) {
+      const auto t = turn.to_turned(c + 0.5, r + 0.5);
+      const int tc = static_cast<int>(std::floor(t[0])), tr = static_cast<int>(std::floor(t[1]));
+      const int64_t out = static_cast<int64_t>(r) * cols + c;
+      if (tc < 0 || tc >= cols || tr < 0 || tr >= rows) {
+        h[out] = 0, o[out * 2] = 1, o[out * 2 + 1] = 0;
+        continue;
+      }
+      const int64_t in = static_cast<int64_t>(tr) * cols + tc;
+      h[out] = heatmap[in];
+      const float x = orientation[in * 2], y = orientation[in * 2 + 1];
+      o[out * 2] = static_cast<float>(ca * x - sa * y);
+      o[out * 2 + 1] = static_cast<float>(sa * x + ca * y);
+    }
+  return {std::move(h), std::move(o)};
 }
 
 }  // namespace
@@ -113,10 +144,6 @@ FrameReport Localizer::step(const ImageView& ground, const LocalizerFrame& f) {
       crop_fix = fix;
     }
   }
-  AerialEncoding encoding;
-  if (!reuse) encoding = model_->encode_aerial(model_->aerial_input(view_of(crop->image)), options_.threads);
-  const AerialEncoding& aerial = reuse ? encoding_ : encoding;
-
   EstimateOptions o;
   o.threads = options_.threads;
   o.keep_maps = true;
@@ -125,7 +152,20 @@ FrameReport Localizer::step(const ImageView& ground, const LocalizerFrame& f) {
     o.heading_prior_deg = image_deg - 360.0 * std::floor(image_deg / 360.0);  // [0, 360)
     o.prior_halfwidth_deg = f.prior_halfwidth_deg;
   }
-  const Estimate e = model_->estimate(ground, aerial, crop->image.cols, crop->image.rows, o);
+  // A family trained on turned aerial images gets its crop turned to the best heading known.
+  if (options_.align_aerial && family_spec(model_->config().family).aligned_heading_deg) {
+    if (frames_ > 0 && tracker_.state().status == TrackStatus::Tracking)
+      o.aerial_heading_deg = tracker_.state().heading_deg;  // the filter's frame is the crops'
+    else if (o.heading_prior_deg)
+      o.aerial_heading_deg = *o.heading_prior_deg;
+  }
+  const bool turned = o.aerial_heading_deg.has_value();
+  reuse = reuse && !turned && encoding_of_crop_;
+  AerialEncoding encoding;
+  if (!reuse && !turned) encoding = model_->encode_aerial(model_->aerial_input(view_of(crop->image)), options_.threads);
+  const Estimate e = turned ? model_->estimate(ground, view_of(crop->image), o)
+                            : model_->estimate(ground, reuse ? encoding_ : encoding, crop->image.cols,
+                                               crop->image.rows, o);
   const double estimate_s = seconds_since(t0);
   const Clock::time_point t1 = Clock::now();
 
@@ -138,8 +178,14 @@ FrameReport Localizer::step(const ImageView& ground, const LocalizerFrame& f) {
       next_.predict(dt);
   }
   const double cell_px = crop->image.cols / static_cast<double>(e.heatmap.dim(1));
-  next_.update(e.heatmap, e.orientation, GridPlacement{place.x0, place.y0, cell_px * place.metres_per_pixel},
-               heading_convention_of(model_->config()));
+  const GridPlacement grid{place.x0, place.y0, cell_px * place.metres_per_pixel};
+  if (turned) {
+    // The filter reads maps on the crop's grid: the turned image's maps, read back through the turn.
+    const auto [heatmap, orientation] = unturned_maps(e.heatmap, e.orientation, e.aerial_turn_deg, model_->config());
+    next_.update(heatmap, orientation, grid, heading_convention_of(model_->config()));
+  } else {
+    next_.update(e.heatmap, e.orientation, grid, heading_convention_of(model_->config()));
+  }
   if (options_.fix_measurement) next_.update_fix(fix.first, fix.second, fix_sigma_m);
 
   FrameReport r;
@@ -189,8 +235,12 @@ FrameReport Localizer::step(const ImageView& ground, const LocalizerFrame& f) {
     crop_place_ = place;
     crop_fix_ = crop_fix;
   }
-  if (!reuse) {
+  if (turned) {
+    encoding_of_crop_ = encoding_of_crop_ && !cut;  // a new crop makes the kept encoding stale
+    ++encodings_;
+  } else if (!reuse) {
     encoding_ = std::move(encoding);
+    encoding_of_crop_ = true;
     ++encodings_;
   } else {
     ++reused_;

@@ -5,6 +5,7 @@
 
 #include "ccvpe/error.hpp"
 #include "ccvpe/hypotheses.hpp"
+#include "ccvpe/image_transform.hpp"
 #include "ccvpe/pose.hpp"
 
 namespace ccvpe {
@@ -32,7 +33,13 @@ EstimateReport make_report(const ModelConfig& config, const Estimate& e, const E
   r.prior_halfwidth_deg = asked.heading_prior_deg ? asked.prior_halfwidth_deg : 0;
   r.fov_deg = asked.fov_deg, r.crop_fov_deg = asked.crop_fov_deg;
   r.flags = e.flags;
+  r.aerial_heading_deg = asked.aerial_heading_deg;
+  r.aerial_turn_deg = e.aerial_turn_deg;
 
+  // With a turned aerial image (EstimateOptions::aerial_heading_deg) the maps
+  // are of the turned image: cells, modes and spread are mapped back.
+  const PilRotation turn = rotation_pil(e.aerial_turn_deg, aerial_width, aerial_height);
+  auto source = [&](double u, double v) { return turn.to_source(u, v); };
   // [N, N] cells over the aerial image: cell_u x cell_v pixels each.
   const int64_t grid = e.heatmap.dim(1);
   const double cell_u = aerial_width / static_cast<double>(grid), cell_v = aerial_height / static_cast<double>(grid);
@@ -57,7 +64,13 @@ EstimateReport make_report(const ModelConfig& config, const Estimate& e, const E
   const Spread spread = spread_around(e.heatmap, e.row, e.col, o.with_radius95);
   const double m2 = r.metres_per_cell * r.metres_per_cell;
   if (spread.valid) {
-    r.cov_xy_m2 = std::array<double, 4>{spread.cov_cc * m2, spread.cov_rc * m2, spread.cov_rc * m2, spread.cov_rr * m2};
+    // C = M C' M^T, M the turn's linear part (the identity without a turn)
+    const std::array<double, 4> c{spread.cov_cc * m2, spread.cov_rc * m2, spread.cov_rc * m2, spread.cov_rr * m2};
+    const double a = turn.m[0], b = turn.m[1], d = turn.m[3], f = turn.m[4];
+    const double xx = a * a * c[0] + 2 * a * b * c[1] + b * b * c[3];
+    const double xy = a * d * c[0] + (a * f + b * d) * c[1] + b * f * c[3];
+    const double yy = d * d * c[0] + 2 * d * f * c[1] + f * f * c[3];
+    r.cov_xy_m2 = e.aerial_turn_deg == 0 ? c : std::array<double, 4>{xx, xy, xy, yy};
     r.radius95_m = spread.radius95_cells * r.metres_per_cell;
   }
   if (r.point) {
@@ -72,16 +85,23 @@ EstimateReport make_report(const ModelConfig& config, const Estimate& e, const E
     mode_options.refinement = o.refine ? Refinement::Quadratic : Refinement::None;
     const std::vector<Mode> modes =
         find_modes(e.heatmap, e.orientation, o.top_k, o.nms_radius_m / r.metres_per_cell, mode_options);
-    if (o.refine && !modes.empty()) r.u_refined = modes[0].sub_col * cell_u, r.v_refined = modes[0].sub_row * cell_v;
+    if (o.refine && !modes.empty()) {
+      const auto p = source(modes[0].sub_col * cell_u, modes[0].sub_row * cell_v);
+      r.u_refined = p[0], r.v_refined = p[1];
+    }
     for (std::size_t k = 0; k < modes.size(); ++k) {
       const Mode& m = modes[k];
       ReportMode h;
       h.rank = static_cast<int>(k) + 1, h.row = m.row, h.col = m.col;
-      h.u = (m.col + 0.5) * cell_u, h.v = (m.row + 0.5) * cell_v;
+      const auto centre = source((m.col + 0.5) * cell_u, (m.row + 0.5) * cell_v);
+      h.u = centre[0], h.v = centre[1];
       h.probability = m.probability, h.mass = m.mass, h.native_angle_deg = m.native_angle_deg;
       h.sub_row = m.sub_row, h.sub_col = m.sub_col;
-      h.heading_deg = heading_from_native(config, m.native_angle_deg, fov);
-      if (o.refine) h.u_refined = m.sub_col * cell_u, h.v_refined = m.sub_row * cell_v;
+      h.heading_deg = wrap360(heading_from_native(config, m.native_angle_deg, fov) + e.aerial_turn_deg);
+      if (o.refine) {
+        const auto p = source(m.sub_col * cell_u, m.sub_row * cell_v);
+        h.u_refined = p[0], h.v_refined = p[1];
+      }
       if (map) h.geo = map->locate(*crop, h.u, h.v, h.heading_deg).geo;
       r.modes.push_back(h);
     }
@@ -117,6 +137,7 @@ nlohmann::ordered_json to_json(const EstimateReport& r) {
          {"heading_deg", r.heading_deg},
          {"native_angle_deg", r.native_angle_deg},
          {"probability", r.probability},
+         {"aerial_turn_deg", r.aerial_turn_deg},
          {"metres_per_cell", r.metres_per_cell},
          {"confidence", r.confidence},
          {"confidence_radius_m", r.confidence_radius_m},
@@ -158,6 +179,7 @@ nlohmann::ordered_json to_json(const EstimateReport& r) {
     j["heading_prior"] = {{"heading_deg", *r.heading_prior_deg}, {"halfwidth_deg", r.prior_halfwidth_deg}};
   if (r.fov_deg) j["fov_deg"] = r.fov_deg;
   if (r.crop_fov_deg) j["crop_fov_deg"] = r.crop_fov_deg;
+  if (r.aerial_heading_deg) j["aerial_heading_deg"] = *r.aerial_heading_deg;
   j["warnings"] = r.warnings;
   return j;
 }

@@ -82,6 +82,9 @@ json config_json(const ccvpe::ModelConfig& c) {
               {"normalize_mean", c.normalize_mean},
               {"normalize_std", c.normalize_std},
               {"metres_per_pixel", c.metres_per_pixel},
+              {"aligned_heading_deg", ccvpe::family_spec(c.family).aligned_heading_deg
+                                          ? json(*ccvpe::family_spec(c.family).aligned_heading_deg)
+                                          : json(nullptr)},
               {"converter", c.converter},
               {"source", c.source}};
 }
@@ -89,6 +92,7 @@ json config_json(const ccvpe::ModelConfig& c) {
 struct EstimateArgs {
   std::string model, ground, aerial, json_out, dump_dir;
   double fov = 0, crop_fov = 0, prior = 0, halfwidth = 0;
+  std::optional<double> aerial_heading;
   int threads = 1;
   int runs = 5;
   bool layers = false;  // bench --layers
@@ -111,6 +115,7 @@ ccvpe::EstimateOptions options_of(const EstimateArgs& a, CLI::Option* prior_opt)
     o.prior_halfwidth_deg = a.halfwidth;
   }
   o.threads = a.threads;
+  o.aerial_heading_deg = a.aerial_heading;
   return o;
 }
 
@@ -330,6 +335,10 @@ int main(int argc, char** argv) {
     s->add_option("--prior-halfwidth", a.halfwidth, "half-width of the heading prior, degrees")->check(finite_number())
         ->check(CLI::Range(0.0, 180.0))
         ->needs(prior);
+    s->add_option("--aerial-heading", a.aerial_heading,
+                  "KITTI: the expected heading H, degrees clockwise from aerial up: the aerial image is turned so "
+                  "that H points east, as the model's training images (results stay in the image's frame)")
+        ->check(finite_number());
     s->add_option("--threads", a.threads, "threads for one estimate")->check(CLI::Range(1, 256));
     return prior;
   };

@@ -90,7 +90,7 @@ struct TrackArgs {
   std::string model, frames, out, motion = "heading", enu_origin;
   std::vector<std::string> tracker_options;  // NAME=VALUE, after the flags above
   MapArgs map;
-  bool odometry = false, no_fix_measurement = false, skip_bad_frames = false;
+  bool odometry = false, no_fix_measurement = false, skip_bad_frames = false, north_up_crops = false;
   double fix_sigma_m = 5;
   int threads = 1, particles = 4096;
   uint64_t seed = 1;
@@ -222,6 +222,7 @@ int run_track(const TrackArgs& a) {
   lo.fix_sigma_m = a.fix_sigma_m;
   lo.fix_measurement = !a.no_fix_measurement;
   lo.recrop_m = a.recrop_m;
+  lo.align_aerial = !a.north_up_crops;
   lo.confidence_radius_m = a.confidence_radius_m;
   lo.threads = a.threads;
   if (!a.enu_origin.empty()) lo.enu_origin = parse_enu_origin_arg(a.enu_origin);
@@ -313,6 +314,9 @@ void add_track_command(CLI::App& app, Commands& commands) {
                 "standard deviation of the GNSS fixes per axis, metres, where FRAMES.csv has no fix_sigma_m (0: "
                 "unknown, not weighed)")->check(finite_number())
       ->check(CLI::NonNegativeNumber);
+  s->add_flag("--north-up-crops", a->north_up_crops,
+              "KITTI: never turn the crops (by default each is turned to the filter's heading once it is tracking, "
+              "to the frame's heading prior before, as the model's training images were)");
   s->add_flag("--skip-bad-frames", a->skip_bad_frames,
               "log a row that cannot be used (a missing or corrupt image, a bad fix or timestamp, a fix off the map) "
               "and go on; later frames are as they would be without it");

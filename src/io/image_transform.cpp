@@ -113,20 +113,39 @@ RgbImage rotate_quarter(const RgbImage& in, int quarters) {  // counter-clockwis
 
 }  // namespace
 
-RgbImage rotate_pil(const RgbImage& image, double angle_deg) {
+PilRotation rotation_pil(double angle_deg, int width, int height) {
   if (!std::isfinite(angle_deg)) throw Error("rotate: the angle is not finite");
+  PilRotation p;
+  p.angle_deg = angle_deg;
+  const double angle = python_mod(angle_deg, 360.0);
+  if (angle == 0) return p;  // Pillow copies
+  const double cx = width / 2.0, cy = height / 2.0;
+  const double r = -(angle * (kPi / 180.0));
+  std::array<double, 6>& m = p.m;
+  m = {round15(std::cos(r)), round15(std::sin(r)), 0.0, round15(-std::sin(r)), round15(std::cos(r)), 0.0};
+  const double tx = m[0] * -cx + m[1] * -cy + m[2], ty = m[3] * -cx + m[4] * -cy + m[5];
+  m[2] = tx + cx;
+  m[5] = ty + cy;
+  return p;
+}
+
+std::array<double, 2> PilRotation::to_source(double u, double v) const {
+  return {m[0] * u + m[1] * v + m[2], m[3] * u + m[4] * v + m[5]};
+}
+
+std::array<double, 2> PilRotation::to_turned(double u, double v) const {
+  const double det = m[0] * m[4] - m[1] * m[3];
+  const double du = u - m[2], dv = v - m[5];
+  return {(m[4] * du - m[1] * dv) / det, (m[0] * dv - m[3] * du) / det};
+}
+
+RgbImage rotate_pil(const RgbImage& image, double angle_deg) {
+  const PilRotation p = rotation_pil(angle_deg, image.width, image.height);
   const double angle = python_mod(angle_deg, 360.0);
   if (angle == 0) return image;
   if (angle == 180) return rotate_quarter(image, 2);
   if ((angle == 90 || angle == 270) && image.width == image.height) return rotate_quarter(image, angle == 90 ? 1 : 3);
-  const double cx = image.width / 2.0, cy = image.height / 2.0;
-  const double r = -(angle * (kPi / 180.0));
-  std::array<double, 6> m = {round15(std::cos(r)), round15(std::sin(r)), 0.0,
-                             round15(-std::sin(r)), round15(std::cos(r)), 0.0};
-  const double tx = m[0] * -cx + m[1] * -cy + m[2], ty = m[3] * -cx + m[4] * -cy + m[5];
-  m[2] = tx + cx;
-  m[5] = ty + cy;
-  return affine_nearest(image, m);
+  return affine_nearest(image, p.m);
 }
 
 RgbImage translate_bilinear_pil(const RgbImage& in, double dx, double dy) {

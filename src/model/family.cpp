@@ -114,6 +114,7 @@ Table parse_table() {
       s.loc_decoder = decoder_widths(f.at("loc_decoder"), what + " loc_decoder");
       s.ori_decoder = decoder_widths(f.at("ori_decoder"), what + " ori_decoder");
       s.metres_per_pixel = f.at("metres_per_pixel").get<double>();
+      if (!f.at("aligned_heading_deg").is_null()) s.aligned_heading_deg = f.at("aligned_heading_deg").get<double>();
       const std::size_t k = static_cast<std::size_t>(family);
       if (seen[k]) table_error(what + " appears twice");
       seen[k] = true;

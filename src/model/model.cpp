@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "ccvpe/error.hpp"
+#include "ccvpe/image_transform.hpp"
 #include "ccvpe/matching.hpp"
 #include "ccvpe/pose.hpp"
 
@@ -357,8 +358,34 @@ Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const
   return estimate(ground, aerial, o, ctx);
 }
 
+double Model::aerial_turn_deg(double heading_deg) const {
+  const std::optional<double> aligned = family_spec(config_.family).aligned_heading_deg;
+  if (!aligned)
+    throw Error("options: aerial_heading_deg: the " + config_.family_name +
+                " family was trained on north-up aerial images; there is nothing to turn them to");
+  if (!std::isfinite(heading_deg)) throw Error("options: aerial_heading_deg is not finite");
+  return heading_deg - *aligned;
+}
+
 Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const EstimateOptions& o,
                          Context& ctx) const {
+  if (o.aerial_heading_deg) {
+    // Turn the aerial image, estimate on it, and give the pose back in the original frame.
+    const double turn = aerial_turn_deg(*o.aerial_heading_deg);
+    validate(aerial);
+    const RgbImage turned = rotate_pil(to_rgb(aerial), turn);
+    const ImageView view{turned.data.data(), turned.width, turned.height,
+                         static_cast<std::ptrdiff_t>(turned.width) * 3, 3, ImageView::ChannelOrder::RGB};
+    EstimateOptions inner = o;
+    inner.aerial_heading_deg.reset();
+    if (o.heading_prior_deg) inner.heading_prior_deg = *o.heading_prior_deg - turn;
+    Estimate e = estimate(ground, view, inner, ctx);
+    const std::array<double, 2> p = rotation_pil(turn, aerial.width, aerial.height).to_source(e.u, e.v);
+    e.u = p[0], e.v = p[1];
+    e.heading_deg = wrap360(e.heading_deg + turn);
+    e.aerial_turn_deg = turn;
+    return e;
+  }
   using Clock = std::chrono::steady_clock;
   auto seconds_since = [](Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); };
   fov_of(o);  // reject bad options before anything runs
@@ -396,6 +423,8 @@ Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const
 Estimate Model::estimate(const ImageView& ground, const AerialEncoding& a, int aerial_width, int aerial_height,
                          const EstimateOptions& o) const {
   fov_of(o);
+  if (o.aerial_heading_deg)
+    throw Error("options: aerial_heading_deg needs the aerial image (an encoding is of one image, turned or not)");
   Context ctx(o.threads);
   return finish(encode_ground(ground_input(ground, o), ctx), a, aerial_width, aerial_height, o, ctx);
 }
