@@ -3,7 +3,8 @@
 
     check_protocols.py CCVPE_CLI MODELS_DIR SOURCE_DIR
 
-On the fake datasets of tests/data/protocol (tests/support/make_protocol_fixtures.py)
+On the fake VIGOR, KITTI and Oxford RobotCar trees of tests/data/protocol
+(tests/support/make_protocol_fixtures.py)
 ccvpe-lists + ccvpe eval + ccvpe eval-report --protocol reference must give,
 pair by pair, the ground-truth and predicted cells the authors' own test
 scripts gave on the same files with the same seeded weights
@@ -96,6 +97,12 @@ with tempfile.TemporaryDirectory() as tmp:
              os.path.join(tmp, 'wrong.jsonl')], ok=False)
     if p.returncode == 0 or 'kitti_*' not in p.stderr:
         failures.append('a KITTI test list with the VIGOR model: rc %d, %s' % (p.returncode, p.stderr.strip()))
+
+    oxford = os.path.join(DATA, 'Oxford')
+    pairs, results, report = evaluate(tmp, 'oxford', 'oxford-s1.ccvpe', [
+        'oxford', oxford, '--split', 'test', '--traversal', 1])
+    compare('Oxford test 1', report, EXPECTED['oxford_test'],
+            ['localization_m', 'orientation_deg', 'lateral_m', 'longitudinal_m'])
 
 for f in failures:
     print('FAILED: ' + f)

@@ -47,7 +47,8 @@ struct GridCell {
 };
 GridCell grid_cell_at(double u, double v, int width, int height, int rows, int cols);
 
-// ---- The reference's own test loops (CCVPE train_VIGOR.py, train_KITTI.py),
+// ---- The reference's own test loops (CCVPE train_VIGOR.py, train_KITTI.py,
+// train_OxfordRobotCar.py),
 // quirks included, for reproducing the paper's tables (eval-report
 // --protocol reference; docs/reproducing.md).
 //
@@ -63,19 +64,19 @@ GridCell reference_label_peak(double x0, double y0, int rows, int cols);
 // orientation then). The vector's components are float32, as theirs.
 std::optional<double> reference_angle_deg(float cos_value, float sin_value);
 
-enum class ReferenceProtocol { Vigor, Kitti };
+enum class ReferenceProtocol { Vigor, Kitti, Oxford };
 struct ReferencePair {
   GridCell gt, pred;
   double localization_m = 0;
   // Only when the predicted vector passes the filter (reference_angle_deg).
   std::optional<double> orientation_deg;
-  // KITTI only: |cos|, |sin| of the angle between the true heading and the
-  // cell offset (as arctan2(|dcol|, |drow|)) times the distance.
+  // KITTI and Oxford: |cos|, |sin| of the angle between the true heading and
+  // the cell offset (as arctan2(|dcol|, |drow|)) times the distance.
   double lateral_m = 0, longitudinal_m = 0;
 };
 // One pair's errors as the loop computes them: the distance in cells times
 // metres_per_pixel (VIGOR: the city's metres per 640-px pixel, then / 512 *
-// 640; KITTI: the satmap's); the orientation between the predicted vector
+// 640; KITTI: the satmap's; Oxford: the map's, then / 512 * 800); the orientation between the predicted vector
 // and the label's (cos, sin of gt_angle_deg in float32, the loader's
 // orientation_angle, in the model's own angle convention).
 ReferencePair reference_pair(ReferenceProtocol protocol, GridCell gt, GridCell pred, double metres_per_pixel,

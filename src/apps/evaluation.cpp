@@ -203,12 +203,21 @@ ReferencePair reference_pair(ReferenceProtocol protocol, GridCell gt, GridCell p
   p.pred = pred;
   const int dr = gt.row - pred.row, dc = gt.col - pred.col;
   const double cells = std::sqrt(static_cast<double>(dr * dr + dc * dc));
-  p.localization_m = protocol == ReferenceProtocol::Vigor ? cells * metres_per_pixel / 512 * 640 : cells * metres_per_pixel;
-  if (protocol == ReferenceProtocol::Kitti) {
+  // metres from cells, in each loop's order of operations
+  auto metres = [&](double c) {
+    switch (protocol) {
+      case ReferenceProtocol::Vigor: return c * metres_per_pixel / 512 * 640;
+      case ReferenceProtocol::Oxford: return c * metres_per_pixel / 512 * 800;
+      case ReferenceProtocol::Kitti: break;
+    }
+    return c * metres_per_pixel;
+  };
+  p.localization_m = metres(cells);
+  if (protocol != ReferenceProtocol::Vigor) {
     const double towards = std::atan2(std::abs(dc), std::abs(dr)) * 180 / kRefPi;
     const double diff = std::fabs(gt_angle_deg - towards);
-    p.longitudinal_m = std::fabs(std::cos(diff * kRefPi / 180) * cells) * metres_per_pixel;
-    p.lateral_m = std::fabs(std::sin(diff * kRefPi / 180) * cells) * metres_per_pixel;
+    p.longitudinal_m = metres(std::fabs(std::cos(diff * kRefPi / 180) * cells));
+    p.lateral_m = metres(std::fabs(std::sin(diff * kRefPi / 180) * cells));
   }
   const auto pred_angle = reference_angle_deg(pred_cos, pred_sin);
   if (pred_angle) {

@@ -105,7 +105,6 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
   };
   if (protocol.ground_roll && model.config().family != ccvpe::Family::Vigor) refuse("ground_roll_deg", "VIGOR");
   if (protocol.kitti && model.config().family != ccvpe::Family::Kitti) refuse("kitti_*", "KITTI");
-  if (protocol.reference && model.config().family == ccvpe::Family::Oxford) refuse("ref_*", "VIGOR and KITTI");
   const auto t0 = Clock::now();
 
   ResultsHeader header;

@@ -121,8 +121,8 @@ ReferenceSummary reference_summary(const std::string& family,
   ReferenceSummary r;
   if (family == "vigor") r.protocol = ccvpe::ReferenceProtocol::Vigor;
   else if (family == "kitti") r.protocol = ccvpe::ReferenceProtocol::Kitti;
-  else throw Error("--protocol reference: the authors' test loops are reproduced for the vigor and kitti families, "
-                   "not " + family);
+  else if (family == "oxford") r.protocol = ccvpe::ReferenceProtocol::Oxford;
+  else throw Error("--protocol reference: no test loop of the authors for the family " + family);
   std::sort(records.begin(), records.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
   std::vector<double> loc, lat, lon, ori, prob;
   for (const auto& [index, rec] : records) {
@@ -223,7 +223,7 @@ int run_report(const ReportArgs& a) {
   std::optional<ReferenceSummary> ref;
   if (a.protocol == "reference") {
     ref = reference_summary(files.front().header->family, std::move(reference_records));
-    const bool kitti = ref->protocol == ccvpe::ReferenceProtocol::Kitti;
+    const bool kitti = ref->protocol != ccvpe::ReferenceProtocol::Vigor;  // along / across: KITTI, Oxford
     m.localization = ref->localization;
     m.lateral = kitti ? ref->lateral : ccvpe::ErrorStats{};
     m.longitudinal = kitti ? ref->longitudinal : ccvpe::ErrorStats{};
@@ -233,13 +233,15 @@ int run_report(const ReportArgs& a) {
     m.ranking.clear();
   }
   std::string text = format_report(files, m, missing, failed, rows,
-                                   !ref || ref->protocol == ccvpe::ReferenceProtocol::Kitti);
+                                   !ref || ref->protocol != ccvpe::ReferenceProtocol::Vigor);
   if (ref) {
     char buf[200];
     std::snprintf(buf, sizeof buf,
                   "protocol: reference (the authors' %s test loop: their ground-truth cells and metres per cell; "
                   "%zu of %zu pairs with an orientation)\n",
-                  ref->protocol == ccvpe::ReferenceProtocol::Vigor ? "train_VIGOR.py" : "train_KITTI.py",
+                  ref->protocol == ccvpe::ReferenceProtocol::Vigor  ? "train_VIGOR.py"
+                  : ref->protocol == ccvpe::ReferenceProtocol::Kitti ? "train_KITTI.py"
+                                                                     : "train_OxfordRobotCar.py",
                   static_cast<std::size_t>(std::count_if(ref->pairs.begin(), ref->pairs.end(),
                                                          [](const auto& p) { return p.orientation_deg.has_value(); })),
                   ref->pairs.size());

@@ -12,7 +12,12 @@ one of them rolls by exactly 90.5 columns, so torch.round's halves to even
 matter).
 DIR/KITTI: one drive of three frames in HighlyAccurate's layout (raw_data
 image_02 and oxts, satmap 512 x 512) with test1_files.txt (shifts and
-thetas) and train_files.txt. Images are drawn from a seeded random, in PNG.
+thetas) and train_files.txt.
+DIR/Oxford: a 1800 x 1800 px stand-in for satellite_map_new.png and three
+ground images at map pixels OXFORD_FRAMES (their UTM positions through the
+loader's control-point fit), listed in test1_j.txt, test2_j.txt and
+test3_j.txt alike, with test_yaw.npy.
+Images are drawn from a seeded random, in PNG.
 """
 import os
 import random
@@ -88,10 +93,41 @@ def kitti(root, rng):
         f.write('%s/%s.png\n' % (DRIVE, KITTI_FRAMES[0][0]))
 
 
+# The five control points of CCVPE's Oxford map (UTM -> map pixel), as its loader fits them.
+OXFORD_CONTROL = [((619400., 5736195.), (900., 900.)), ((619400., 5734600.), (492., 18168.)),
+                  ((620795., 5736195.), (15966., 1260.)), ((620795., 5734600.), (15553., 18528.)),
+                  ((620100., 5735400.), (8255., 9688.))]
+# camera pixels on the 1800 px fake map, yaw (radians, 0 = west, clockwise)
+OXFORD_FRAMES = [((700.3, 950.8), 0.3), ((1020.6, 610.2), 2.9), ((1240.1, 1300.5), -1.2)]
+
+
+def oxford(root, rng):
+    import numpy as np
+    X = np.hstack([np.array([p for p, _ in OXFORD_CONTROL]), np.ones((5, 1))])
+    Y = np.hstack([np.array([q for _, q in OXFORD_CONTROL]), np.ones((5, 1))])
+    A = np.linalg.lstsq(X, Y, rcond=None)[0]          # [E N 1] A = [u v 1]
+    M = A[:2, :2].T
+    c = A[2, :2]
+    os.makedirs(os.path.join(root, '2015-08-14-14-54-57', 'ground'))
+    picture(1800, 1800, rng).save(os.path.join(root, 'satellite_map_new.png'))
+    lines, yaws = [], []
+    for (u, v), yaw in OXFORD_FRAMES:
+        e, n = np.linalg.solve(M, np.array([u, v]) - c)
+        name = '2015-08-14-14-54-57/ground/%.4f_%.4f.png' % (e, n)
+        picture(240, 160, rng).save(os.path.join(root, name))
+        lines.append('%s satellite/none.png %.6f %.6f' % (name, e, n))
+        yaws.append(yaw)
+    for k in (1, 2, 3):   # the loader reads all three test files: the same frames thrice
+        with open(os.path.join(root, 'test%d_j.txt' % k), 'w') as f:
+            f.write(''.join(l + '\n' for l in lines))
+    npy_f64(os.path.join(root, 'test_yaw.npy'), yaws * 3)
+
+
 def main(d):
     rng = random.Random(2029)
     vigor(os.path.join(d, 'VIGOR'), rng)
     kitti(os.path.join(d, 'KITTI'), rng)
+    oxford(os.path.join(d, 'Oxford'), rng)
 
 
 if __name__ == '__main__':

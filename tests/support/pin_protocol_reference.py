@@ -1,12 +1,13 @@
 #!/usr/bin/env python3
-"""Runs the authors' own test scripts (tudelft-iv/CCVPE train_VIGOR.py and
-train_KITTI.py with --training False, unchanged) on the fake datasets of
+"""Runs the authors' own test scripts (tudelft-iv/CCVPE train_VIGOR.py,
+train_KITTI.py and train_OxfordRobotCar.py with --training False, unchanged) on the fake datasets of
 make_protocol_fixtures.py with the seeded weights, and writes what they
 measured, pair by pair, for tests/check_protocols.py. Run once (needs torch,
 torchvision and root, for the authors' hard-coded dataset paths):
 
     pin_protocol_reference.py --authors DIR --fixtures tests/data/protocol \\
-        --vigor-pt vigor-s1.pt --kitti-pt kitti-s1.pt --out tests/data/protocol/expected.json
+        --vigor-pt vigor-s1.pt --kitti-pt kitti-s1.pt --oxford-pt oxford-s1.pt \\
+        --out tests/data/protocol/expected.json [--only vigor|kitti|oxford]
 
 DIR holds the authors' repository (datasets.py, models.py, train_*.py,
 efficientnet_pytorch/). The scripts read their datasets from
@@ -138,23 +139,55 @@ def kitti(a, tmp, rotation_range):
             'longitudinal_m': summary(g['longitudinal_error_in_meters']), 'printed': text.splitlines()[-12:]}
 
 
+def oxford(a, tmp):
+    root = os.path.abspath(os.path.join(a.fixtures, 'Oxford'))
+    link(root, '/scratch/zxia/datasets/Oxford_5m_sampling')
+    link(os.path.abspath(a.oxford_pt),
+         '/scratch/zxia/checkpoints/TPAMI/main/TPAMI_Oxford_lr_0.0001_weight_ori_10.0/39/model.pt')
+    cwd = os.path.join(tmp, 'oxford')
+    os.makedirs(cwd)
+    g, cells, text = run_script(a.authors, 'train_OxfordRobotCar.py', ['--training', 'False'], cwd)
+    n = len(g['distance_error'])   # the test3 loop's, on the same frames as test1
+    assert len(cells) == 6 * n, text
+    mpp = g['meters_per_pixel']
+    metres = lambda x: float(x * mpp / 512 * 800)   # as the script prints them
+    pairs = [{'gt_cell': cells[2 * k], 'pred_cell': cells[2 * k + 1], 'localization_m': metres(g['distance_error'][k]),
+              'orientation_deg': float(g['orientation_error'][k]), 'lateral_m': metres(g['lateral_error'][k]),
+              'longitudinal_m': metres(g['longitudinal_error'][k])} for k in range(n)]
+    return {'pairs': pairs,
+            'localization_m': {'mean': float(np.mean(g['distance_error']) * mpp / 512 * 800),
+                               'median': float(np.median(g['distance_error']) * mpp / 512 * 800)},
+            'orientation_deg': summary(g['orientation_error']),
+            'lateral_m': summary(np.array(g['lateral_error']) * mpp / 512 * 800),
+            'longitudinal_m': summary(np.array(g['longitudinal_error']) * mpp / 512 * 800),
+            'printed': text.splitlines()[-12:]}
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument('--authors', required=True)
     p.add_argument('--fixtures', required=True)
     p.add_argument('--vigor-pt', required=True)
     p.add_argument('--kitti-pt', required=True)
+    p.add_argument('--oxford-pt', required=True)
+    p.add_argument('--only', help='one case: vigor, kitti or oxford (the others are kept from --out)')
     p.add_argument('--out', required=True)
     a = p.parse_args()
     import torch
     import PIL
+    result = json.load(open(a.out)) if a.only and os.path.exists(a.out) else {}
+    result.update({'made_by': 'tests/support/pin_protocol_reference.py: the authors\' train_VIGOR.py, '
+                              'train_KITTI.py and train_OxfordRobotCar.py (tudelft-iv/CCVPE), --training False, '
+                              'seeded weights seed 1',
+                   'torch': torch.__version__, 'pillow': PIL.__version__})
     with tempfile.TemporaryDirectory() as tmp:
-        result = {'made_by': 'tests/support/pin_protocol_reference.py: the authors\' train_VIGOR.py and '
-                             'train_KITTI.py (tudelft-iv/CCVPE), --training False, seeded weights seed 1',
-                  'torch': torch.__version__, 'pillow': PIL.__version__,
-                  'vigor_crossarea': vigor(a, tmp),
-                  'kitti_rotation_range_180': kitti(a, tmp, 180),
-                  'kitti_rotation_range_10': kitti(a, tmp, 10)}
+        if a.only in (None, 'vigor'):
+            result['vigor_crossarea'] = vigor(a, tmp)
+        if a.only in (None, 'kitti'):
+            result['kitti_rotation_range_180'] = kitti(a, tmp, 180)
+            result['kitti_rotation_range_10'] = kitti(a, tmp, 10)
+        if a.only in (None, 'oxford'):
+            result['oxford_test'] = oxford(a, tmp)
     with open(a.out, 'w') as f:
         json.dump(result, f, indent=1)
         f.write('\n')
