@@ -80,6 +80,23 @@ with tempfile.TemporaryDirectory() as tmp:
     project = json.loads(run([CLI, 'eval-report', results, '--json', '-']).stdout)
     if project['protocol'] != 'project' or not isinstance(project['pairs'], int) or 'ranking' not in project:
         failures.append('eval-report without --protocol: %r' % {k: project.get(k) for k in ('protocol', 'pairs')})
+    # --plot (Fig. 8) is the project protocol's; results without ref_* columns name the missing block
+    p = run([CLI, 'eval-report', results, '--protocol', 'reference', '--plot', os.path.join(tmp, 'p.png')], ok=False)
+    if p.returncode == 0:
+        failures.append('eval-report --protocol reference --plot was accepted')
+    plain = os.path.join(tmp, 'plain.csv')
+    with open(pairs) as f, open(plain, 'w') as g:
+        rows = [l for l in f if not l.startswith('#')]
+        header = rows[0].rstrip('\n').split(',')
+        keep = [i for i, h in enumerate(header) if not h.startswith('ref_')]
+        for l in rows:
+            cells = l.rstrip('\n').split(',')
+            g.write(','.join(cells[i] for i in keep) + '\n')
+    run([CLI, 'eval', '--model', os.path.join(MODELS, 'vigor-s1.ccvpe'), '--pairs', plain, '--out',
+         os.path.join(tmp, 'plain.jsonl'), '--threads', 2])
+    p = run([CLI, 'eval-report', os.path.join(tmp, 'plain.jsonl'), '--protocol', 'reference'], ok=False)
+    if p.returncode == 0 or "no 'reference' block" not in p.stderr or 'plain.jsonl:2' not in p.stderr:
+        failures.append('reference protocol on results without ref_*: rc %d, %s' % (p.returncode, p.stderr.strip()))
     # a list with VIGOR's roll is refused with another family's model
     p = run([CLI, 'eval', '--model', os.path.join(MODELS, 'kitti-s1.ccvpe'), '--pairs', pairs, '--out',
              os.path.join(tmp, 'wrong.jsonl')], ok=False)

@@ -194,6 +194,7 @@ TEST_CASE("model: ground_roll_deg rolls the resized panorama as torch.roll, halv
   CHECK(ground_roll_columns(197.57286141, 640) == 351);
   CHECK(ground_roll_columns(-90, 640) == -160);
   CHECK(ground_roll_columns(720 + 45, 640) == 80);
+  CHECK_THROWS_WITH(ground_roll_columns(1.7e308, 640), Catch::Contains("too large"));
   const cv::Mat pano = read_image(golden_path("vigor-pano", "ground.png"));
   const Model& m = cached_model("vigor");
   const Tensor plain = m.ground_input(view_of(pano), EstimateOptions{});

@@ -142,7 +142,9 @@ Model::Model(const ModelFile& file) : config_(file.config) {
 
 int ground_roll_columns(double roll_deg, int width) {
   // The reference: torch.round(tensor(deg / 360) * W), float64, halves to even.
-  return static_cast<int>(std::fmod(std::nearbyint(roll_deg / 360.0 * width), width));
+  const double columns = std::nearbyint(roll_deg / 360.0 * width);
+  if (!std::isfinite(columns)) throw Error("options: ground_roll_deg " + std::to_string(roll_deg) + " is too large");
+  return static_cast<int>(std::fmod(columns, width));
 }
 
 double Model::fov_of(const EstimateOptions& o) const {
