@@ -40,11 +40,6 @@ RgbImage roll_columns(const RgbImage& img, int shift) {
   return out;
 }
 
-ImageView view(const RgbImage& img) {
-  return ImageView{img.data.data(), img.width, img.height, static_cast<std::ptrdiff_t>(img.width) * 3, 3,
-                   ImageView::ChannelOrder::RGB};
-}
-
 }  // namespace
 
 TEST_CASE("model: estimate from the PNGs matches every golden case", "[model][golden]") {
@@ -111,10 +106,10 @@ TEST_CASE("model: VIGOR heatmap is invariant to 32-column rolls of the panorama"
   const RgbImage small = resize_bilinear_pil(view_of(pano), 320, 640);
   const cv::Mat aerial = read_image(golden_path("vigor-pano", "aerial.png"));
   const Model& m = cached_model("vigor");
-  const Estimate base = m.estimate(view(small), view_of(aerial), full_output(2));
+  const Estimate base = m.estimate(view_of(small), view_of(aerial), full_output(2));
   for (int shift : {32, 96, 320}) {
     INFO("roll by " << shift << " columns");
-    const Estimate rolled = m.estimate(view(roll_columns(small, shift)), view_of(aerial), full_output(2));
+    const Estimate rolled = m.estimate(view_of(roll_columns(small, shift)), view_of(aerial), full_output(2));
     CHECK_CLOSE_TENSOR(rolled.heatmap, base.heatmap, 1e-5, 0);
     CHECK(rolled.row == base.row);
     CHECK(rolled.col == base.col);
@@ -234,7 +229,7 @@ TEST_CASE("model: aerial_heading_deg equals the estimate on the turned image, ma
   plain.threads = 2;
   plain.heading_prior_deg = 35 + 60;  // the prior in the turned image
   plain.prior_halfwidth_deg = 20;
-  const Estimate by_hand = m.estimate(view_of(ground), view(turned), plain);
+  const Estimate by_hand = m.estimate(view_of(ground), view_of(turned), plain);
   const auto back = rotation_pil(-60, aerial.cols, aerial.rows).to_source(by_hand.u, by_hand.v);
   CHECK(turned_est.row == by_hand.row);
   CHECK(turned_est.col == by_hand.col);

@@ -63,6 +63,9 @@ struct RgbImage {
 // a stride below width * channels).
 void validate(const ImageView& image);
 
+// A view of a packed RGB image (which must outlive it).
+ImageView view_of(const RgbImage& image);
+
 // The view converted to packed RGB (grey replicated, alpha dropped).
 RgbImage to_rgb(const ImageView& image);
 

@@ -136,8 +136,6 @@ GridCell grid_cell_at(double u, double v, int width, int height, int rows, int c
 
 namespace {
 
-constexpr double kRefPi = 3.141592653589793;  // numpy's and Python's pi
-
 // np.linspace(start, start + n, n): i * step + start, the last exactly the stop.
 std::vector<double> reference_linspace(double start, int n) {
   std::vector<double> v(static_cast<std::size_t>(n));
@@ -146,13 +144,6 @@ std::vector<double> reference_linspace(double start, int n) {
   for (int i = 0; i < n; ++i) v[static_cast<std::size_t>(i)] = i * step + start;
   if (n > 1) v.back() = stop;
   return v;
-}
-
-// Python's float `a % b` for b > 0.
-double python_mod(double a, double b) {
-  double m = std::fmod(a, b);
-  if (m != 0 && m < 0) m += b;
-  return m == 0 ? 0.0 : m;
 }
 
 std::size_t index_of_smallest_magnitude(const std::vector<double>& v) {
@@ -192,7 +183,7 @@ GridCell reference_label_peak(double x0, double y0, int rows, int cols) {
 std::optional<double> reference_angle_deg(float cos_value, float sin_value) {
   if (!(std::fabs(cos_value) <= 1 && std::fabs(sin_value) <= 1)) return std::nullopt;
   const double a = std::acos(static_cast<double>(cos_value));
-  constexpr double kRadToDeg = 180.0 / kRefPi;  // math.degrees
+  constexpr double kRadToDeg = 180.0 / kPi;  // math.degrees
   return sin_value < 0 ? python_mod(-a * kRadToDeg, 360.0) : a * kRadToDeg;
 }
 
@@ -214,14 +205,14 @@ ReferencePair reference_pair(ReferenceProtocol protocol, GridCell gt, GridCell p
   };
   p.localization_m = metres(cells);
   if (protocol != ReferenceProtocol::Vigor) {
-    const double towards = std::atan2(std::abs(dc), std::abs(dr)) * 180 / kRefPi;
+    const double towards = std::atan2(std::abs(dc), std::abs(dr)) * 180 / kPi;
     const double diff = std::fabs(gt_angle_deg - towards);
-    p.longitudinal_m = metres(std::fabs(std::cos(diff * kRefPi / 180) * cells));
-    p.lateral_m = metres(std::fabs(std::sin(diff * kRefPi / 180) * cells));
+    p.longitudinal_m = metres(std::fabs(std::cos(diff * kPi / 180) * cells));
+    p.lateral_m = metres(std::fabs(std::sin(diff * kPi / 180) * cells));
   }
   const auto pred_angle = reference_angle_deg(pred_cos, pred_sin);
   if (pred_angle) {
-    const double r = gt_angle_deg * kRefPi / 180;
+    const double r = gt_angle_deg * kPi / 180;
     const double gt_angle = *reference_angle_deg(static_cast<float>(std::cos(r)), static_cast<float>(std::sin(r)));
     const double d = std::fabs(gt_angle - *pred_angle);
     p.orientation_deg = std::min(d, 360 - d);

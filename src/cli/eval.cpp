@@ -11,8 +11,6 @@
 
 #include <unistd.h>
 
-#include <opencv2/imgproc.hpp>
-
 #include "ccvpe/csv.hpp"
 #include "ccvpe/error.hpp"
 #include "ccvpe/evaluation.hpp"
@@ -166,14 +164,12 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
         }
         cv::Mat aerial = cached_image;
         if (p.window) aerial = cached_image(cv::Rect(p.window->x, p.window->y, p.window->size, p.window->size)).clone();
-        if (p.kitti) {
-          const ccvpe::RgbImage turned = ccvpe::kitti_test_aerial(ccvpe::view_of(cached_image), *p.kitti);
-          aerial = cv::Mat(turned.height, turned.width, CV_8UC3, const_cast<uint8_t*>(turned.data.data())).clone();
-          cv::cvtColor(aerial, aerial, cv::COLOR_RGB2BGR);  // view_of reads cv::Mat as BGR
-        }
-        encoding = model.encode_aerial(model.aerial_input(ccvpe::view_of(aerial)), a.threads);
-        encoded_w = aerial.cols;
-        encoded_h = aerial.rows;
+        ccvpe::ImageView view = ccvpe::view_of(aerial);
+        ccvpe::RgbImage turned;  // the KITTI test aerial, made from the satmap
+        if (p.kitti) view = ccvpe::view_of(turned = ccvpe::kitti_test_aerial(view, *p.kitti));
+        encoding = model.encode_aerial(model.aerial_input(view), a.threads);
+        encoded_w = view.width;
+        encoded_h = view.height;
         encoded_key = std::make_pair(p.aerial_path, p.window);
         ++encodings;
       }

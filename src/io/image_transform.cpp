@@ -10,12 +10,11 @@
 #include <cstdlib>
 #include <string>
 
+#include "ccvpe/angles.hpp"
 #include "ccvpe/error.hpp"
 
 namespace ccvpe {
 namespace {
-
-constexpr double kPi = 3.141592653589793;  // Python's math.pi
 
 RgbImage blank(int w, int h) {
   RgbImage out;
@@ -29,17 +28,6 @@ void copy_pixel(const RgbImage& in, int xi, int yi, RgbImage& out, int xo, int y
   const uint8_t* s = &in.data[(static_cast<std::size_t>(yi) * in.width + xi) * 3];
   uint8_t* d = &out.data[(static_cast<std::size_t>(yo) * out.width + xo) * 3];
   d[0] = s[0], d[1] = s[1], d[2] = s[2];
-}
-
-// Python's float `a % b` for b > 0: the result has b's sign.
-double python_mod(double a, double b) {
-  double m = std::fmod(a, b);
-  if (m != 0) {
-    if (m < 0) m += b;
-  } else {
-    m = std::copysign(0.0, b);
-  }
-  return m;
 }
 
 // Python's round(x, 15): correctly rounded to 15 decimals, ties to even.

@@ -250,6 +250,11 @@ void validate(const ImageView& im) {
                 std::to_string(static_cast<std::ptrdiff_t>(im.width) * im.channels));
 }
 
+ImageView view_of(const RgbImage& image) {
+  return ImageView{image.data.data(), image.width, image.height, static_cast<std::ptrdiff_t>(image.width) * 3, 3,
+                   ImageView::ChannelOrder::RGB};
+}
+
 RgbImage to_rgb(const ImageView& im) {
   validate(im);
   RgbImage out;

@@ -374,14 +374,11 @@ Estimate Model::estimate(const ImageView& ground, const ImageView& aerial, const
   if (o.aerial_heading_deg) {
     // Turn the aerial image, estimate on it, and give the pose back in the original frame.
     const double turn = aerial_turn_deg(*o.aerial_heading_deg);
-    validate(aerial);
-    const RgbImage turned = rotate_pil(to_rgb(aerial), turn);
-    const ImageView view{turned.data.data(), turned.width, turned.height,
-                         static_cast<std::ptrdiff_t>(turned.width) * 3, 3, ImageView::ChannelOrder::RGB};
+    const RgbImage turned = rotate_pil(to_rgb(aerial), turn);  // to_rgb validates
     EstimateOptions inner = o;
     inner.aerial_heading_deg.reset();
     if (o.heading_prior_deg) inner.heading_prior_deg = *o.heading_prior_deg - turn;
-    Estimate e = estimate(ground, view, inner, ctx);
+    Estimate e = estimate(ground, view_of(turned), inner, ctx);
     const std::array<double, 2> p = rotation_pil(turn, aerial.width, aerial.height).to_source(e.u, e.v);
     e.u = p[0], e.v = p[1];
     e.heading_deg = wrap360(e.heading_deg + turn);
