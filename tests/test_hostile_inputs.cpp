@@ -120,6 +120,13 @@ TEST_CASE("hostile images: forged headers of enormous sizes are refused before d
   const std::string big_tif = dir.file("big.tif", tiff);
   REQUIRE_THROWS_WITH(ccvpe::read_image(big_tif),
                       Contains(big_tif) && Contains("TIFF") && Contains("30000x30000") && Contains("900000000"));
+  // ImageLength twice, 13315 then 2 (a fuzzed file: OpenCV took the first and
+  // allocated 2.6 GB): refused whichever a decoder would believe.
+  const std::string twice = std::string("II*\0", 4) + le32(8) + le16(3) + le16(256) + le16(3) + le32(1) +
+                            le16(820) + le16(0) + le16(257) + le16(3) + le32(1) + le16(13315) + le16(0) +
+                            le16(257) + le16(3) + le32(1) + le16(2) + le16(0) + le32(0);
+  const std::string twice_tif = dir.file("twice.tif", twice);
+  REQUIRE_THROWS_WITH(ccvpe::read_image(twice_tif), Contains(twice_tif) && Contains("repeats tag 257"));
   // The same in big-endian order, the width 0: an empty image.
   const std::string tiff_be = std::string("MM\0*", 4) + be32(8) + std::string("\0\x02", 2) +
                               std::string("\x01\x00\x00\x04", 4) + be32(1) + be32(0) +

@@ -92,6 +92,7 @@ void tiff_size(const TiffBytes& t, bool big_tiff, ImageHeader& h) {
     throw Error(t.what + ": cannot read image: truncated TIFF header (an IFD of " + std::to_string(count) +
                 " entries at offset " + std::to_string(ifd) + ", the file has " + std::to_string(t.n) + " bytes)");
   uint64_t width = 0, height = 0, tile_w = 0, tile_h = 0;
+  bool seen[4] = {false, false, false, false};  // 256, 257, 322, 323
   for (uint64_t i = 0; i < count; ++i) {
     const uint64_t e = first + i * entry;
     const uint64_t tag = t.u16(e), type = t.u16(e + 2);
@@ -101,6 +102,12 @@ void tiff_size(const TiffBytes& t, bool big_tiff, ImageHeader& h) {
     else if (type == 4) value = t.u32(value_at);             // LONG
     else if (type == 16 && big_tiff) value = t.u64(value_at);  // LONG8
     else continue;  // not a size tag's type; libtiff refuses it if it is one
+    // A repeated size tag: which one the decoder believes is not ours to guess
+    // (a fuzzed file said 2 rows here and made OpenCV allocate 2.6 GB).
+    const int k = tag == 256 ? 0 : tag == 257 ? 1 : tag == 322 ? 2 : tag == 323 ? 3 : -1;
+    if (k >= 0 && seen[k])
+      throw Error(t.what + ": cannot read image: corrupt TIFF (its first IFD repeats tag " + std::to_string(tag) + ")");
+    if (k >= 0) seen[k] = true;
     if (tag == 256) width = value;
     else if (tag == 257) height = value;
     else if (tag == 322) tile_w = value;
