@@ -782,7 +782,32 @@ and the decoders, for many ground images against one aerial image. aerial as for
   m.def("tracker_option_names", &ccvpe::tracker_option_names,
         "The names Tracker takes as keyword arguments: the fields of ccvpe::TrackerOptions (tracking.hpp).");
 
+  // A 3x3 covariance as a (3, 3) float64 array (a copy).
+  const auto covariance_array = [](const std::array<double, 9>& c) {
+    py::array_t<double> a({py::ssize_t{3}, py::ssize_t{3}});
+    std::copy(c.begin(), c.end(), a.mutable_data());
+    return a;
+  };
+  py::class_<ccvpe::Hypothesis>(m, "Hypothesis", "A mode of the tracker's particle cloud (Hypothesis, tracking.hpp).")
+      .def_readonly("x", &ccvpe::Hypothesis::x, "weighted mean of its particles, metres, x right")
+      .def_readonly("y", &ccvpe::Hypothesis::y, "... y down")
+      .def_readonly("heading_deg", &ccvpe::Hypothesis::heading_deg, "circular mean, clockwise from up, [0, 360)")
+      .def_readonly("weight", &ccvpe::Hypothesis::weight, "its share of the cloud's weight")
+      .def_property_readonly(
+          "covariance", [covariance_array](const ccvpe::Hypothesis& h) { return covariance_array(h.covariance); },
+          "(3, 3) over (x m, y m, heading rad clockwise) about (x, y, heading_deg)")
+      .def("__repr__", [](const ccvpe::Hypothesis& h) {
+        return "Hypothesis(x=" + fmt(h.x) + ", y=" + fmt(h.y) + ", heading_deg=" + fmt(h.heading_deg) +
+               ", weight=" + fmt(h.weight) + ")";
+      });
+
   py::class_<ccvpe::TrackState>(m, "TrackState", "The tracker's estimate after its last update (TrackState, tracking.hpp).")
+      .def_property_readonly(
+          "covariance", [covariance_array](const ccvpe::TrackState& s) { return covariance_array(s.covariance); },
+          "(3, 3) error covariance of (x, y, heading) over (x m, y m, heading rad clockwise) (tracking.hpp, Covariance)")
+      .def_readonly("hypotheses", &ccvpe::TrackState::hypotheses, "the cloud's modes, heaviest first")
+      .def_readonly("hypothesis", &ccvpe::TrackState::hypothesis,
+                    "index in hypotheses of the estimate's own, -1 when it is not among them")
       .def_readonly("initialized", &ccvpe::TrackState::initialized, "False until the first map")
       .def_readonly("x", &ccvpe::TrackState::x, "the estimate (the particles' weighted geometric median), metres, x right")
       .def_readonly("y", &ccvpe::TrackState::y, "... y down")

@@ -266,8 +266,35 @@ class Model:
 def tracker_option_names() -> List[str]:
     """The keyword arguments Tracker takes: the fields of ccvpe::TrackerOptions (include/ccvpe/tracking.hpp)."""
 
+class Hypothesis:
+    """A mode of the tracker's particle cloud."""
+    @property
+    def x(self) -> float:
+        """weighted mean of its particles, metres, x right"""
+    @property
+    def y(self) -> float:
+        """... y down"""
+    @property
+    def heading_deg(self) -> float:
+        """circular mean, clockwise from up, [0, 360)"""
+    @property
+    def weight(self) -> float:
+        """its share of the cloud's weight"""
+    @property
+    def covariance(self) -> npt.NDArray[np.float64]:
+        """(3, 3) over (x m, y m, heading rad clockwise) about (x, y, heading_deg)"""
+
 class TrackState:
     """The tracker's estimate after its last update."""
+    @property
+    def covariance(self) -> npt.NDArray[np.float64]:
+        """(3, 3) error covariance of (x, y, heading) over (x m, y m, heading rad clockwise)"""
+    @property
+    def hypotheses(self) -> List[Hypothesis]:
+        """the cloud's modes, heaviest first"""
+    @property
+    def hypothesis(self) -> int:
+        """index in hypotheses of the estimate's own, -1 when it is not among them"""
     @property
     def initialized(self) -> bool: ...
     @property

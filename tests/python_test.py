@@ -681,6 +681,14 @@ def test_tracker_follows_a_drive_and_holds_through_a_wrong_map():
     assert errors[-1] < 0.5, errors
     assert abs(s.heading_deg - 90) < 3, s
     assert s.status == 'tracking' and np.hypot(s.vx - 3, s.vy) < 0.5, s
+    # one hypothesis, the estimate's own; the covariance is (3, 3), symmetric, positive definite
+    assert len(s.hypotheses) == 1 and s.hypothesis == 0, s.hypotheses
+    h = s.hypotheses[0]
+    assert h.weight > 0.9 and np.hypot(h.x - s.x, h.y - s.y) < 0.5, h
+    c = s.covariance
+    assert c.shape == (3, 3) and c.dtype == np.float64 and np.allclose(c, c.T)
+    assert np.all(np.linalg.eigvalsh(c) > 0) and np.allclose(h.covariance, h.covariance.T)
+    assert 0.001 < c[0, 0] < 4 and c[2, 2] < np.radians(20) ** 2, c
 
 
 def test_tracker_options_by_name_and_the_particles():

@@ -35,7 +35,7 @@ std::pair<double, double> proj_xy(const char* target, double lat, double lon, bo
 
 TEST_CASE("enu: UTM frame against PROJ, yaw where grid and true north differ by 2.5 deg", "[enu]") {
   const double lat = 60.0, lon = 11.9;  // zone 32, 2.9 deg east of its meridian
-  const EnuPose p = enu_pose(lat, lon, 30.0, 0.0, {4, 0, 0, 1}, 0.01);
+  const EnuPose p = enu_pose(lat, lon, 30.0, 0.0, {4, 0, 0, 0, 1, 0, 0, 0, 0.01});
   CHECK(p.frame == "utm:32N");
   const auto [x, y] = proj_xy("EPSG:32632", lat, lon);
   CHECK(std::fabs(p.x_m - x) < 1e-3);
@@ -55,12 +55,16 @@ TEST_CASE("enu: UTM frame against PROJ, yaw where grid and true north differ by 
   CHECK(std::fabs(p.covariance[0] - (4 * cg * cg + sg * sg)) < 1e-6);
   CHECK(std::fabs(p.covariance[4] - (4 * sg * sg + cg * cg)) < 1e-6);
   // Image up at grid north: the covariance is the image's, y flipped.
-  const EnuPose g = enu_pose(lat, lon, 30.0, gamma / kDeg, {4, 0.5, 0.5, 1}, 0);
+  const EnuPose g = enu_pose(lat, lon, 30.0, gamma / kDeg, {4, 0.5, 0, 0.5, 1, 0, 0, 0, 0});
   CHECK(std::fabs(g.covariance[0] - 4) < 1e-9);
   CHECK(std::fabs(g.covariance[1] + 0.5) < 1e-9);
   CHECK(std::fabs(g.covariance[4] - 1) < 1e-9);
+  // ... and the heading's terms negated into yaw's (counter-clockwise): J = diag(1, -1, -1).
+  const EnuPose h = enu_pose(lat, lon, 30.0, gamma / kDeg, {4, 0.5, 0.2, 0.5, 1, -0.3, 0.2, -0.3, 0.04});
+  const double expected[9] = {4, -0.5, -0.2, -0.5, 1, -0.3, -0.2, -0.3, 0.04};
+  for (int i = 0; i < 9; ++i) CHECK(std::fabs(h.covariance[static_cast<std::size_t>(i)] - expected[i]) < 1e-9);
   // Southern hemisphere, yaw in (-pi, pi].
-  const EnuPose s = enu_pose(-33.9, 151.2, 180.0, 0, {1, 0, 0, 1}, 0);
+  const EnuPose s = enu_pose(-33.9, 151.2, 180.0, 0, {1, 0, 0, 0, 1, 0, 0, 0, 0});
   CHECK(s.frame == "utm:56S");
   CHECK(s.yaw_rad > -kPi);
   CHECK(s.yaw_rad <= kPi);
@@ -69,7 +73,7 @@ TEST_CASE("enu: UTM frame against PROJ, yaw where grid and true north differ by 
 TEST_CASE("enu: local tangent plane against PROJ's topocentric conversion", "[enu]") {
   const EnuOrigin o{52.0, 4.36, 0};
   const double lat = 52.1, lon = 4.70;  // ~25 km away
-  const EnuPose p = enu_pose(lat, lon, 75.0, 0.0, {1, 0, 0, 1}, 0, o);
+  const EnuPose p = enu_pose(lat, lon, 75.0, 0.0, {1, 0, 0, 0, 1, 0, 0, 0, 0}, o);
   CHECK(p.frame == "local:52,4.36,0");
   const auto [x, y] = proj_xy(
       "+proj=pipeline +step +proj=cart +ellps=WGS84 +step +proj=topocentric +ellps=WGS84 +lat_0=52 +lon_0=4.36 +h_0=0",

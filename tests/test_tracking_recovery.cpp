@@ -125,20 +125,24 @@ TEST_CASE("tracking recovery: back on the maps within two good frames after a ru
 }
 
 TEST_CASE("tracking recovery: a 50 m GNSS jump does not drag the track", "[tracking]") {
-  // Parked at (100, 50) with good maps; fixes at the truth, except frames 10-14, 50 m east.
-  std::vector<Scene> scenes(20, Scene{100, 50, 90, {sim::Blob{100, 50, 1.0, 90}}});
-  std::vector<double> offset(20, 0.0);
-  for (int k = 10; k < 15; ++k) offset[k] = 50;
+  // Parked at (100, 50) with good maps; fixes at the truth, except frames 10-19, 50 m east.
+  std::vector<Scene> scenes(30, Scene{100, 50, 90, {sim::Blob{100, 50, 1.0, 90}}});
+  std::vector<double> offset(30, 0.0);
+  for (int k = 10; k < 20; ++k) offset[k] = 50;
   TrackerOptions o;
   o.motion = TrackerOptions::Motion::RandomWalk;
   std::vector<TrackStatus> status;
   const std::vector<double> heavy = run(scenes, o, &status, 6.0, offset);
-  for (int k = 10; k < 15; ++k) CHECK(heavy[k] < 0.5);
-  for (int k = 15; k < 20; ++k) CHECK(status[k] == TrackStatus::Tracking);
-  // The same fix with a near-Gaussian tail (fix_dof 1e6) pulls the estimate towards the jump.
+  for (int k = 10; k < 20; ++k) CHECK(heavy[k] < 0.5);
+  CHECK(status[10] == TrackStatus::Tracking);  // one fix outside the prediction is an outlier
+  CHECK(status[11] != TrackStatus::Tracking);  // two in a row: the fixes disagree with the track
+  for (int k = 20; k < 30; ++k) CHECK(status[k] == TrackStatus::Tracking);
+  // The same fix with a near-Gaussian tail (fix_dof 1e6): the first jumped fix is gated out, the
+  // second in a row is weighed and pulls the estimate towards the jump.
   o.fix_dof = 1e6;
   const std::vector<double> gaussian = run(scenes, o, nullptr, 6.0, offset);
-  CHECK(*std::max_element(gaussian.begin() + 10, gaussian.begin() + 15) > 1.0);
+  CHECK(gaussian[10] < 0.5);
+  CHECK(*std::max_element(gaussian.begin() + 11, gaussian.begin() + 20) > 1.0);
 }
 
 TEST_CASE("tracking recovery: status goes tracking, uncertain or lost, and back", "[tracking]") {
@@ -146,9 +150,9 @@ TEST_CASE("tracking recovery: status goes tracking, uncertain or lost, and back"
   std::vector<TrackStatus> s;
   run(scenes, TrackerOptions{}, &s);
   for (int k = 2; k < 12; ++k) CHECK(status_name(s[k]) == std::string("tracking"));
-  CHECK(s[12] != TrackStatus::Tracking);  // the first wrong map: evidence under reset_evidence
-  CHECK(s[13] == TrackStatus::Lost);       // the second in a row (lost_after = 2)
-  CHECK(s[14] == TrackStatus::Lost);
+  CHECK(s[12] == TrackStatus::Tracking);  // the first wrong map (evidence under reset_evidence): one is allowed
+  CHECK(s[13] != TrackStatus::Tracking);  // the second in a row (disagree_after = 2)
+  CHECK(s[14] == TrackStatus::Lost);       // the third (lost_after = 3)
   CHECK(s[29] == TrackStatus::Tracking);
   CHECK(std::string(status_name(TrackStatus::Uncertain)) == "uncertain");
   PoseTracker t;

@@ -10,7 +10,9 @@
 // segments of 3-10 s, 60 % straight, else +-[2, max_turn_dps] deg/s, the yaw
 // rate following its target at 6 deg/s^2 (0 while stopped).
 // A frame every dt_s. Its crop (grid x grid cells, crop_m metres square) is
-// centred on the fix, the truth + N(0, gnss_sigma_m) per axis. Its map is one
+// centred on the fix, the truth + N(0, gnss_sigma_m) per axis, moved
+// gnss_outlier_m in a random direction in a share gnss_outlier_fraction of
+// the frames (an outlier). Its map is one
 // of (drawn independently per frame):
 //   good       one blob of blob_sigma_m at the truth + N(0, blob_noise_m) per axis;
 //   ambiguous  that blob and an equal one ambiguous_min_m..ambiguous_max_m away,
@@ -48,6 +50,7 @@ struct DriveParams {
   double accel_mps2 = 2;        // braking and accelerating
   double stop_rate_per_min = 1;
   double gnss_sigma_m = 6;      // per axis
+  double gnss_outlier_fraction = 0, gnss_outlier_m = 40;  // a share of the fixes moved that far, any direction
   double wrong_fraction = 0.20, ambiguous_fraction = 0.15;
   double blob_sigma_m = 1, blob_noise_m = 0.5, heading_noise_deg = 5;
   double ambiguous_min_m = 10, ambiguous_max_m = 25;
@@ -160,6 +163,7 @@ class SyntheticDrive {
  public:
   SyntheticDrive(const DriveParams& p, uint64_t seed) : p_(p), seed_(seed) {
     std::mt19937_64 rng(seed);
+    std::mt19937_64 outliers(seed * 1000037 + 41);  // its own stream: the drives without outliers stay as they were
     std::normal_distribution<double> n01(0, 1);
     std::uniform_real_distribution<double> unit(0, 1);
     VehicleState s;
@@ -173,6 +177,9 @@ class SyntheticDrive {
         DriveFrame f;
         f.t = t, f.x = s.x, f.y = s.y, f.heading_deg = s.heading_deg;
         f.fix_x = s.x + p.gnss_sigma_m * n01(rng), f.fix_y = s.y + p.gnss_sigma_m * n01(rng);
+        const double outlier = unit(outliers), direction = 2 * kPi * unit(outliers);
+        if (outlier < p.gnss_outlier_fraction)
+          f.fix_x += p.gnss_outlier_m * std::cos(direction), f.fix_y += p.gnss_outlier_m * std::sin(direction);
         const double u = unit(rng);
         f.kind = u < p.wrong_fraction ? MapKind::Wrong
                  : u < p.wrong_fraction + p.ambiguous_fraction ? MapKind::Ambiguous

@@ -2,8 +2,9 @@
 // (tools/synthetic_drive.hpp), single-frame arg-max against filtered, through
 // the public API only (predict, update, update_fix, state).
 //
-//   ccvpe-track-bench [--regime easy|issue|harsh] [--seeds 20] [--frames F] [--dt S]
-//                     [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R]
+//   ccvpe-track-bench [--regime easy|issue|harsh|drive] [--seeds 20] [--filter-seeds K] [--frames F] [--dt S]
+//                     [--wrong F] [--ambiguous F] [--gnss-sigma M] [--gnss-outliers F] [--gnss-outlier-m M]
+//                     [--stops-per-min R]
 //                     [--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K]
 //                     [--no-recovery] [--no-fix] [--oracle] [--fix-sigma M] [--trace SEED] [--seed-offset K]
 //                     [--filter-seed-offset K] [--pull-away-accel A] [--pull-away-rate R]
@@ -18,7 +19,12 @@
 //   easy   5 % wrong, 5 % ambiguous, 3 m GNSS
 //   issue  20 % wrong, 15 % ambiguous, 6 m GNSS (issue 17's drive)
 //   harsh  30 % wrong, 15 % ambiguous, 10 m GNSS
-// all: 240 frames at 1 s, turns up to 9 deg/s, one stop a minute at 2 m/s^2.
+// these three: 240 frames at 1 s, 4-12 m/s, turns up to 9 deg/s, one stop a minute at 2 m/s^2;
+//   drive  issue 30's drives: 350 frames at 0.5 s, 5-14 m/s, turns up to 12 deg/s, one stop a
+//          minute, 25 % wrong, 15 % ambiguous, 8 m GNSS with 3 % outliers 40 m off.
+// --gnss-outliers F, --gnss-outlier-m M: that share of the fixes moved M metres (default 40);
+// --filter-seeds K: K filters per drive, on the same maps, seeded seed + offset + 1000 j
+// (j = 0 .. K-1: the --filter-seed-offset 0, 1000, 2000 runs in one pass).
 // --no-recovery: TrackerOptions::recovery off (the filter as before issue 17);
 // --no-fix: update_fix is not called; --oracle: the filter is told which maps
 // are wrong (it is not given them, but for a first frame's, which starts it) and
@@ -57,9 +63,15 @@
 // the filter's frames over 8 and over 10 m; with --trace, each frame's error
 // also along and across the true heading;
 // the share of frames whose truth lies within 2 std_m of the estimate; the
-// share of frames per status, their errors and that share (coverage); and the median and p99 time
-// of one filter step (predict + update + update_fix + state).
+// share of frames per status, their errors and that share (coverage); p95 and max per block of 20
+// seeds; the 3-DoF NEES (squared Mahalanobis distance of the truth) of TrackState::covariance per
+// status and over all frames, its position and heading parts on "tracking" frames, the NEES of
+// diag(std_m^2, std_m^2, heading_std^2) (the covariance before issue 30) on the same frames, and
+// the single-frame estimate's 2-DoF position NEES under its heatmap's spread (spread_around): each
+// as mean, median and the shares over the chi-square 95 % and 99 % points; and the median and p99
+// time of one filter step (predict + update + update_fix + state).
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -69,6 +81,7 @@
 #include <vector>
 
 #include "ccvpe/error.hpp"
+#include "ccvpe/hypotheses.hpp"
 #include "ccvpe/tracking.hpp"
 #include "synthetic_drive.hpp"
 
@@ -78,8 +91,9 @@ using namespace ccvpe;
 
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(stderr,
-               "ccvpe-track-bench: %s\nusage: ccvpe-track-bench [--regime easy|issue|harsh] [--seeds N] "
-               "[--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] [--stops-per-min R] "
+               "ccvpe-track-bench: %s\nusage: ccvpe-track-bench [--regime easy|issue|harsh|drive] [--seeds N] "
+               "[--filter-seeds K] [--frames F] [--dt S] [--wrong F] [--ambiguous F] [--gnss-sigma M] "
+               "[--gnss-outliers F] [--gnss-outlier-m M] [--stops-per-min R] "
                "[--min-speed V] [--max-speed V] [--max-turn-dps D] [--particles N] [--skip K] [--no-recovery] [--no-fix] [--oracle] [--fix-sigma M] [--trace SEED] [--seed-offset K] [--filter-seed-offset K] [--inject-max F] [--inject-weight W] [--accel-std A] [--inject-speed-std V] [--fix-dof D] "
                "[--manoeuvre-share F] [--cruise-noise F] [--manoeuvre-accel A] [--manoeuvre-rate R] [--pull-away-accel A] [--pull-away-rate R] [--yaw-accel-std D] "
                "[--heading-floor F] [--heading-sigma D] [--reset-after N] [--estimate median|mode] [--bound S] "
@@ -118,6 +132,46 @@ void print_row(const char* name, const Summary& s) {
               100 * s.over5);
 }
 
+// e^T C^-1 e for the row-major 3x3 covariance C (or its leading 2x2 when dims is 2);
+// infinity when C is not positive definite.
+double nees(const std::array<double, 9>& c, const double* e, int dims) {
+  double a[3][4];
+  for (int i = 0; i < dims; ++i) {
+    for (int j = 0; j < dims; ++j) a[i][j] = c[static_cast<std::size_t>(i * 3 + j)];
+    a[i][dims] = e[i];
+  }
+  for (int k = 0; k < dims; ++k) {  // Gaussian elimination; the pivots of an SPD matrix are positive
+    if (!(a[k][k] > 0)) return INFINITY;
+    for (int i = k + 1; i < dims; ++i) {
+      const double f = a[i][k] / a[k][k];
+      for (int j = k; j <= dims; ++j) a[i][j] -= f * a[k][j];
+    }
+  }
+  double z[3], out = 0;
+  for (int i = dims - 1; i >= 0; --i) {
+    double v = a[i][dims];
+    for (int j = i + 1; j < dims; ++j) v -= a[i][j] * z[j];
+    z[i] = v / a[i][i];
+  }
+  for (int i = 0; i < dims; ++i) out += e[i] * z[i];
+  return out;
+}
+
+// The chi-square 95 % and 99 % points for 1, 2 and 3 degrees of freedom.
+constexpr double kChi2_95[4] = {0, 3.841, 5.991, 7.815}, kChi2_99[4] = {0, 6.635, 9.210, 11.345};
+
+void print_nees(const char* name, const std::vector<double>& v, int dims, std::size_t of) {
+  if (v.empty()) {
+    std::printf("| %-34s | %6s | %7s | %7s | %7s | %7s |\n", name, "0 %", "-", "-", "-", "-");
+    return;
+  }
+  double mean = 0, over95 = 0, over99 = 0;
+  for (double x : v) mean += x, over95 += x > kChi2_95[dims], over99 += x > kChi2_99[dims];
+  const double n = static_cast<double>(v.size());
+  std::printf("| %-34s | %5.1f %% | %7.2f | %7.2f | %6.1f %% | %6.1f %% |\n", name, 100 * n / static_cast<double>(of),
+              mean / n, quantile(v, 0.5), 100 * over95 / n, 100 * over99 / n);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -129,6 +183,7 @@ int main(int argc, char** argv) {
   int trace_seed = 0, seed_offset = 0, bound_samples = 0;
   bool hidden_modes = false;
   uint64_t filter_seed_offset = 0;
+  int filter_seeds = 1;
   TrackerOptions base;
   // The regime first, so that the other options override it.
   for (int i = 1; i + 1 < argc; ++i)
@@ -137,8 +192,12 @@ int main(int argc, char** argv) {
     p.wrong_fraction = 0.05, p.ambiguous_fraction = 0.05, p.gnss_sigma_m = 3;
   } else if (regime == "harsh") {
     p.wrong_fraction = 0.30, p.ambiguous_fraction = 0.15, p.gnss_sigma_m = 10;
+  } else if (regime == "drive") {
+    p.frames = 350, p.dt_s = 0.5, p.min_speed = 5, p.max_speed = 14, p.max_turn_dps = 12;
+    p.wrong_fraction = 0.25, p.ambiguous_fraction = 0.15, p.gnss_sigma_m = 8;
+    p.gnss_outlier_fraction = 0.03, p.gnss_outlier_m = 40;
   } else if (regime != "issue") {
-    usage("--regime: expected easy, issue or harsh, got " + regime);
+    usage("--regime: expected easy, issue, harsh or drive, got " + regime);
   }
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -162,6 +221,9 @@ int main(int argc, char** argv) {
     else if (a == "--wrong") p.wrong_fraction = number(0, 1);
     else if (a == "--ambiguous") p.ambiguous_fraction = number(0, 1);
     else if (a == "--gnss-sigma") p.gnss_sigma_m = number(0, 30);
+    else if (a == "--gnss-outliers") p.gnss_outlier_fraction = number(0, 1);
+    else if (a == "--gnss-outlier-m") p.gnss_outlier_m = number(0, 1000);
+    else if (a == "--filter-seeds") filter_seeds = static_cast<int>(number(1, 100));
     else if (a == "--odometry-fraction") p.odometry_fraction = number(0, 1);
     else if (a == "--odometry-yaw-noise") p.odometry_yaw_noise_deg = number(0, 90);
     else if (a == "--stops-per-min") p.stop_rate_per_min = number(0, 60);
@@ -217,14 +279,22 @@ int main(int argc, char** argv) {
   if (fix_sigma < 0) fix_sigma = p.gnss_sigma_m;
   if (oracle) p.ambiguous_fraction = 0;  // the same drives; their ambiguous frames drawn with the true blob alone
 
-  std::printf("regime %s: %d seeds x %d frames at %.2f s, %.0f %% wrong, %.0f %% ambiguous maps, GNSS %.1f m, "
-              "%.0f-%.0f m/s, turns <= %.1f deg/s, %.1f stops/min at %.1f m/s^2; %d particles, recovery %s, fix %s%s%s; "
-              "the first %d frames not counted\n",
+  std::printf("regime %s: %d seeds x %d frames at %.2f s, %.0f %% wrong, %.0f %% ambiguous maps, GNSS %.1f m "
+              "(%.0f %% outliers %.0f m off), %.0f-%.0f m/s, turns <= %.1f deg/s, %.1f stops/min at %.1f m/s^2; "
+              "%d particles, %d filter seed(s), recovery %s, fix %s%s%s; the first %d frames not counted\n",
               regime.c_str(), seeds, p.frames, p.dt_s, 100 * p.wrong_fraction, 100 * p.ambiguous_fraction,
-              p.gnss_sigma_m, p.min_speed, p.max_speed, p.max_turn_dps, p.stop_rate_per_min, p.accel_mps2, particles, recovery ? "on" : "off",
+              p.gnss_sigma_m, 100 * p.gnss_outlier_fraction, p.gnss_outlier_m, p.min_speed, p.max_speed,
+              p.max_turn_dps, p.stop_rate_per_min, p.accel_mps2, particles, filter_seeds, recovery ? "on" : "off",
               use_fix ? "on" : "off", oracle ? ", oracle maps" : "", odometry ? ", odometry" : "", skip);
   std::vector<double> single, filtered, step_ms, seed_mean, seed_p95, seed_max, seed_over5;
   std::vector<double> by_status[3], gap_filtered, gap_bound;
+  // 3-DoF NEES of the filtered state: its covariance by status, and diag(std_m^2, std_m^2,
+  // heading_std^2) (the covariance before TrackState::covariance) on the same frames; the
+  // single-frame estimate's 2-DoF position NEES (spread_around; the synthetic field has no spread,
+  // so its heading variance is 0), on every map and on good maps.
+  std::vector<double> nees_position, nees_heading, nees_by_status[3], nees_all, diag_by_status[3], diag_all, single_nees, single_nees_good;
+  constexpr int kBlock = 20;  // seeds per block
+  std::vector<std::vector<double>> block_errors(static_cast<std::size_t>((seeds + kBlock - 1) / kBlock));
   double gap_miss = 0;  // the sum of GapBound::miss
   // --bound-modes hidden: the bound's hidden modes from a table of the same law (its own seed)
   const std::unique_ptr<const sim::ModeTable> modes =
@@ -233,12 +303,16 @@ int main(int argc, char** argv) {
   Tensor heatmap, orientation;
   for (int seed = seed_offset + 1; seed <= seed_offset + seeds; ++seed) {
     const sim::SyntheticDrive drive(p, static_cast<uint64_t>(seed));
-    TrackerOptions o = base;
-    o.particles = particles;
-    o.seed = static_cast<uint64_t>(seed) + filter_seed_offset;
-    o.recovery = recovery;
-    PoseTracker tracker(o);
-    std::vector<double> errors;
+    std::vector<PoseTracker> trackers;
+    for (int j = 0; j < filter_seeds; ++j) {
+      TrackerOptions o = base;
+      o.particles = particles;
+      o.seed = static_cast<uint64_t>(seed) + filter_seed_offset + 1000 * static_cast<uint64_t>(j);
+      o.recovery = recovery;
+      trackers.emplace_back(o);
+    }
+    std::vector<std::vector<double>> errors(static_cast<std::size_t>(filter_seeds));
+    std::vector<double>& block = block_errors[static_cast<std::size_t>((seed - seed_offset - 1) / kBlock)];
     const sim::GapBound bound =
         bound_samples > 0
             ? sim::gap_bound(drive, bound_samples, static_cast<uint64_t>(seed) * 7919 + 1, modes.get())
@@ -246,50 +320,81 @@ int main(int argc, char** argv) {
     for (int k = 0; k < p.frames; ++k) {
       const sim::DriveFrame& f = drive.frames()[static_cast<std::size_t>(k)];
       drive.draw(k, heatmap, orientation);
-      const auto t0 = std::chrono::steady_clock::now();
-      if (k > 0) {
-        const double dt = f.t - drive.frames()[static_cast<std::size_t>(k) - 1].t;
-        if (odometry)
-          tracker.predict(dt, drive.odometry(k));
-        else
-          tracker.predict(dt);
+      double sx = 0, sy = 0, sh = 0;
+      if (k >= skip) {
+        sim::SyntheticDrive::arg_max(heatmap, orientation, f.grid, sx, sy, sh);
+        single.push_back(std::hypot(sx - f.x, sy - f.y));
+        const int row = static_cast<int>(std::floor((sy - f.grid.y0) / f.grid.cell_m)),
+                  col = static_cast<int>(std::floor((sx - f.grid.x0) / f.grid.cell_m));
+        const Spread spread = spread_around(heatmap, row, col, false);
+        const double m2 = f.grid.cell_m * f.grid.cell_m;
+        const std::array<double, 9> c{spread.cov_cc * m2, spread.cov_rc * m2, 0, spread.cov_rc * m2,
+                                      spread.cov_rr * m2, 0, 0, 0, 1};
+        const double e[2] = {sx - f.x, sy - f.y};
+        single_nees.push_back(nees(c, e, 2));
+        if (f.kind == sim::MapKind::Good) single_nees_good.push_back(single_nees.back());
       }
-      if (!(oracle && f.kind == sim::MapKind::Wrong && tracker.initialized()))
-        tracker.update(heatmap, orientation, f.grid, sim::kConvention);
-      if (use_fix) tracker.update_fix(f.fix_x, f.fix_y, fix_sigma);
-      const TrackState s = tracker.state();
-      step_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-      if (k < skip) continue;
-      double sx, sy, sh;
-      sim::SyntheticDrive::arg_max(heatmap, orientation, f.grid, sx, sy, sh);
-      const double ef = std::hypot(s.x - f.x, s.y - f.y);
-      if (seed == trace_seed)
-        std::printf("frame %3d %-9s error %6.2f m (along %+6.2f, across %+6.2f), std %6.2f m, mass %.2f, evidence %8.3g, injected %.2f, %s, "
-                    "speed %.1f m/s (true %.1f), fix off %.1f m\n", k,
-                    f.kind == sim::MapKind::Good ? "good" : f.kind == sim::MapKind::Wrong ? "wrong" : "ambiguous", ef,
-                    (s.x - f.x) * std::sin(f.heading_deg * sim::kDeg) - (s.y - f.y) * std::cos(f.heading_deg * sim::kDeg),
-                    (s.x - f.x) * std::cos(f.heading_deg * sim::kDeg) + (s.y - f.y) * std::sin(f.heading_deg * sim::kDeg),
-                    s.std_m, s.mass, s.evidence, s.injected, status_name(s.status), std::hypot(s.vx, s.vy),
-                    k > 0 ? std::hypot(f.x - drive.frames()[static_cast<std::size_t>(k) - 1].x,
-                                       f.y - drive.frames()[static_cast<std::size_t>(k) - 1].y) /
-                                (f.t - drive.frames()[static_cast<std::size_t>(k) - 1].t)
-                          : 0.0,
-                    std::hypot(f.fix_x - f.x, f.fix_y - f.y));
-      single.push_back(std::hypot(sx - f.x, sy - f.y));
-      filtered.push_back(ef);
-      errors.push_back(ef);
-      covered += ef <= 2 * s.std_m;
-      covered_by_status[static_cast<int>(s.status)] += ef <= 2 * s.std_m;
-      by_status[static_cast<int>(s.status)].push_back(ef);
-      if (std::isfinite(bound.error[static_cast<std::size_t>(k)]))
-        gap_filtered.push_back(ef), gap_bound.push_back(bound.error[static_cast<std::size_t>(k)]),
-            gap_miss += bound.miss[static_cast<std::size_t>(k)];
+      for (int j = 0; j < filter_seeds; ++j) {
+        PoseTracker& tracker = trackers[static_cast<std::size_t>(j)];
+        const auto t0 = std::chrono::steady_clock::now();
+        if (k > 0) {
+          const double dt = f.t - drive.frames()[static_cast<std::size_t>(k) - 1].t;
+          if (odometry)
+            tracker.predict(dt, drive.odometry(k));
+          else
+            tracker.predict(dt);
+        }
+        if (!(oracle && f.kind == sim::MapKind::Wrong && tracker.initialized()))
+          tracker.update(heatmap, orientation, f.grid, sim::kConvention);
+        if (use_fix) tracker.update_fix(f.fix_x, f.fix_y, fix_sigma);
+        const TrackState s = tracker.state();
+        step_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+        if (k < skip) continue;
+        const double ef = std::hypot(s.x - f.x, s.y - f.y);
+        if (seed == trace_seed && j == 0)
+          std::printf("frame %3d %-9s error %6.2f m (along %+6.2f, across %+6.2f), std %6.2f m, mass %.2f, evidence %8.3g, injected %.2f, %s, "
+                      "speed %.1f m/s (true %.1f), fix off %.1f m, hypotheses %zu (own %d, weight %.2f)\n", k,
+                      f.kind == sim::MapKind::Good ? "good" : f.kind == sim::MapKind::Wrong ? "wrong" : "ambiguous", ef,
+                      (s.x - f.x) * std::sin(f.heading_deg * sim::kDeg) - (s.y - f.y) * std::cos(f.heading_deg * sim::kDeg),
+                      (s.x - f.x) * std::cos(f.heading_deg * sim::kDeg) + (s.y - f.y) * std::sin(f.heading_deg * sim::kDeg),
+                      s.std_m, s.mass, s.evidence, s.injected, status_name(s.status), std::hypot(s.vx, s.vy),
+                      k > 0 ? std::hypot(f.x - drive.frames()[static_cast<std::size_t>(k) - 1].x,
+                                         f.y - drive.frames()[static_cast<std::size_t>(k) - 1].y) /
+                                  (f.t - drive.frames()[static_cast<std::size_t>(k) - 1].t)
+                            : 0.0,
+                      std::hypot(f.fix_x - f.x, f.fix_y - f.y), s.hypotheses.size(), s.hypothesis,
+                      s.hypothesis >= 0 ? s.hypotheses[static_cast<std::size_t>(s.hypothesis)].weight : 0.0);
+        filtered.push_back(ef);
+        errors[static_cast<std::size_t>(j)].push_back(ef);
+        block.push_back(ef);
+        const int st = static_cast<int>(s.status);
+        covered += ef <= 2 * s.std_m;
+        covered_by_status[st] += ef <= 2 * s.std_m;
+        by_status[st].push_back(ef);
+        const double e[3] = {s.x - f.x, s.y - f.y, std::remainder(s.heading_deg - f.heading_deg, 360.0) * sim::kDeg};
+        const double hs = s.heading_std_deg * sim::kDeg;
+        const std::array<double, 9> diag{s.std_m * s.std_m, 0, 0, 0, s.std_m * s.std_m, 0, 0, 0, hs * hs};
+        if (s.status == TrackStatus::Tracking) {
+          const std::array<double, 9> heading_only{s.covariance[8], 0, 0, 0, 0, 0, 0, 0, 0};
+          nees_position.push_back(nees(s.covariance, e, 2));
+          nees_heading.push_back(nees(heading_only, e + 2, 1));
+        }
+        nees_all.push_back(nees(s.covariance, e, 3));
+        nees_by_status[st].push_back(nees_all.back());
+        diag_all.push_back(nees(diag, e, 3));
+        diag_by_status[st].push_back(diag_all.back());
+        if (j == 0 && std::isfinite(bound.error[static_cast<std::size_t>(k)]))
+          gap_filtered.push_back(ef), gap_bound.push_back(bound.error[static_cast<std::size_t>(k)]),
+              gap_miss += bound.miss[static_cast<std::size_t>(k)];
+      }
     }
-    const Summary ss = summarize(errors);
-    seed_mean.push_back(ss.mean);
-    seed_p95.push_back(ss.p95);
-    seed_over5.push_back(100 * ss.over5);
-    seed_max.push_back(ss.max);
+    for (const std::vector<double>& e : errors) {
+      const Summary ss = summarize(e);
+      seed_mean.push_back(ss.mean);
+      seed_p95.push_back(ss.p95);
+      seed_over5.push_back(100 * ss.over5);
+      seed_max.push_back(ss.max);
+    }
   }
   std::printf("\n| %-22s | %7s | %7s | %7s | %7s | %8s |\n|---|---:|---:|---:|---:|---:|\n", "error (m)", "median",
               "mean", "p95", "max", "> 5 m");
@@ -303,7 +408,9 @@ int main(int argc, char** argv) {
   range("mean", seed_mean, " m,");
   range("p95", seed_p95, " m,");
   range("max", seed_max, " m");
-  std::printf(" (seed %d),", seed_offset + 1 + static_cast<int>(std::max_element(seed_max.begin(), seed_max.end()) - seed_max.begin()));
+  std::printf(" (seed %d),", seed_offset + 1 +
+                                 static_cast<int>(std::max_element(seed_max.begin(), seed_max.end()) - seed_max.begin()) /
+                                     filter_seeds);
   range("> 5 m", seed_over5, " %\n");
   const Summary all = summarize(filtered);
   std::printf("filtered, frames over 8 m: %ld, over 10 m: %ld\n", all.over8, all.over10);
@@ -323,6 +430,23 @@ int main(int argc, char** argv) {
                 "%.1f %%\n", names[i], 100.0 * by_status[i].size() / filtered.size(), s.median, s.p95, s.max,
                 by_status[i].empty() ? 100.0 : 100.0 * covered_by_status[i] / by_status[i].size());
   }
+  for (std::size_t b = 0; b < block_errors.size(); ++b) {
+    const Summary s = summarize(block_errors[b]);
+    std::printf("filtered, seeds %d-%d: p95 %.2f m, max %.2f m\n", seed_offset + 1 + kBlock * static_cast<int>(b),
+                std::min(seed_offset + seeds, seed_offset + kBlock * (static_cast<int>(b) + 1)), s.p95, s.max);
+  }
+  std::printf("\n| %-34s | %7s | %7s | %7s | %8s | %8s |\n|---|---:|---:|---:|---:|---:|\n", "NEES", "frames",
+              "mean", "median", "> 95 %", "> 99 %");
+  for (int i = 0; i < 3; ++i)
+    print_nees((std::string("filtered, ") + names[i] + ", covariance").c_str(), nees_by_status[i], 3, filtered.size());
+  print_nees("filtered, all, covariance", nees_all, 3, filtered.size());
+  print_nees("filtered, tracking, position (2-DoF)", nees_position, 2, filtered.size());
+  print_nees("filtered, tracking, heading (1-DoF)", nees_heading, 1, filtered.size());
+  for (int i = 0; i < 3; ++i)
+    print_nees((std::string("filtered, ") + names[i] + ", diag(std^2)").c_str(), diag_by_status[i], 3, filtered.size());
+  print_nees("filtered, all, diag(std^2)", diag_all, 3, filtered.size());
+  print_nees("single frame, all maps (2-DoF)", single_nees, 2, single.size());
+  print_nees("single frame, good maps (2-DoF)", single_nees_good, 2, single.size());
   std::printf("filter step (predict + update + update_fix + state), %d particles: median %.3f ms, p99 %.3f ms\n",
               particles, quantile(step_ms, 0.5), quantile(step_ms, 0.99));
   return 0;

@@ -16,10 +16,9 @@
 //   projecting a 1 m geodesic step from the point along it.
 // yaw_rad is in (-pi, pi].
 //
-// Covariance: position block = the image-axes covariance (x right, y down,
-// m^2) rotated into the frame; yaw variance given by the caller (e.g.
-// orientation_variance in hypotheses.hpp); position-yaw terms 0 (the two
-// are estimated by separate decoders and not correlated here).
+// Covariance: the image-axes covariance over (x right m, y down m, heading
+// clockwise rad) turned into the frame: the position block rotated, the
+// heading's terms negated into yaw's (counter-clockwise).
 #pragma once
 
 #include <array>
@@ -43,11 +42,11 @@ struct EnuPose {
 // lat / lon: degrees WGS 84; heading_true_deg: clockwise from true north.
 // image_up_true_deg: bearing of the image's up axis, clockwise from true north
 // at the point (GeoPose::heading_true_deg of an image heading of 0), which
-// turns cov_image_m2 (2x2 row-major, image x right / y down, m^2) into the
-// frame. yaw_variance_rad2 >= 0. Errors (ccvpe::Error) name the bad value.
+// turns cov_image (3x3 row-major over image x right m, y down m, heading
+// clockwise rad) into the frame; its heading variance >= 0. Errors
+// (ccvpe::Error) name the bad value.
 EnuPose enu_pose(double lat, double lon, double heading_true_deg, double image_up_true_deg,
-                 const std::array<double, 4>& cov_image_m2, double yaw_variance_rad2,
-                 const std::optional<EnuOrigin>& origin = std::nullopt);
+                 const std::array<double, 9>& cov_image, const std::optional<EnuOrigin>& origin = std::nullopt);
 
 // Yaw (REP-103, radians in (-pi, pi]) of a true heading at the point in the
 // frame (UTM when origin is empty).

@@ -76,6 +76,7 @@ struct FrameReport {
   EstimateReport single;       // the single-frame estimate (no modes)
   FramePose single_pose, filtered_pose;
   TrackState filtered;         // the tracker's state after this frame
+  std::vector<FramePose> hypotheses;  // the pose of each of filtered.hypotheses, with its covariance
   // With ground truth: distances in metres, heading differences in degrees [0, 180].
   std::optional<double> error_single_m, error_filtered_m, error_single_heading_deg, error_filtered_heading_deg;
   double estimate_s = 0, filter_s = 0;  // wall time of the estimate (with the crop) and of the rest

@@ -234,9 +234,12 @@
 // within 2 std_m of the estimate in at least 95 % of frames.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <random>
 #include <string>
+#include <unordered_map>
+#include <utility>
 #include <vector>
 
 #include "ccvpe/tensor.hpp"
@@ -273,10 +276,10 @@ struct TrackerOptions {
   double pull_away_accel = 2.0;      // m/s^2, >= 0
   double pull_away_rate = 0.3;       // per second, >= 0 (0: never)
   // motion with odometry
-  double odom_noise_m = 0.2;
-  double odom_noise_fraction = 0.1;
-  double odom_yaw_noise_deg = 1.0;
-  double odom_yaw_noise_fraction = 0.1;
+  double odom_noise_m = 0.05;
+  double odom_noise_fraction = 0.03;
+  double odom_yaw_noise_deg = 0.3;
+  double odom_yaw_noise_fraction = 0.03;
   // point estimate
   double estimate_radius_m = 3.0;  // TrackState: the window of mass and heading, and the main mode's cells
   enum class Estimate { Median, Mode };
@@ -297,7 +300,10 @@ struct TrackerOptions {
   // status (see Status)
   double tracking_mass = 0.8, tracking_std_m = 3.0;
   double lost_mass = 0.4, lost_std_m = 15.0;
-  int lost_after = 2;
+  int lost_after = 3;
+  int disagree_after = 2;  // >= 1: this many maps (or fixes) in a row outside the prediction end "tracking"
+  // hypotheses (TrackState::hypotheses)
+  int max_hypotheses = 3;  // >= 1
 };
 
 // Sets the field `name` of `options` (its name above, e.g. "manoeuvre_rate")
@@ -390,6 +396,16 @@ struct Particle {
 // spread 5.6 m (seed 60).
 // With the confidence test at the status's own tracking_mass 0.8 it never
 // fires (the prediction has 0.73 within 3 m at seed 1's capture).
+// A mode of the particle cloud: a connected group of occupied cells of side
+// estimate_radius_m (8-neighbours), so that two groups are at least one
+// empty cell apart.
+struct Hypothesis {
+  double x = 0, y = 0;               // weighted mean of its particles, metres
+  double heading_deg = 0;            // their circular mean, [0, 360)
+  double weight = 0;                 // its share of the cloud's weight
+  std::array<double, 9> covariance{};  // row-major over (x m, y m, heading rad) about (x, y, heading)
+};
+
 struct TrackState {
   bool initialized = false;
   double x = 0, y = 0;             // the estimate, metres (the geometric median, or the main mode: see above)
@@ -404,6 +420,11 @@ struct TrackState {
   bool reinitialized = false;      // the last update (re-)drew the particles from its heatmap
   double injected = 0;             // share of the particles the last update re-drew from its map (recovery)
   TrackStatus status = TrackStatus::Lost;  // see Status; Lost before the first map
+  // The error covariance of (x, y, heading_deg): row-major 3x3 over (x m, y m, heading rad,
+  // clockwise), in the tracker's frame (see Covariance).
+  std::array<double, 9> covariance{};
+  std::vector<Hypothesis> hypotheses;  // the heaviest first, at most max_hypotheses; weights sum to <= 1
+  int hypothesis = -1;                 // the index in hypotheses of the estimate's own, -1: not among them
 };
 
 // The motion PoseTracker::predict takes in one step; beyond it the state
@@ -442,6 +463,11 @@ class PoseTracker {
   void initialize_from(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
                        const HeadingConvention& convention);
   void resample();
+  // Learns position_scale_ and heading_noise_scale_ from this map's peak against the prediction.
+  void learn_scale(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
+                   const HeadingConvention& convention, int64_t peak);
+  // The main mode (see TrackState), and with cells given the weight per cell of side estimate_radius_m.
+  std::pair<double, double> main_mode(std::unordered_map<uint64_t, double>* cells = nullptr) const;
   void reweight(double total);  // w *= scratch_ / total, then resample if the ESS is low
   // A uniform point in `cell` of the grid, the field's heading there + N(0, heading_sigma).
   void place_in_cell(Particle& p, int64_t cell, const Tensor& orientation, const GridPlacement& where,
@@ -458,6 +484,11 @@ class PoseTracker {
   double last_ess_ = 0, last_evidence_ = 0;
   bool last_reinit_ = false;
   int low_evidence_run_ = 0;
+  int fix_disagreements_ = 0;
+  // The covariance's calibration (see Covariance), learned by learn_scale over the maps.
+  double position_scale_ = 1;       // the map peaks' mean NIS against the prediction, over its expected value
+  double heading_noise_scale_ = 1;  // the field's heading error variance over heading_sigma^2
+  double scale_count_ = 0;          // maps learned from  // fixes in a row outside the predicted cloud's 99 % ellipse
   double fast_likelihood_ = 0, slow_likelihood_ = 0;  // recovery's averages (0: none yet)
   double last_injected_ = 0;
 };

@@ -213,11 +213,18 @@ FrameReport Localizer::step(const ImageView& ground, const LocalizerFrame& f) {
           "the filter's pose (" + number_text(s.x) + ", " + number_text(s.y) + ") m has no coordinates");
   r.filtered_pose.heading_image_deg = s.heading_deg;
   const GeoPose& g = r.filtered_pose.point.geo;
-  const double heading_std_rad = s.heading_std_deg * kPi / 180;
-  r.filtered_pose.enu = enu_pose(g.lat, g.lon, g.heading_true_deg, r.filtered_pose.point.image_up_true_deg,
-                                 {s.std_m * s.std_m, 0, 0, s.std_m * s.std_m}, heading_std_rad * heading_std_rad,
-                                 options_.enu_origin);
+  r.filtered_pose.enu =
+      enu_pose(g.lat, g.lon, g.heading_true_deg, r.filtered_pose.point.image_up_true_deg, s.covariance, options_.enu_origin);
   r.filtered_pose.enu_covariance_valid = true;
+  for (const Hypothesis& h : s.hypotheses) {
+    FramePose hp;
+    hp.point = frame->locate(h.x, h.y, h.heading_deg);
+    hp.heading_image_deg = h.heading_deg;
+    hp.enu = enu_pose(hp.point.geo.lat, hp.point.geo.lon, hp.point.geo.heading_true_deg, hp.point.image_up_true_deg,
+                      h.covariance, options_.enu_origin);
+    hp.enu_covariance_valid = true;
+    r.hypotheses.push_back(std::move(hp));
+  }
   if (f.truth_lat) {
     r.error_single_m = frame->distance_m(r.single_pose.point, *f.truth_lat, *f.truth_lon);
     r.error_filtered_m = frame->distance_m(r.filtered_pose.point, *f.truth_lat, *f.truth_lon);
@@ -287,7 +294,20 @@ nlohmann::ordered_json to_json(const FrameReport& r) {
            {"mass", s.mass},
            {"reinitialized", s.reinitialized},
            {"status", status_name(s.status)},
-           {"enu", to_json(r.filtered_pose.enu, r.filtered_pose.enu_covariance_valid)}}}};
+           {"enu", to_json(r.filtered_pose.enu, r.filtered_pose.enu_covariance_valid)},
+           {"hypothesis", s.hypothesis},
+           {"hypotheses", json::array()}}}};
+  for (std::size_t i = 0; i < r.hypotheses.size(); ++i) {
+    const FramePose& h = r.hypotheses[i];
+    j["filtered"]["hypotheses"].push_back({{"lat", h.point.geo.lat},
+                                           {"lon", h.point.geo.lon},
+                                           {"map_u", h.point.map_u},
+                                           {"map_v", h.point.map_v},
+                                           {"heading_true_deg", h.point.geo.heading_true_deg},
+                                           {"heading_image_deg", h.heading_image_deg},
+                                           {"weight", s.hypotheses[i].weight},
+                                           {"enu", to_json(h.enu, h.enu_covariance_valid)}});
+  }
   if (r.error_single_m) {
     j["error"] = {{"single_m", *r.error_single_m}, {"filtered_m", *r.error_filtered_m}};
     if (r.error_single_heading_deg) {

@@ -75,8 +75,10 @@ EstimateReport make_report(const ModelConfig& config, const Estimate& e, const E
   }
   if (r.point) {
     const double yaw_var = orientation_variance(e.heatmap, e.orientation, e.row, e.col, radius_cells);
+    const std::array<double, 4> c = r.cov_xy_m2.value_or(std::array<double, 4>{});
+    // position and heading come from separate decoders: no cross terms
     r.enu = enu_pose(r.point->geo.lat, r.point->geo.lon, r.point->geo.heading_true_deg, r.point->image_up_true_deg,
-                     r.cov_xy_m2.value_or(std::array<double, 4>{}), yaw_var, o.enu_origin);
+                     {c[0], c[1], 0, c[2], c[3], 0, 0, 0, yaw_var}, o.enu_origin);
     r.enu_covariance_valid = spread.valid;
   }
 

@@ -4,6 +4,7 @@
 #include <charconv>
 #include <cmath>
 #include <string>
+#include <tuple>
 #include <unordered_map>
 
 #include "ccvpe/angles.hpp"
@@ -16,6 +17,16 @@ namespace {
 // Heading motion: a particle slower than this, forward or back, stands still (the cruise noise
 // moves a stopped particle's speed by about 0.45 m/s a second).
 constexpr double kStandstillMps = 0.5;
+
+// The key of the cell (i, j) of a square grid in a hash map.
+uint64_t key(int64_t i, int64_t j) { return (static_cast<uint64_t>(i) << 32) ^ static_cast<uint32_t>(j); }
+
+constexpr double kChiSquare2Dof99 = 9.2103;  // the chi-square(2) 99 % point: a 2-D 99 % ellipse
+constexpr double kChiSquare1Dof99 = 6.6349;  // the chi-square(1) 99 % point
+// The means of chi-square(k) below its 99 % point c, k F_{k+2}(c) / F_k(c): what a consistent
+// innovation inside the gate averages.
+constexpr double kTruncatedMean2 = 1.9070, kTruncatedMean1 = 0.9248;
+constexpr double kScaleMemory = 20;  // maps: the covariance scales average about this many
 
 // A probability cell as the filter reads it: NaN, inf and negatives are 0.
 double clean(float p) { return std::isfinite(p) && p > 0 ? static_cast<double>(p) : 0.0; }
@@ -92,6 +103,8 @@ constexpr Field<int> kIntFields[] = {
     {"median_iterations", &TrackerOptions::median_iterations},
     {"reset_after", &TrackerOptions::reset_after},
     {"lost_after", &TrackerOptions::lost_after},
+    {"disagree_after", &TrackerOptions::disagree_after},
+    {"max_hypotheses", &TrackerOptions::max_hypotheses},
 };
 
 }  // namespace
@@ -195,6 +208,8 @@ PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
                "tracking_mass and lost_mass must be in [0, 1]");
   check_option(nonneg(o.tracking_std_m) && nonneg(o.lost_std_m), "tracking_std_m and lost_std_m must be >= 0");
   check_option(o.lost_after >= 1, "lost_after " + std::to_string(o.lost_after) + " is not >= 1");
+  check_option(o.disagree_after >= 1, "disagree_after " + std::to_string(o.disagree_after) + " is not >= 1");
+  check_option(o.max_hypotheses >= 1, "max_hypotheses " + std::to_string(o.max_hypotheses) + " is not >= 1");
   particles_.resize(static_cast<std::size_t>(o.particles));
   fresh_.assign(particles_.size(), 0);
   scratch_.reserve(particles_.size());
@@ -301,8 +316,13 @@ void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const
                 ", cell " + std::to_string(where.cell_m) + " m) is not finite with a positive cell");
   if (!std::isfinite(conv.sign) || !std::isfinite(conv.offset_deg))
     throw Error("tracker update: heading convention is not finite");
-  double total_p = 0;
-  for (int64_t i = 0; i < heatmap.size(); ++i) total_p += clean(heatmap[i]);
+  double total_p = 0, peak_p = -1;
+  int64_t peak = 0;
+  for (int64_t i = 0; i < heatmap.size(); ++i) {
+    const double v = clean(heatmap[i]);
+    total_p += v;
+    if (v > peak_p) peak_p = v, peak = i;
+  }
   last_reinit_ = false;
   std::fill(fresh_.begin(), fresh_.end(), 0);
   if (!(total_p > 0) || !std::isfinite(total_p)) return;  // no information in this map
@@ -310,6 +330,7 @@ void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const
     initialize_from(heatmap, orientation, where, conv);
     return;
   }
+  learn_scale(heatmap, orientation, where, conv, peak);
 
   const int64_t rows = heatmap.dim(0), cols = heatmap.dim(1);
   const double floor = options_.floor, hfloor = options_.heading_floor;
@@ -363,12 +384,77 @@ void PoseTracker::update(const Tensor& heatmap, const Tensor& orientation, const
   if (share * static_cast<double>(particles_.size()) >= 1) inject(heatmap, orientation, where, conv, total_p, share);
 }
 
+void PoseTracker::learn_scale(const Tensor& heatmap, const Tensor& orientation, const GridPlacement& where,
+                              const HeadingConvention& conv, int64_t peak) {
+  // The prediction: the particles within 2 R of the main mode, their mean, covariance and heading.
+  const double R = options_.estimate_radius_m;
+  const auto [mx0, my0] = main_mode();
+  double w = 0, mx = 0, my = 0, hc = 0, hs = 0;
+  auto near = [&, mx0 = mx0, my0 = my0](const Particle& p) {
+    return (p.x - mx0) * (p.x - mx0) + (p.y - my0) * (p.y - my0) <= 4 * R * R;
+  };
+  for (const Particle& p : particles_)
+    if (near(p)) {
+      const double a = p.heading_deg * kRadPerDeg;
+      w += p.weight, mx += p.weight * p.x, my += p.weight * p.y, hc += p.weight * std::cos(a),
+          hs += p.weight * std::sin(a);
+    }
+  if (!(w > 0)) return;
+  mx /= w, my /= w;
+  const double mh = std::atan2(hs, hc);
+  double pxx = 0, pxy = 0, pyy = 0, phh = 0;
+  for (const Particle& p : particles_)
+    if (near(p)) {
+      const double dh = std::remainder(p.heading_deg * kRadPerDeg - mh, 2 * kPi);
+      pxx += p.weight * (p.x - mx) * (p.x - mx), pxy += p.weight * (p.x - mx) * (p.y - my),
+          pyy += p.weight * (p.y - my) * (p.y - my), phh += p.weight * dh * dh;
+    }
+  pxx /= w, pxy /= w, pyy /= w, phh /= w;
+  // The map's peak and its spread within R (the likelihood the update takes, cells as steps).
+  const int64_t rows = heatmap.dim(0), cols = heatmap.dim(1), pr = peak / cols, pc = peak % cols;
+  const int64_t k = static_cast<int64_t>(std::ceil(R / where.cell_m));
+  double m = 0, rxx = 0, rxy = 0, ryy = 0;
+  for (int64_t r = std::max<int64_t>(0, pr - k); r <= std::min(rows - 1, pr + k); ++r)
+    for (int64_t c = std::max<int64_t>(0, pc - k); c <= std::min(cols - 1, pc + k); ++c) {
+      const double v = clean(heatmap[r * cols + c]), dx = (c - pc) * where.cell_m, dy = (r - pr) * where.cell_m;
+      if (dx * dx + dy * dy > R * R) continue;
+      m += v, rxx += v * dx * dx, rxy += v * dx * dy, ryy += v * dy * dy;
+    }
+  const double step = where.cell_m * where.cell_m / 12;
+  rxx = rxx / m + step, rxy /= m, ryy = ryy / m + step;
+  // Innovation: the peak against the prediction, under S = P + R.
+  const double ex = where.x0 + (pc + 0.5) * where.cell_m - mx, ey = where.y0 + (pr + 0.5) * where.cell_m - my;
+  const double sxx = pxx + rxx, sxy = pxy + rxy, syy = pyy + ryy, det = sxx * syy - sxy * sxy;
+  if (!(det > 0)) return;
+  const double nis = (syy * ex * ex - 2 * sxy * ex * ey + sxx * ey * ey) / det;
+  if (!(nis <= kChiSquare2Dof99 * position_scale_)) return;  // outside the gate: not this track's evidence
+  const double rate = 1.0 / std::min(++scale_count_ + 1.0, kScaleMemory);
+  position_scale_ += rate * (nis / kTruncatedMean2 - position_scale_);
+  // The field's heading there: its error variance over heading_sigma^2, once the prediction's is taken off.
+  const double field = conv.sign * std::atan2(orientation[peak * 2 + 1], orientation[peak * 2]) +
+                       conv.offset_deg * kRadPerDeg;
+  const double dh = std::remainder(field - mh, 2 * kPi), sigma2 = std::pow(options_.heading_sigma_deg * kRadPerDeg, 2);
+  if (dh * dh <= kChiSquare1Dof99 * (phh + std::max(heading_noise_scale_, 0.01) * sigma2))
+    heading_noise_scale_ += rate * ((dh * dh / kTruncatedMean1 - phh) / sigma2 - heading_noise_scale_);
+}
+
 void PoseTracker::update_fix(double x, double y, double sigma) {
   if (!std::isfinite(x) || !std::isfinite(y))
     throw Error("tracker fix: position (" + std::to_string(x) + ", " + std::to_string(y) + ") is not finite");
   if (!std::isfinite(sigma) || sigma < 0)
     throw Error("tracker fix: sigma " + std::to_string(sigma) + " m is not finite and >= 0");
   if (!initialized_ || sigma == 0) return;  // no track yet, or an unknown accuracy
+  // Does the fix fall inside the predicted cloud's 99 % ellipse (its covariance + sigma^2 I)?
+  double mx = 0, my = 0, cxx = 0, cxy = 0, cyy = 0;
+  for (const Particle& p : particles_) mx += p.weight * p.x, my += p.weight * p.y;
+  for (const Particle& p : particles_)
+    cxx += p.weight * (p.x - mx) * (p.x - mx), cxy += p.weight * (p.x - mx) * (p.y - my),
+        cyy += p.weight * (p.y - my) * (p.y - my);
+  cxx += sigma * sigma, cyy += sigma * sigma;
+  const double ex = x - mx, ey = y - my;
+  const double d2 = (cyy * ex * ex - 2 * cxy * ex * ey + cxx * ey * ey) / (cxx * cyy - cxy * cxy);
+  fix_disagreements_ = d2 > kChiSquare2Dof99 ? fix_disagreements_ + 1 : 0;
+  if (fix_disagreements_ == 1) return;  // one fix outside the prediction is taken for an outlier
   const double nu = options_.fix_dof, scale = 1.0 / (nu * sigma * sigma), power = -(nu + 2) / 2;
   const std::size_t n = particles_.size();
   scratch_.resize(n);
@@ -460,6 +546,7 @@ void PoseTracker::initialize_from(const Tensor& heatmap, const Tensor& orientati
   last_evidence_ = 1;
   last_injected_ = 0;
   low_evidence_run_ = 0;
+  fix_disagreements_ = 0;
   fast_likelihood_ = slow_likelihood_ = 0;
 }
 
@@ -481,6 +568,47 @@ void PoseTracker::resample() {
   particles_.swap(next);
 }
 
+std::pair<double, double> PoseTracker::main_mode(std::unordered_map<uint64_t, double>* cells_out) const {
+  // Weight per cell of side R, the heaviest 3 x 3 block, its weighted mean, two mean-shift steps.
+  const double R = options_.estimate_radius_m;
+  auto cell_of = [R](double v) { return static_cast<int64_t>(std::floor(v / R)); };
+  std::unordered_map<uint64_t, double> local;
+  std::unordered_map<uint64_t, double>& cells = cells_out ? *cells_out : local;
+  cells.reserve(particles_.size());
+  std::vector<std::pair<int64_t, int64_t>> occupied;  // in the order of their first particle
+  for (const Particle& p : particles_) {
+    const int64_t i = cell_of(p.x), j = cell_of(p.y);
+    auto [it, added] = cells.emplace(key(i, j), 0.0);
+    it->second += p.weight;
+    if (added) occupied.emplace_back(i, j);
+  }
+  double best = -1;
+  int64_t bi = 0, bj = 0;
+  for (const auto& [i, j] : occupied) {
+    double block = 0;
+    for (int64_t di = -1; di <= 1; ++di)
+      for (int64_t dj = -1; dj <= 1; ++dj) {
+        const auto it = cells.find(key(i + di, j + dj));
+        if (it != cells.end()) block += it->second;
+      }
+    if (block > best) best = block, bi = i, bj = j;
+  }
+  double cx = 0, cy = 0, w = 0;
+  for (const Particle& p : particles_)
+    if (std::llabs(cell_of(p.x) - bi) <= 1 && std::llabs(cell_of(p.y) - bj) <= 1)
+      cx += p.weight * p.x, cy += p.weight * p.y, w += p.weight;
+  cx /= w, cy /= w;
+  for (int step = 0; step < 2; ++step) {
+    double nx = 0, ny = 0, nw = 0;
+    for (const Particle& p : particles_)
+      if ((p.x - cx) * (p.x - cx) + (p.y - cy) * (p.y - cy) <= R * R)
+        nx += p.weight * p.x, ny += p.weight * p.y, nw += p.weight;
+    if (!(nw > 0)) break;  // the window lost every particle: keep the block's mean
+    cx = nx / nw, cy = ny / nw;
+  }
+  return {cx, cy};
+}
+
 TrackState PoseTracker::state() const {
   TrackState s;
   s.initialized = initialized_;
@@ -497,38 +625,12 @@ TrackState PoseTracker::state() const {
   const double resultant = std::min(1.0, std::hypot(sc, ss));
   s.heading_std_deg = resultant > 0 ? std::sqrt(-2.0 * std::log(resultant)) / kRadPerDeg : 180.0;
 
-  // The main mode: weight per cell of side R, the heaviest 3 x 3 block, mean shift.
   const double R = options_.estimate_radius_m;
   auto cell_of = [R](double v) { return static_cast<int64_t>(std::floor(v / R)); };
-  auto key = [](int64_t i, int64_t j) { return (static_cast<uint64_t>(i) << 32) ^ static_cast<uint32_t>(j); };
   std::unordered_map<uint64_t, double> cells;
-  cells.reserve(particles_.size());
-  for (const Particle& p : particles_) cells[key(cell_of(p.x), cell_of(p.y))] += p.weight;
-  double best = -1;
-  int64_t bi = 0, bj = 0;
-  for (const Particle& p : particles_) {
-    const int64_t i = cell_of(p.x), j = cell_of(p.y);
-    double block = 0;
-    for (int64_t di = -1; di <= 1; ++di)
-      for (int64_t dj = -1; dj <= 1; ++dj) {
-        const auto it = cells.find(key(i + di, j + dj));
-        if (it != cells.end()) block += it->second;
-      }
-    if (block > best) best = block, bi = i, bj = j;
-  }
-  double cx = 0, cy = 0, w = 0;
-  for (const Particle& p : particles_)
-    if (std::llabs(cell_of(p.x) - bi) <= 1 && std::llabs(cell_of(p.y) - bj) <= 1)
-      cx += p.weight * p.x, cy += p.weight * p.y, w += p.weight;
-  cx /= w, cy /= w;
+  double cx = 0, cy = 0;
+  std::tie(cx, cy) = main_mode(&cells);
   auto within = [&](const Particle& p) { return (p.x - cx) * (p.x - cx) + (p.y - cy) * (p.y - cy) <= R * R; };
-  for (int step = 0; step < 2; ++step) {
-    double nx = 0, ny = 0, nw = 0;
-    for (const Particle& p : particles_)
-      if (within(p)) nx += p.weight * p.x, ny += p.weight * p.y, nw += p.weight;
-    if (!(nw > 0)) break;  // the window lost every particle: keep the block's mean
-    cx = nx / nw, cy = ny / nw;
-  }
   if (options_.estimate == TrackerOptions::Estimate::Median) {
     // The weighted geometric median (see TrackState): Weiszfeld's iteration from the main mode. Each
     // step is the mean of the particles weighed by w / distance; it descends sum w |p - (x, y)|.
@@ -560,10 +662,96 @@ TrackState PoseTracker::state() const {
   s.evidence = last_evidence_;
   s.reinitialized = last_reinit_;
   s.injected = last_injected_;
-  const bool disagreed = low_evidence_run_ >= 1;
+
+  // Hypotheses: the connected groups of occupied cells (8-neighbours), by a flood fill.
+  std::unordered_map<uint64_t, int> group_of_cell;
+  group_of_cell.reserve(cells.size());
+  std::vector<std::pair<int64_t, int64_t>> stack;
+  int groups = 0;
+  for (const Particle& p : particles_) {
+    const int64_t i0 = cell_of(p.x), j0 = cell_of(p.y);
+    if (!group_of_cell.emplace(key(i0, j0), groups).second) continue;
+    stack.assign(1, {i0, j0});
+    while (!stack.empty()) {
+      const auto [i, j] = stack.back();
+      stack.pop_back();
+      for (int64_t di = -1; di <= 1; ++di)
+        for (int64_t dj = -1; dj <= 1; ++dj)
+          if (cells.count(key(i + di, j + dj)) && group_of_cell.emplace(key(i + di, j + dj), groups).second)
+            stack.push_back({i + di, j + dj});
+    }
+    ++groups;
+  }
+  struct Sums {
+    double w = 0, x = 0, y = 0, c = 0, s = 0;
+  };
+  std::vector<Sums> sums(static_cast<std::size_t>(groups));
+  std::vector<int> group(particles_.size());
+  std::size_t nearest = 0;  // the particle nearest the estimate: its group is the estimate's
+  double nearest_d2 = 1e300;
+  for (std::size_t k = 0; k < particles_.size(); ++k) {
+    const Particle& p = particles_[k];
+    group[k] = group_of_cell.at(key(cell_of(p.x), cell_of(p.y)));
+    Sums& g = sums[static_cast<std::size_t>(group[k])];
+    const double a = p.heading_deg * kRadPerDeg;
+    g.w += p.weight, g.x += p.weight * p.x, g.y += p.weight * p.y, g.c += p.weight * std::cos(a),
+        g.s += p.weight * std::sin(a);
+    const double d2 = (p.x - s.x) * (p.x - s.x) + (p.y - s.y) * (p.y - s.y);
+    if (d2 < nearest_d2) nearest_d2 = d2, nearest = k;
+  }
+  std::vector<int> order(static_cast<std::size_t>(groups));
+  for (int g = 0; g < groups; ++g) order[static_cast<std::size_t>(g)] = g;
+  std::sort(order.begin(), order.end(), [&](int a, int b) {
+    return sums[static_cast<std::size_t>(a)].w > sums[static_cast<std::size_t>(b)].w;
+  });
+  order.resize(std::min<std::size_t>(order.size(), static_cast<std::size_t>(options_.max_hypotheses)));
+  const int own = group[nearest];
+  std::vector<int> slot(static_cast<std::size_t>(groups), -1);  // group -> index in s.hypotheses
+  for (std::size_t h = 0; h < order.size(); ++h) {
+    const Sums& g = sums[static_cast<std::size_t>(order[h])];
+    Hypothesis hy;
+    hy.weight = g.w;
+    hy.x = g.x / g.w, hy.y = g.y / g.w;
+    hy.heading_deg = wrap360(std::atan2(g.s, g.c) / kRadPerDeg);
+    s.hypotheses.push_back(hy);
+    slot[static_cast<std::size_t>(order[h])] = static_cast<int>(h);
+    if (order[h] == own) s.hypothesis = static_cast<int>(h);
+  }
+  // Second moments: each hypothesis about its mean, the estimate's group about the estimate.
+  auto add_moment = [](std::array<double, 9>& c, double w, double dx, double dy, double dh) {
+    const double d[3] = {dx, dy, dh};
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) c[static_cast<std::size_t>(i * 3 + j)] += w * d[i] * d[j];
+  };
+  auto heading_offset = [](double h, double about) {  // radians in [-pi, pi]
+    return std::remainder(h - about, 360.0) * kRadPerDeg;
+  };
+  for (std::size_t k = 0; k < particles_.size(); ++k) {
+    const Particle& p = particles_[k];
+    const int h = slot[static_cast<std::size_t>(group[k])];
+    if (h >= 0) {
+      Hypothesis& hy = s.hypotheses[static_cast<std::size_t>(h)];
+      add_moment(hy.covariance, p.weight, p.x - hy.x, p.y - hy.y, heading_offset(p.heading_deg, hy.heading_deg));
+    }
+    if (group[k] == own)
+      add_moment(s.covariance, p.weight, p.x - s.x, p.y - s.y, heading_offset(p.heading_deg, s.heading_deg));
+  }
+  // The particles' spread, scaled by what the innovations say of it (see Covariance).
+  const double heading_scale = (1 + std::max(0.0, heading_noise_scale_)) / 2;
+  const double d[3] = {std::sqrt(position_scale_), std::sqrt(position_scale_), std::sqrt(heading_scale)};
+  auto finish = [&d](std::array<double, 9>& c, double weight) {
+    for (std::size_t i = 0; i < 9; ++i) c[i] *= d[i / 3] * d[i % 3] / weight;
+  };
+  for (Hypothesis& hy : s.hypotheses) finish(hy.covariance, hy.weight);
+  finish(s.covariance, sums[static_cast<std::size_t>(own)].w);
+
+  const double position_std = std::sqrt(s.covariance[0] + s.covariance[4]);
+  const bool consistent = s.hypothesis == 0 && s.hypotheses[0].weight >= options_.tracking_mass &&
+                          position_std <= options_.tracking_std_m && low_evidence_run_ < options_.disagree_after &&
+                          fix_disagreements_ < options_.disagree_after;
   if (s.mass < options_.lost_mass || s.std_m > options_.lost_std_m || low_evidence_run_ >= options_.lost_after)
     s.status = TrackStatus::Lost;
-  else if (s.mass < options_.tracking_mass || s.std_m > options_.tracking_std_m || disagreed)
+  else if (!consistent)
     s.status = TrackStatus::Uncertain;
   else
     s.status = TrackStatus::Tracking;

@@ -28,8 +28,12 @@
 //   single {lat, lon, map_u, map_v, heading_true_deg, heading_image_deg,
 //           probability, confidence}: Model::estimate's arg-max pose,
 //   filtered {lat, lon, map_u, map_v, heading_true_deg, heading_image_deg,
-//             std_m, heading_std_deg, mass, reinitialized, status}: PoseTracker's
-//             state, status "tracking", "uncertain" or "lost" (tracking.hpp),
+//             std_m, heading_std_deg, mass, reinitialized, status, enu,
+//             hypothesis, hypotheses}: PoseTracker's state, status "tracking",
+//             "uncertain" or "lost" (tracking.hpp); hypotheses: the cloud's
+//             modes, heaviest first, each {lat, lon, map_u, map_v,
+//             heading_true_deg, heading_image_deg, weight, enu}; hypothesis:
+//             the index of the estimate's own (-1: none of them),
 //   error {single_m, filtered_m[, single_heading_deg, filtered_heading_deg]}
 //           with ground truth: distances in metres, heading differences in
 //           degrees [0, 180].
@@ -38,7 +42,7 @@
 // single.enu and filtered.enu {frame, x_m, y_m, yaw_rad, covariance}: the
 // pose in the stack frame (enu.hpp; --enu-origin or the UTM zone), covariance
 // 3x3 over (x, y, yaw): single from the heatmap's spread and the orientation
-// field (orientation_variance), filtered diag(std_m^2, std_m^2, heading_std^2).
+// field (orientation_variance), filtered TrackState::covariance.
 //
 // The loop itself is ccvpe::Localizer (localizer.hpp); this file reads
 // FRAMES.csv, calls Localizer::step per row and writes each report. With

@@ -71,11 +71,10 @@ double enu_yaw_of_heading(double lat, double lon, double heading_true_deg, const
 }
 
 EnuPose enu_pose(double lat, double lon, double heading_true_deg, double image_up_true_deg,
-                 const std::array<double, 4>& cov_image_m2, double yaw_variance_rad2,
-                 const std::optional<EnuOrigin>& origin) {
+                 const std::array<double, 9>& cov_image, const std::optional<EnuOrigin>& origin) {
   require(std::isfinite(lat) && std::fabs(lat) <= 90 && std::isfinite(lon),
           "(" + fmt(lat) + ", " + fmt(lon) + ") is not a latitude / longitude");
-  require(yaw_variance_rad2 >= 0, "yaw variance " + fmt(yaw_variance_rad2) + " is negative");
+  require(cov_image[8] >= 0, "heading variance " + fmt(cov_image[8]) + " is negative");
   EnuPose p;
   if (origin) {
     const GeographicLib::LocalCartesian lc(origin->lat, origin->lon, origin->height);
@@ -88,19 +87,18 @@ EnuPose enu_pose(double lat, double lon, double heading_true_deg, double image_u
     p.frame = "utm:" + std::to_string(u.zone) + (u.northern ? "N" : "S");
   }
   p.yaw_rad = enu_yaw_of_heading(lat, lon, heading_true_deg, origin);
-  // Image right / down as frame vectors (columns of r): up is at yaw a,
-  // right at a - 90 deg, down at a + 180 deg.
+  // J = d(x, y, yaw) / d(image x, image y, heading): image right / down as frame vectors (the
+  // columns of its 2x2 block; up is at yaw a, right at a - 90 deg, down at a + 180 deg), and
+  // yaw = const - heading. The covariance is J C J^T.
   const double a = enu_yaw_of_heading(lat, lon, image_up_true_deg, origin);
-  const double r[2][2] = {{std::sin(a), -std::cos(a)}, {-std::cos(a), -std::sin(a)}};
-  const double c[2][2] = {{cov_image_m2[0], cov_image_m2[1]}, {cov_image_m2[2], cov_image_m2[3]}};
-  for (int i = 0; i < 2; ++i)
-    for (int j = 0; j < 2; ++j) {
+  const double j[3][3] = {{std::sin(a), -std::cos(a), 0}, {-std::cos(a), -std::sin(a), 0}, {0, 0, -1}};
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) {
       double s = 0;
-      for (int k = 0; k < 2; ++k)
-        for (int l = 0; l < 2; ++l) s += r[i][k] * c[k][l] * r[j][l];
-      p.covariance[i * 3 + j] = s;
+      for (int k = 0; k < 3; ++k)
+        for (int l = 0; l < 3; ++l) s += j[r][k] * cov_image[static_cast<std::size_t>(k * 3 + l)] * j[c][l];
+      p.covariance[static_cast<std::size_t>(r * 3 + c)] = s;
     }
-  p.covariance[8] = yaw_variance_rad2;
   return p;
 }
 
