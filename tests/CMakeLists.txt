@@ -150,6 +150,18 @@ if(CCVPE_BUILD_CLI)
   endforeach()
 endif()
 
+# The docs' commands (tests/check_docs.py): every block of README.md and docs/*.md marked
+# <!-- runnable --> runs, from a folder where build/ is this build; python blocks with the module.
+if(CCVPE_BUILD_CLI)
+  set(docs_python_module "")
+  if(CCVPE_PYTHON)
+    set(docs_python_module $<TARGET_FILE_DIR:ccvpe_python>)
+  endif()
+  add_test(NAME docs COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_docs.py
+    ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR} "${docs_python_module}")
+  set_tests_properties(docs PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
+endif()
+
 # The Python module (CCVPE_PYTHON=ON): pytest with the interpreter it was built for.
 if(CCVPE_PYTHON)
   set(python_env "PYTHONPATH=$<TARGET_FILE_DIR:ccvpe_python>" "CCVPE_MODELS=${CCVPE_MODELS_DIR}"
