@@ -99,7 +99,7 @@ class Maps(unittest.TestCase):
 
     def test_rd_new_worked_example_and_local_frame(self):
         rd = os.path.join(self.d, 'rd.tif')
-        # 0.12 m pixels, the Amersfoort origin (155000, 463000) at the image centre (README's example)
+        # 0.12 m pixels, the Amersfoort origin (155000, 463000) at the image centre (docs/maps.md's example)
         gdal('gdal_translate', '-q', '-co', 'TILED=YES', '-a_srs', 'EPSG:28992', '-a_ullr', '154961.6', '463038.4',
              '155038.4', '462961.6', AERIAL, rd)
         rc, j, err = estimate('--map', rd, '--gnss', '52.1551723,5.3872035', '--enu-origin', '52.15,5.38,10')

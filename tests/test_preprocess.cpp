@@ -407,7 +407,7 @@ TEST_CASE("preprocess: resize speed, 2048x1024 -> 640x320", "[.][bench][preproce
     best = std::min(best, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     CHECK(t.size() == 320 * 640 * 3);
   }
-  // Reported, not asserted (shared machines are noisy; README "Speed").
+  // Reported, not asserted (shared machines are noisy; docs/performance.md).
   std::printf("preprocess 2048x1024 -> 640x320: best of 20 %.2f ms\n", best);
 }
 

@@ -1,4 +1,4 @@
-// ccvpe eval's pair list (README "Evaluating on a dataset"): the CSV schema,
+// ccvpe eval's pair list (docs/evaluation.md): the CSV schema,
 // checked whole before the first estimate and read again as the run goes
 // (a row at a time), and the shards of a job array.
 #pragma once

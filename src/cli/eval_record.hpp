@@ -1,4 +1,4 @@
-// The results file of ccvpe eval (README "Evaluating on a dataset"): a header
+// The results file of ccvpe eval (docs/evaluation.md): a header
 // line, then one JSON object per pair. One definition of both, used by eval
 // to write them and by eval-report to read them back.
 #pragma once

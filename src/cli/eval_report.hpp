@@ -1,4 +1,4 @@
-// ccvpe eval-report (README "Evaluating on a dataset").
+// ccvpe eval-report (docs/evaluation.md).
 #pragma once
 
 #include <string>

@@ -61,7 +61,7 @@ void unpoison(const void*, std::size_t) {}
 // mremap moves one mapping's pages at a time. Resident memory then stays near
 // the largest set of live tensors, whatever the mix of sizes. Large sizes
 // round up to 2 MiB: memory put together from smaller moved pieces writes
-// slower (a page-table effect; README "Speed").
+// slower (a page-table effect; docs/performance.md).
 class BlockCache {
  public:
   static constexpr std::size_t kMinCached = std::size_t{1} << 16;
