@@ -499,7 +499,8 @@ TEST_CASE("tracking: options are set by name from text, and bad names and values
         {"recovery_slow", t.recovery_slow}, {"inject_max", t.inject_max}, {"inject_weight", t.inject_weight},
         {"inject_speed_std", t.inject_speed_std}, {"fix_dof", t.fix_dof}, {"tracking_mass", t.tracking_mass},
         {"tracking_std_m", t.tracking_std_m}, {"lost_mass", t.lost_mass}, {"lost_std_m", t.lost_std_m},
-        {"lost_after", t.lost_after}, {"disagree_after", t.disagree_after}, {"max_hypotheses", t.max_hypotheses}};
+        {"lost_after", t.lost_after}, {"disagree_after", t.disagree_after}, {"max_hypotheses", t.max_hypotheses},
+        {"fix_gate", t.fix_gate}};
   };
   const std::vector<std::string> names = tracker_option_names();
   const std::map<std::string, double> defaults = fields(TrackerOptions{});

@@ -297,6 +297,7 @@ struct TrackerOptions {
   double inject_speed_std = 2.0;  // m/s
   // GNSS fix (update_fix)
   double fix_dof = 12;            // > 0: degrees of freedom of the Student t
+  int fix_gate = 1;               // >= 0: fixes in a row outside the prediction's 99 % ellipse not weighed
   // status (see Status)
   double tracking_mass = 0.8, tracking_std_m = 3.0;
   double lost_mass = 0.4, lost_std_m = 15.0;
@@ -485,6 +486,7 @@ class PoseTracker {
   bool last_reinit_ = false;
   int low_evidence_run_ = 0;
   int fix_disagreements_ = 0;
+  bool odometry_carried_ = false;  // the last predict had odometry (the fix gate's condition)
   // The covariance's calibration (see Covariance), learned by learn_scale over the maps.
   double position_scale_ = 1;       // the map peaks' mean NIS against the prediction, over its expected value
   double heading_noise_scale_ = 1;  // the field's heading error variance over heading_sigma^2

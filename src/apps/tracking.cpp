@@ -105,6 +105,7 @@ constexpr Field<int> kIntFields[] = {
     {"lost_after", &TrackerOptions::lost_after},
     {"disagree_after", &TrackerOptions::disagree_after},
     {"max_hypotheses", &TrackerOptions::max_hypotheses},
+    {"fix_gate", &TrackerOptions::fix_gate},
 };
 
 }  // namespace
@@ -209,6 +210,7 @@ PoseTracker::PoseTracker(const TrackerOptions& o) : options_(o), rng_(o.seed) {
   check_option(nonneg(o.tracking_std_m) && nonneg(o.lost_std_m), "tracking_std_m and lost_std_m must be >= 0");
   check_option(o.lost_after >= 1, "lost_after " + std::to_string(o.lost_after) + " is not >= 1");
   check_option(o.disagree_after >= 1, "disagree_after " + std::to_string(o.disagree_after) + " is not >= 1");
+  check_option(o.fix_gate >= 0, "fix_gate " + std::to_string(o.fix_gate) + " is negative");
   check_option(o.max_hypotheses >= 1, "max_hypotheses " + std::to_string(o.max_hypotheses) + " is not >= 1");
   particles_.resize(static_cast<std::size_t>(o.particles));
   fresh_.assign(particles_.size(), 0);
@@ -226,6 +228,7 @@ void check_step(double dt) {
 void PoseTracker::predict(double dt) {
   check_step(dt);
   if (!initialized_) return;
+  odometry_carried_ = false;
   std::normal_distribution<double> n01(0.0, 1.0);
   const double walk = options_.position_noise_m * std::sqrt(dt);
   const double turn = options_.heading_rate_std_deg * dt;
@@ -287,6 +290,7 @@ void PoseTracker::predict(double dt, const Odometry& odo) {
     throw Error("tracker predict: odometry (" + number_text(odo.forward_m) + ", " + number_text(odo.right_m) +
                 ", " + number_text(odo.yaw_deg) + ") is not within 1000 m and 360 deg a step");
   if (!initialized_) return;
+  odometry_carried_ = true;
   std::normal_distribution<double> n01(0.0, 1.0);
   const double sigma_xy = options_.odom_noise_m + options_.odom_noise_fraction * std::hypot(odo.forward_m, odo.right_m);
   const double sigma_yaw = options_.odom_yaw_noise_deg + options_.odom_yaw_noise_fraction * std::fabs(odo.yaw_deg);
@@ -454,7 +458,8 @@ void PoseTracker::update_fix(double x, double y, double sigma) {
   const double ex = x - mx, ey = y - my;
   const double d2 = (cyy * ex * ex - 2 * cxy * ex * ey + cxx * ey * ey) / (cxx * cyy - cxy * cxy);
   fix_disagreements_ = d2 > kChiSquare2Dof99 ? fix_disagreements_ + 1 : 0;
-  if (fix_disagreements_ == 1) return;  // one fix outside the prediction is taken for an outlier
+  // the first fix_gate fixes in a row outside the prediction are taken for outliers
+  if (odometry_carried_ && fix_disagreements_ >= 1 && fix_disagreements_ <= options_.fix_gate) return;
   const double nu = options_.fix_dof, scale = 1.0 / (nu * sigma * sigma), power = -(nu + 2) / 2;
   const std::size_t n = particles_.size();
   scratch_.resize(n);
