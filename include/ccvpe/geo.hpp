@@ -42,8 +42,6 @@
 #include <string>
 #include <utility>
 
-#include <opencv2/core.hpp>
-
 #include "ccvpe/error.hpp"
 
 namespace ccvpe {
@@ -146,9 +144,18 @@ class GeoReference {
 };
 
 
+// A rectangle of pixels: columns [x, x + width), rows [y, y + height). Geodesy's
+// own, so that this layer needs no image library (maps.hpp converts to cv::Rect).
+struct PixelRect {
+  int x = 0, y = 0, width = 0, height = 0;
+  bool operator==(const PixelRect& o) const {
+    return x == o.x && y == o.y && width == o.width && height == o.height;
+  }
+};
+
 // A square window of a large geo-referenced orthophoto around a GNSS fix.
 struct MapCrop {
-  cv::Rect roi;                  // in the big map, pixels
+  PixelRect roi;                 // in the big map, pixels
   double scale = 0;              // crop px -> 512 grid (512 / roi.width)
   GeoReference crop_reference;   // of the crop image (its own pixels, corner convention)
   double fix_u = 0, fix_v = 0;   // the fix in crop pixels
@@ -167,7 +174,7 @@ struct MapCrop {
 // The square window of side x side pixels whose centre is the
 // integer-rounded (u, v), clamped inside a width x height map (side <= both);
 // *shifted says whether the clamp moved it. crop_around's rule.
-cv::Rect square_window_around(double u, double v, int side, int width, int height, bool* shifted);
+PixelRect square_window_around(double u, double v, int side, int width, int height, bool* shifted);
 
 MapCrop crop_around(const GeoReference& map, int map_width, int map_height, double lat, double lon,
                     double extent_m);

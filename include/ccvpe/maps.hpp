@@ -55,6 +55,9 @@
 
 namespace ccvpe {
 
+// geo.hpp's window as OpenCV's, to cut it out of a cv::Mat.
+inline cv::Rect to_cv_rect(const PixelRect& r) { return {r.x, r.y, r.width, r.height}; }
+
 // What GeoRaster::open throws for a raster with no geotransform, or no CRS
 // and no MapOptions::crs: an argument is missing (the CLI exits 2).
 class MissingGeoreference : public Error {

@@ -359,13 +359,13 @@ MapCrop crop_around(const GeoReference& map, double lat, double lon, double exte
   return crop;
 }
 
-cv::Rect square_window_around(double u, double v, int side, int width, int height, bool* shifted) {
+PixelRect square_window_around(double u, double v, int side, int width, int height, bool* shifted) {
   const int x_wanted = static_cast<int>(std::floor(u - side / 2.0 + 0.5));
   const int y_wanted = static_cast<int>(std::floor(v - side / 2.0 + 0.5));
   const int x = std::clamp(x_wanted, 0, width - side);
   const int y = std::clamp(y_wanted, 0, height - side);
   if (shifted) *shifted = x != x_wanted || y != y_wanted;
-  return cv::Rect(x, y, side, side);
+  return PixelRect{x, y, side, side};
 }
 
 MapPose map_pose_from_crop(const MapCrop& crop, const GeoReference& map, double u_crop, double v_crop,

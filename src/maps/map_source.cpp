@@ -75,7 +75,7 @@ MapSourceCrop MapSource::crop_around(double lat, double lon, double extent_m) co
     return c;
   }
   const MapCrop crop = ccvpe::crop_around(geo_, geo_.width(), geo_.height(), lat, lon, extent_m);
-  c.roi = crop.roi, c.shifted = crop.shifted;
+  c.roi = to_cv_rect(crop.roi), c.shifted = crop.shifted;
   if (!image_.empty()) c.image = image_(c.roi).clone();
   return c;
 }

@@ -319,7 +319,7 @@ RasterCrop GeoRaster::crop_around(double lat, double lon, double extent_m) const
     if (side > width_ || side > height_)
       throw Error(path_ + ": a window of " + number_text(extent_m) + " m = " + std::to_string(side) + " px does not fit in the " +
                   map_size + " raster");
-    c.roi = square_window_around(uf, vf, side, width_, height_, &c.shifted);
+    c.roi = to_cv_rect(square_window_around(uf, vf, side, width_, height_, &c.shifted));
     c.fix_u = uf - c.roi.x, c.fix_v = vf - c.roi.y;
     const std::string window = "window (" + std::to_string(c.roi.x) + ", " + std::to_string(c.roi.y) + ") " +
                                std::to_string(side) + " x " + std::to_string(side);
