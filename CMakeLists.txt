@@ -7,9 +7,9 @@ endif()
 
 option(CCVPE_BUILD_TESTS "Build the test suite" ON)
 option(CCVPE_BUILD_CLI "Build the ccvpe command-line tool" ON)
-# Off: only the runtime, io (without image files) and model layers, their
-# tests and ccvpe-golden-case (network inputs from .npy); no OpenCV,
-# GeographicLib, GDAL, Eigen or CLI. The ARM64 cross build
+# Off: only the base, runtime, format, image (without image files) and model
+# layers, their tests and ccvpe-golden-case (network inputs from .npy); no
+# OpenCV, GeographicLib, GDAL, Eigen or CLI. The ARM64 cross build
 # (cmake/aarch64-linux-gnu.cmake, tools/test-aarch64.sh) uses it.
 option(CCVPE_WITH_OPENCV "Build image I/O, geodesy, applications, maps and the CLI (OpenCV, GeographicLib, GDAL)" ON)
 option(CCVPE_PYTHON "Build the Python module ccvpe (python/, pybind11) and its tests" OFF)
@@ -60,161 +60,52 @@ if(CCVPE_WITH_OPENCV)
   include(cmake/ccvpeGeographicLib.cmake)
 endif()
 
-# ---- runtime: tensors, execution context, GEMM, layers and their per-ISA
-# kernels; no OpenCV, GeographicLib or CLI code.
-#
-# src/runtime/kernels/kernels.cpp is compiled once per ISA level, each copy
-# in its own namespace and with only that level's flags (kernels.hpp says
-# why); cpu.cpp picks one at run time.
-if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
-  set(CCVPE_KERNEL_LEVELS baseline avx2 avx512)
-  set(CCVPE_KERNEL_FLAGS_baseline "")
-  set(CCVPE_KERNEL_FLAGS_avx2 -march=x86-64-v3 -mtune=generic)
-  set(CCVPE_KERNEL_FLAGS_avx512 -march=x86-64-v4 -mtune=generic -mprefer-vector-width=512)
-elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "^(aarch64|arm64|ARM64)$")
-  set(CCVPE_KERNEL_LEVELS neon)
-  set(CCVPE_KERNEL_FLAGS_neon "")
-else()
-  set(CCVPE_KERNEL_LEVELS baseline)
-  set(CCVPE_KERNEL_FLAGS_baseline "")
-endif()
-set(CCVPE_KERNEL_OBJECTS)
-foreach(level ${CCVPE_KERNEL_LEVELS})
-  add_library(ccvpe_kernels_${level} OBJECT src/runtime/kernels/kernels.cpp)
-  target_compile_definitions(ccvpe_kernels_${level} PRIVATE CCVPE_KERNEL_ISA=${level})
-  # Fused multiply-adds where the level has them; omp simd without the OpenMP runtime.
-  target_compile_options(ccvpe_kernels_${level} PRIVATE ${CCVPE_KERNEL_FLAGS_${level}} -ffp-contract=fast
-    -fopenmp-simd $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
-  if(BUILD_SHARED_LIBS)
-    set_target_properties(ccvpe_kernels_${level} PROPERTIES POSITION_INDEPENDENT_CODE ON)
-  endif()
-  list(APPEND CCVPE_KERNEL_OBJECTS $<TARGET_OBJECTS:ccvpe_kernels_${level}>)
-endforeach()
-
-add_library(ccvpe_runtime
-  src/runtime/tensor.cpp
-  src/runtime/context.cpp
-  src/runtime/cpu.cpp
-  src/runtime/gemm.cpp
-  src/runtime/conv2d.cpp
-  src/runtime/conv_depthwise.cpp
-  src/runtime/conv_gemm.cpp
-  src/runtime/conv_implicit.cpp
-  src/runtime/conv_shifted.cpp
-  src/runtime/conv_winograd.cpp
-  src/runtime/deconv.cpp
-  src/runtime/linear.cpp
-  src/runtime/elementwise.cpp
-  ${CCVPE_KERNEL_OBJECTS}
-)
-add_library(ccvpe::runtime ALIAS ccvpe_runtime)
-set_target_properties(ccvpe_runtime PROPERTIES EXPORT_NAME runtime)
-target_include_directories(ccvpe_runtime PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  $<INSTALL_INTERFACE:include>)
-target_link_libraries(ccvpe_runtime PRIVATE OpenMP::OpenMP_CXX)
-target_compile_options(ccvpe_runtime PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
-
-# ---- the layers above the runtime (README "Layout"): io -> model -> geo ->
-# apps, each its own target; ccvpe::ccvpe links them all.
+# ---- the library: one folder of src/ a layer, each its own target
+# ccvpe::<folder> (docs/architecture.md "Layers": which may use which;
+# ctest layers checks it). ccvpe::ccvpe links them all.
 set(CCVPE_WARNINGS $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra>)
-
-# io: the weight file container, .npy/.npz, images, CSV, atomic files.
-add_library(ccvpe_io
-  src/io/atomic_file.cpp
-  src/io/crc32.cpp
-  src/io/csv.cpp
-  src/io/file_mapping.cpp
-  src/io/files.cpp
-  src/io/half.cpp
-  src/io/npy.cpp
-  src/io/zip.cpp
-  src/io/preprocess.cpp
-  src/io/image_transform.cpp
-  src/io/weight_file.cpp
-  src/io/weight_writer.cpp
-)
-target_link_libraries(ccvpe_io PUBLIC ccvpe_runtime PRIVATE ZLIB::ZLIB)
-# Pillow's geometry and the reference's metrics round every product and sum on
-# its own, as Python and Pillow do: no fused multiply-adds.
-set_source_files_properties(src/io/image_transform.cpp src/apps/evaluation.cpp PROPERTIES COMPILE_OPTIONS $<$<CXX_COMPILER_ID:GNU,Clang>:-ffp-contract=off>)
-if(CCVPE_WITH_OPENCV)
-  # Image files (image_io.hpp, whose interface is cv::Mat).
-  target_sources(ccvpe_io PRIVATE src/io/image_io.cpp)
-  target_link_libraries(ccvpe_io PUBLIC ${OpenCV_LIBS})
-endif()
-
-# model: the family table (src/model/families.json, compiled in), the
-# encoders, matching, decoders and reading a pose.
-set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS src/model/families.json)  # edits reconfigure
-file(READ ${CMAKE_CURRENT_SOURCE_DIR}/src/model/families.json CCVPE_FAMILIES_JSON)
-configure_file(src/model/families_json.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/families_json.cpp @ONLY)
-add_library(ccvpe_model
-  src/model/family.cpp
-  ${CMAKE_CURRENT_BINARY_DIR}/families_json.cpp
-  src/model/efficientnet.cpp
-  src/model/matching.cpp
-  src/model/model.cpp
-  src/model/pose.cpp
-)
-target_link_libraries(ccvpe_model PUBLIC ccvpe_io ccvpe_runtime PRIVATE nlohmann_json::nlohmann_json)
-
-set(CCVPE_LAYERS ccvpe_io ccvpe_model)
-if(CCVPE_WITH_OPENCV)
-# geo: geo references, crops and local frames (GeographicLib).
-add_library(ccvpe_geo src/geo/geo.cpp src/geo/enu.cpp)
-target_link_libraries(ccvpe_geo PUBLIC ccvpe_model PRIVATE GeographicLib::GeographicLib)
-
-# maps: every map a user keeps (map_source.hpp): decoded images with a
-# world file or geo tile, and GDAL rasters in any CRS read by window (maps.hpp).
-find_package(GDAL 3 REQUIRED)
-add_library(ccvpe_maps src/maps/maps.cpp src/maps/map_source.cpp)
-target_link_libraries(ccvpe_maps PUBLIC ccvpe_geo PRIVATE GDAL::GDAL GeographicLib::GeographicLib)
-
-# apps: what users do with estimates: reports, hypotheses, tracking, the
-# Localizer (the vehicle loop), evaluation, pictures.
-add_library(ccvpe_apps
-  src/apps/report.cpp
-  src/apps/localizer.cpp
-  src/apps/hypotheses.cpp
-  src/apps/tracking.cpp
-  src/apps/evaluation.cpp
-  src/apps/viz.cpp
-)
-target_link_libraries(ccvpe_apps PUBLIC ccvpe_maps ccvpe_model nlohmann_json::nlohmann_json PRIVATE Eigen3::Eigen)
-target_compile_definitions(ccvpe_apps PRIVATE EIGEN_DONT_PARALLELIZE)
-list(APPEND CCVPE_LAYERS ccvpe_geo ccvpe_maps ccvpe_apps)
-endif()
-
-foreach(t ${CCVPE_LAYERS})
-  string(REPLACE "ccvpe_" "" name ${t})
-  add_library(ccvpe::${name} ALIAS ${t})
-  set_target_properties(${t} PROPERTIES EXPORT_NAME ${name})
-  target_include_directories(${t} PUBLIC
-    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+set(CCVPE_LAYERS)
+# ccvpe_add_layer(NAME SOURCES...): the static library ccvpe_NAME, exported as
+# ccvpe::NAME, with the public headers of include/ccvpe/.
+function(ccvpe_add_layer name)
+  add_library(ccvpe_${name} ${ARGN})
+  add_library(ccvpe::${name} ALIAS ccvpe_${name})
+  set_target_properties(ccvpe_${name} PROPERTIES EXPORT_NAME ${name})
+  target_include_directories(ccvpe_${name} PUBLIC
+    $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
     $<INSTALL_INTERFACE:include>)
-  target_compile_options(${t} PRIVATE ${CCVPE_WARNINGS})
-endforeach()
+  target_compile_options(ccvpe_${name} PRIVATE ${CCVPE_WARNINGS})
+  if(CCVPE_NATIVE)
+    # PRIVATE: programs that link the library are not forced onto this CPU.
+    target_compile_options(ccvpe_${name} PRIVATE -march=native)
+  endif()
+  if(CCVPE_FUZZ)
+    # Coverage feedback from the library's own code for the fuzz targets.
+    target_compile_options(ccvpe_${name} PRIVATE -fsanitize=fuzzer-no-link)
+  endif()
+  set_property(GLOBAL APPEND PROPERTY CCVPE_LAYERS ccvpe_${name})
+endfunction()
 
-# ccvpe::ccvpe: every layer (without OpenCV: runtime, io and model).
+add_subdirectory(src/base)
+add_subdirectory(src/runtime)
+add_subdirectory(src/format)
+add_subdirectory(src/image)
+add_subdirectory(src/model)
+if(CCVPE_WITH_OPENCV)
+  add_subdirectory(src/geo)
+  find_package(GDAL 3 REQUIRED)
+  add_subdirectory(src/maps)
+  add_subdirectory(src/apps)
+endif()
+get_property(CCVPE_LAYERS GLOBAL PROPERTY CCVPE_LAYERS)
+
+# ccvpe::ccvpe: every layer (without OpenCV: base, runtime, format, image and model).
 add_library(ccvpe INTERFACE)
 add_library(ccvpe::ccvpe ALIAS ccvpe)
 if(CCVPE_WITH_OPENCV)
   target_link_libraries(ccvpe INTERFACE ccvpe_apps)
 else()
   target_link_libraries(ccvpe INTERFACE ccvpe_model)
-endif()
-if(CCVPE_NATIVE)
-  # PRIVATE: programs that link the library are not forced onto this CPU.
-  foreach(t ccvpe_runtime ${CCVPE_LAYERS})
-    target_compile_options(${t} PRIVATE -march=native)
-  endforeach()
-endif()
-if(CCVPE_FUZZ)
-  # Coverage feedback from the library's own code for the fuzz targets.
-  foreach(t ccvpe_runtime ${CCVPE_LAYERS})
-    target_compile_options(${t} PRIVATE -fsanitize=fuzzer-no-link)
-  endforeach()
 endif()
 
 if(CCVPE_WITH_OPENCV)
@@ -247,9 +138,9 @@ endif()
 if(CCVPE_BUILD_TESTS)
 add_library(ccvpe_testsupport STATIC tests/support/npz_writer.cpp)
 target_include_directories(ccvpe_testsupport PUBLIC tests/support)
-target_link_libraries(ccvpe_testsupport PUBLIC ccvpe_io PRIVATE ZLIB::ZLIB)
+target_link_libraries(ccvpe_testsupport PUBLIC ccvpe_format PRIVATE ZLIB::ZLIB)
 add_executable(ccvpe-seeded-weights tools/seeded_weights.cpp)
-target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe_io ccvpe_testsupport nlohmann_json::nlohmann_json ZLIB::ZLIB)
+target_link_libraries(ccvpe-seeded-weights PRIVATE ccvpe_format ccvpe_testsupport nlohmann_json::nlohmann_json ZLIB::ZLIB)
 add_custom_target(sample-model
   COMMAND ${CMAKE_COMMAND}
     -DGENERATOR=$<TARGET_FILE:ccvpe-seeded-weights>
@@ -270,13 +161,7 @@ target_link_libraries(ccvpe-golden-case PRIVATE ccvpe_model nlohmann_json::nlohm
 endif()
 
 if(CCVPE_BUILD_CLI)
-  add_executable(ccvpe-cli src/cli/main.cpp src/cli/track.cpp src/cli/eval.cpp src/cli/eval_pairs.cpp
-    src/cli/eval_record.cpp src/cli/eval_report.cpp)
-  set_target_properties(ccvpe-cli PROPERTIES OUTPUT_NAME ccvpe)
-  find_package(CLI11 REQUIRED)
-  # The CLI only parses, calls the library and formats: no GeographicLib, GDAL or PROJ of its own
-  # (tests/check_front_ends.py).
-  target_link_libraries(ccvpe-cli PRIVATE ccvpe nlohmann_json::nlohmann_json CLI11::CLI11)
+  add_subdirectory(src/cli)
 endif()
 
 if(CCVPE_PYTHON)
@@ -294,7 +179,7 @@ endif()
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-install(TARGETS ccvpe ccvpe_runtime ${CCVPE_LAYERS} EXPORT ccvpeTargets
+install(TARGETS ccvpe ${CCVPE_LAYERS} EXPORT ccvpeTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY include/ccvpe DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})

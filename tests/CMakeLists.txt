@@ -13,7 +13,7 @@ if(CCVPE_WITH_OPENCV)
   target_link_libraries(ccvpe_tests PRIVATE ccvpe::ccvpe ccvpe::maps ccvpe_testsupport GDAL::GDAL PROJ::proj nlohmann_json::nlohmann_json ZLIB::ZLIB
     GeographicLib::GeographicLib)
 else()
-  # The tests of the runtime, io and model layers that need no image files,
+  # The tests of the base, runtime, format, image and model layers that need no image files,
   # geodesy or maps.
   add_executable(ccvpe_tests main.cpp test_atomic_file.cpp test_csv.cpp test_family.cpp test_gemm.cpp
     test_golden.cpp test_layers.cpp test_matching.cpp test_npy.cpp test_pose.cpp test_tensor.cpp test_weights.cpp)
@@ -122,9 +122,9 @@ if(NOT BUILD_SHARED_LIBS)
   if(NOT CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
     set(no_avx_check ON)  # the instruction check is x86's; ON skips it
   endif()
+  list(TRANSFORM CCVPE_LAYERS REPLACE "(.+)" "$<TARGET_FILE:\\1>" OUTPUT_VARIABLE layer_files)  # every layer's library
   add_test(NAME kernel_symbols COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_kernel_symbols.py
-    ${kernel_levels} ${no_avx_check} $<TARGET_FILE:ccvpe_runtime> $<TARGET_FILE:ccvpe_io> $<TARGET_FILE:ccvpe_model>
-    $<TARGET_FILE:ccvpe_geo> $<TARGET_FILE:ccvpe_apps> $<TARGET_FILE:ccvpe_maps>)
+    ${kernel_levels} ${no_avx_check} ${layer_files})
 endif()
 
 # The installed package: no ISA flag in its interface; a consumer built with

@@ -41,7 +41,7 @@ for folder in FRONT_ENDS:
                     breaches.append('%s:%d: calls %s (the library does that): %s' % (path, number, m.group(0).strip(),
                                                                                    line.strip()))
 links = 0
-for cmake in ['CMakeLists.txt', 'python/CMakeLists.txt']:
+for cmake in ['src/cli/CMakeLists.txt', 'python/CMakeLists.txt']:
     with open(os.path.join(ROOT, cmake)) as f:
         text = f.read()
     for m in LINKS.finditer(text):

@@ -1,7 +1,7 @@
 // The weight file: tensor sets, round trips and the loader's refusals.
 //
 // Broken files are made by RawFile, a serializer written here from
-// weights_format.md independently of src/io/weight_file.cpp and
+// weights_format.md independently of src/format/weight_file.cpp and
 // weight_writer.cpp, so every field can be set to a wrong value. Its data
 // section is a sparse run of zeros (plus a few patched bytes) with a CRC
 // computed by zlib's crc32_combine, so a full 230 MB VIGOR-family file costs

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The ARM64 build under emulation: cross-builds the runtime, io and model
-# layers (no OpenCV: -DCCVPE_WITH_OPENCV=OFF, cmake/aarch64-linux-gnu.cmake)
-# into build-aarch64/ and runs, under qemu-aarch64,
+# The ARM64 build under emulation: cross-builds the base, runtime, format,
+# image and model layers (no OpenCV: -DCCVPE_WITH_OPENCV=OFF,
+# cmake/aarch64-linux-gnu.cmake) into build-aarch64/ and runs, under qemu-aarch64,
 #   - the unit tests of those layers (ccvpe_tests, filter below): every layer
 #     kernel against the naive reference on odd shapes, GEMM and packed
 #     products, matching, at the one aarch64 level (neon); the weight-file,

@@ -1,6 +1,6 @@
 // Image files and OpenCV images: the header sniffing that sizes a file before
 // it is decoded, decoding with OpenCV, and views of cv::Mat for preprocess.hpp.
-// The model and runtime layers take ImageView only; this is the io layer.
+// The model and runtime layers take ImageView only; this is the image layer.
 #pragma once
 
 #include <cstddef>

@@ -1,8 +1,8 @@
 // Geo-referencing (see include/ccvpe/geo.hpp for the conventions).
 #include "ccvpe/geo.hpp"
 
+#include "ccvpe/angles.hpp"
 #include "ccvpe/files.hpp"
-#include "ccvpe/pose.hpp"
 
 #include <algorithm>
 #include <cctype>

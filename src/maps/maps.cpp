@@ -18,8 +18,8 @@
 #include <GeographicLib/Geodesic.hpp>
 #include <GeographicLib/UTMUPS.hpp>
 
+#include "ccvpe/angles.hpp"
 #include "ccvpe/error.hpp"
-#include "ccvpe/pose.hpp"
 
 namespace ccvpe {
 namespace maps_detail {

@@ -6,12 +6,6 @@
 #include "ccvpe/error.hpp"
 
 namespace ccvpe {
-double wrap360(double deg) {
-  double r = std::fmod(deg, 360.0);
-  if (r < 0) r += 360.0;
-  return r >= 360.0 ? 0.0 : r;
-}
-
 double native_angle_deg(double c, double s) { return wrap360(std::atan2(s, c) * 180.0 / kPi); }
 
 // Evaluated as (sign * theta + fov / 2) + offset: the reference's order,

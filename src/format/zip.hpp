@@ -1,7 +1,7 @@
 // Reading zip archives as numpy writes .npz files: stored and deflated
 // members, zip64 records and extras, bytes prepended to the archive (as
 // Python's zipfile allows). Multi-disk archives are refused. Internal to the
-// io layer (read_npz).
+// format layer (read_npz).
 #pragma once
 
 #include <cstdint>

@@ -1,7 +1,7 @@
 // Sequential readers of a known number of bytes, from memory, from a range
 // of a file (optionally CRC-32'd) or inflated from a range of a file: what the
 // .npy parser reads from, whether the .npy is a file, a buffer or a zip
-// member. Internal to the io layer.
+// member. Internal to the format layer.
 #pragma once
 
 #include <zlib.h>

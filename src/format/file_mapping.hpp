@@ -1,5 +1,5 @@
 // A file's bytes, read-only: mmap on POSIX (an owned, 64-byte aligned copy
-// elsewhere). Internal to the io layer (the weight file reader).
+// elsewhere). Internal to the format layer (the weight file reader).
 #pragma once
 
 #include <cstdint>
