@@ -64,6 +64,8 @@ set_tests_properties(golden_case golden_case_wrong_model PROPERTIES FIXTURES_REQ
 set_tests_properties(golden_case PROPERTIES PASS_REGULAR_EXPRESSION "vigor-pano \\(vigor\\): logits .*; ok")
 set_tests_properties(golden_case_wrong_model PROPERTIES
   PASS_REGULAR_EXPRESSION "vigor-s1.ccvpe: a vigor circular model, but .*/kitti/case.json asks for kitti zero-padding")
+# The layer table of docs/architecture.md against the includes and the targets' links.
+add_test(NAME layers COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_layers.py ${PROJECT_SOURCE_DIR})
 if(NOT CCVPE_WITH_OPENCV)
   return()  # the rest needs the image I/O, the CLI or the maps
 endif()
