@@ -117,7 +117,7 @@ target_link_libraries(ccvpe-map-bench PRIVATE ccvpe_maps GDAL::GDAL)
 # Many estimates from several threads, watching RSS and reproducibility (tests: soak_short).
 add_executable(ccvpe-soak tools/soak.cpp)
 target_link_libraries(ccvpe-soak PRIVATE ccvpe)
-# The tracker on synthetic drives: errors, coverage, status and step time (README "Tracking a traversal").
+# The tracker on synthetic drives: errors, coverage, status and step time (docs/tracking.md).
 add_executable(ccvpe-track-bench tools/track_bench.cpp)
 target_link_libraries(ccvpe-track-bench PRIVATE ccvpe)
 target_include_directories(ccvpe-track-bench PRIVATE tools)

@@ -311,7 +311,7 @@ void add_track_command(CLI::App& app, Commands& commands) {
   add_geo_reference_options(s, a->map, "the map");
   s->add_option("--enu-origin", a->enu_origin, "the enu blocks' frame: a local tangent plane at LAT,LON[,H] "
                                                "(default: each pose's UTM zone)");
-  s->add_option("--frames", a->frames, "FRAMES.csv: ground,timestamp,lat,lon[,heading_prior_deg,...] (see README)")
+  s->add_option("--frames", a->frames, "FRAMES.csv: ground,timestamp,lat,lon[,heading_prior_deg,...] (see docs/tracking.md)")
       ->required();
   s->add_flag("--odometry", a->odometry, "use the odom_forward_m, odom_right_m, odom_yaw_deg columns");
   s->add_option("--fix-sigma-m", a->fix_sigma_m,
