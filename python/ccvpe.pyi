@@ -267,22 +267,19 @@ def tracker_option_names() -> List[str]:
     """The keyword arguments Tracker takes: the fields of ccvpe::TrackerOptions (include/ccvpe/tracking.hpp)."""
 
 class Hypothesis:
-    """A mode of the tracker's particle cloud."""
+    """A mode of the tracker's particle cloud: x, y (metres, x right, y down) and heading_deg (clockwise
+    from up) are its particles' weighted and circular means, weight its share of the cloud's weight,
+    covariance (3, 3) over (x m, y m, heading rad clockwise) about them."""
     @property
-    def x(self) -> float:
-        """weighted mean of its particles, metres, x right"""
+    def x(self) -> float: ...
     @property
-    def y(self) -> float:
-        """... y down"""
+    def y(self) -> float: ...
     @property
-    def heading_deg(self) -> float:
-        """circular mean, clockwise from up, [0, 360)"""
+    def heading_deg(self) -> float: ...
     @property
-    def weight(self) -> float:
-        """its share of the cloud's weight"""
+    def weight(self) -> float: ...
     @property
-    def covariance(self) -> npt.NDArray[np.float64]:
-        """(3, 3) over (x m, y m, heading rad clockwise) about (x, y, heading_deg)"""
+    def covariance(self) -> npt.NDArray[np.float64]: ...
 
 class TrackState:
     """The tracker's estimate after its last update."""

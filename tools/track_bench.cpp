@@ -165,11 +165,16 @@ void print_nees(const char* name, const std::vector<double>& v, int dims, std::s
     std::printf("| %-34s | %6s | %7s | %7s | %7s | %7s |\n", name, "0 %", "-", "-", "-", "-");
     return;
   }
-  double mean = 0, over95 = 0, over99 = 0;
-  for (double x : v) mean += x, over95 += x > kChi2_95[dims], over99 += x > kChi2_99[dims];
+  double mean = 0, over95 = 0, over99 = 0, finite = 0;  // the mean over the frames that have a covariance
+  for (double x : v) {
+    if (std::isfinite(x)) mean += x, ++finite;
+    over95 += x > kChi2_95[dims], over99 += x > kChi2_99[dims];
+  }
   const double n = static_cast<double>(v.size());
-  std::printf("| %-34s | %5.1f %% | %7.2f | %7.2f | %6.1f %% | %6.1f %% |\n", name, 100 * n / static_cast<double>(of),
-              mean / n, quantile(v, 0.5), 100 * over95 / n, 100 * over99 / n);
+  std::printf("| %-34s | %5.1f %% | %7.2f | %7.2f | %6.1f %% | %6.1f %% |", name, 100 * n / static_cast<double>(of),
+              mean / finite, quantile(v, 0.5), 100 * over95 / n, 100 * over99 / n);
+  if (finite < n) std::printf(" (%.0f without a covariance: out of the mean, over both points)", n - finite);
+  std::printf("\n");
 }
 
 }  // namespace
