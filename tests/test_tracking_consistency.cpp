@@ -88,6 +88,26 @@ TEST_CASE("tracking: a map with two blobs gives two hypotheses, and the status s
   CHECK_THROWS(PoseTracker(one));
 }
 
+TEST_CASE("tracking: weightless particles (floor 0) make no hypothesis and no NaN", "[tracking]") {
+  const GridPlacement g{0, 0, 72.5 / 512};
+  Tensor h, o;
+  TrackerOptions opt;
+  opt.floor = 0, opt.resample_fraction = 0, opt.recovery = false;
+  opt.motion = TrackerOptions::Motion::RandomWalk;
+  PoseTracker t(opt);
+  sim::draw_blobs({sim::Blob{26, 36, 1.0, 90}, sim::Blob{46, 36, 1.0, 90}}, g, 512, h, o);
+  t.update(h, o, g, sim::kConvention);
+  sim::draw_blobs({sim::Blob{26, 36, 1.0, 90}}, g, 512, h, o);  // the right blob's particles get weight 0
+  t.update(h, o, g, sim::kConvention);
+  const TrackState s = t.state();
+  REQUIRE(s.hypotheses.size() == 1);
+  CHECK(s.hypotheses[0].weight == Approx(1.0));
+  CHECK(s.hypothesis == 0);
+  CHECK(std::hypot(s.x - 26, s.y - 36) < 0.3);
+  for (double v : s.covariance) CHECK(std::isfinite(v));
+  CHECK(s.covariance[0] > 0);
+}
+
 TEST_CASE("single-frame covariance: NEES near its degrees of freedom on maps of known spread", "[tracking]") {
   // Each trial: an anisotropic Gaussian map (std 1.2 and 0.5 m, turned 30 deg) around a centre
   // that is the truth + a draw from that same Gaussian (the map is the truth's posterior), and an

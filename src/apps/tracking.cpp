@@ -702,13 +702,15 @@ TrackState PoseTracker::state() const {
     g.w += p.weight, g.x += p.weight * p.x, g.y += p.weight * p.y, g.c += p.weight * std::cos(a),
         g.s += p.weight * std::sin(a);
     const double d2 = (p.x - s.x) * (p.x - s.x) + (p.y - s.y) * (p.y - s.y);
-    if (d2 < nearest_d2) nearest_d2 = d2, nearest = k;
+    if (p.weight > 0 && d2 < nearest_d2) nearest_d2 = d2, nearest = k;
   }
   std::vector<int> order(static_cast<std::size_t>(groups));
   for (int g = 0; g < groups; ++g) order[static_cast<std::size_t>(g)] = g;
   std::sort(order.begin(), order.end(), [&](int a, int b) {
     return sums[static_cast<std::size_t>(a)].w > sums[static_cast<std::size_t>(b)].w;
   });
+  // (a group of weightless particles, with floor 0, is no hypothesis)
+  while (!order.empty() && !(sums[static_cast<std::size_t>(order.back())].w > 0)) order.pop_back();
   order.resize(std::min<std::size_t>(order.size(), static_cast<std::size_t>(options_.max_hypotheses)));
   const int own = group[nearest];
   std::vector<int> slot(static_cast<std::size_t>(groups), -1);  // group -> index in s.hypotheses
