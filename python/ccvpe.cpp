@@ -11,13 +11,18 @@
 
 #include <array>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <filesystem>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "ccvpe/error.hpp"
+#include "ccvpe/family.hpp"
 #include "ccvpe/geo.hpp"
 #include "ccvpe/hypotheses.hpp"
 #include "ccvpe/image_io.hpp"
@@ -28,6 +33,7 @@
 #include "ccvpe/map_source.hpp"
 #include "ccvpe/report.hpp"
 #include "ccvpe/tracking.hpp"
+#include "ccvpe/weights.hpp"
 
 #include <opencv2/imgproc.hpp>
 
@@ -588,6 +594,96 @@ PyFrameReport localizer_step(PyLocalizer& l, const py::object& ground_obj, doubl
   return r;
 }
 
+
+// ---- weight files and UTM, for tools/ccvpe-convert and tools/ccvpe-lists -------
+
+py::list expected_tensors_of(const std::string& family) {
+  ccvpe::Family f{};
+  if (!ccvpe::family_from_name(family, f))
+    throw py::value_error("family: '" + family + "' is not a model family ('vigor', 'kitti' or 'oxford')");
+  py::list out;
+  for (const auto& [name, shape] : ccvpe::expected_tensors(f))
+    out.append(py::make_tuple(name, py::tuple(py::cast(shape)), "float32"));
+  return out;
+}
+
+ccvpe::MetadataEntry metadata_entry(const py::handle& item) {
+  using T = ccvpe::MetadataType;
+  const auto [key, type, value] = item.cast<std::tuple<std::string, std::string, py::object>>();
+  const std::string what = "metadata '" + key + "'";
+  for (const T t : {T::Int64, T::Float64, T::String, T::Int64Array, T::Float64Array}) {
+    if (type != ccvpe::metadata_type_name(t)) continue;
+    try {
+      switch (t) {
+        case T::Int64: return ccvpe::metadata_int(key, value.cast<int64_t>());
+        case T::Float64: return ccvpe::metadata_float(key, value.cast<double>());
+        case T::String: return ccvpe::metadata_string(key, value.cast<std::string>());
+        case T::Int64Array: return ccvpe::metadata_ints(key, value.cast<std::vector<int64_t>>());
+        case T::Float64Array: return ccvpe::metadata_floats(key, value.cast<std::vector<double>>());
+      }
+    } catch (const py::cast_error&) {
+      throw py::type_error(what + ": the value is not of type " + type);
+    }
+  }
+  throw py::value_error(what + ": unknown type '" + type + "' (int64, float64, string, int64[] or float64[])");
+}
+
+// The values a file may hold: finite, and for float16 inside its range (a
+// value that rounds to Inf would make a file the loader refuses).
+void check_values(const std::string& name, const float* v, int64_t n, bool f16) {
+  for (int64_t i = 0; i < n; ++i) {
+    if (!std::isfinite(v[i]))
+      throw py::value_error("tensor " + name + " holds " + (std::isnan(v[i]) ? "NaN" : v[i] > 0 ? "inf" : "-inf") +
+                            " at index " + std::to_string(i));
+    if (f16 && !(std::fabs(v[i]) < 65520.0f))
+      throw py::value_error("tensor " + name + ": value " + py::repr(py::float_(v[i])).cast<std::string>() +
+                            " at index " + std::to_string(i) + " is outside the float16 range (|x| < 65520)");
+  }
+}
+
+int64_t write_weight_file_from(const std::string& path, const py::list& metadata, const py::list& tensors,
+                               const std::string& dtype) {
+  if (dtype != "f32" && dtype != "f16") throw py::value_error("dtype: '" + dtype + "', expected 'f32' or 'f16'");
+  std::vector<ccvpe::MetadataEntry> meta;
+  for (const py::handle item : metadata) meta.push_back(metadata_entry(item));
+  std::vector<ccvpe::TensorToWrite> out;
+  std::vector<py::buffer_info> held;        // the callers' bytes, read in place
+  std::vector<std::vector<float>> copies;  // those not float-aligned
+  held.reserve(tensors.size());
+  copies.reserve(tensors.size());
+  for (const py::handle item : tensors) {
+    auto [name, shape, data] = item.cast<std::tuple<std::string, ccvpe::Shape, py::buffer>>();
+    held.push_back(data.request());
+    const py::buffer_info& b = held.back();
+    int64_t n = 1;
+    for (const int64_t d : shape) n *= d;
+    const int64_t bytes = b.size * b.itemsize;
+    if (b.ndim > 1 || (b.ndim == 1 && b.strides[0] != b.itemsize))
+      throw py::value_error("tensor " + name + ": the data are not a contiguous buffer");
+    if (bytes != n * 4)
+      throw py::value_error("tensor " + name + ": " + std::to_string(bytes) + " data bytes, expected " +
+                            std::to_string(n * 4) + " (float32, little-endian)");
+    const float* v = static_cast<const float*>(b.ptr);
+    if (reinterpret_cast<std::uintptr_t>(b.ptr) % alignof(float) != 0) {
+      copies.emplace_back(static_cast<std::size_t>(n));
+      std::memcpy(copies.back().data(), b.ptr, static_cast<std::size_t>(bytes));
+      v = copies.back().data();
+    }
+    check_values(name, v, n, dtype == "f16");
+    out.push_back({std::move(name), std::move(shape), v, dtype == "f16"});
+  }
+  {
+    py::gil_scoped_release unlocked;
+    ccvpe::write_weight_file(path, meta, out);
+  }
+  return static_cast<int64_t>(std::filesystem::file_size(path));
+}
+
+ccvpe::UtmZone utm_zone_of(int zone, bool northern) {
+  if (zone < 1 || zone > 60) throw py::value_error("zone: " + std::to_string(zone) + ", expected 1 .. 60");
+  return {zone, northern};
+}
+
 }  // namespace
 
 PYBIND11_MODULE(ccvpe, m) {
@@ -950,4 +1046,28 @@ A bad frame raises ccvpe.Error (or ValueError / TypeError) and leaves the Locali
 BMP, TIFF, WebP, PBM/PGM/PPM; grey and palette images expanded, alpha dropped, EXIF orientation
 not applied (as PIL's Image.open(path).convert('RGB')). Raises ccvpe.Error naming the file when it
 is missing, not an image, too large or corrupt.)");
+
+  m.def("expected_tensors", &expected_tensors_of, py::arg("family"),
+        R"(The tensors a weight file of the family ('vigor', 'kitti', 'oxford') holds, in file order: a list of
+(name, shape, dtype) with dtype 'float32' (the library's table, ccvpe::expected_tensors).)");
+  m.def("write_weight_file", &write_weight_file_from, py::arg("path"), py::arg("metadata"), py::arg("tensors"),
+        py::arg("dtype") = "f32",
+        R"(Writes a weight file (weights_format.md) atomically with the library's writer; returns its size in bytes.
+metadata: (key, type, value) in file order, type 'int64', 'float64', 'string', 'int64[]' or 'float64[]';
+tensors: (name, shape, data) in file order, data a buffer of little-endian float32 values; dtype 'f32' or
+'f16' (rounded to nearest even). A NaN / Inf, or a value outside the float16 range, is a ValueError naming
+the tensor and index; a file that cannot be written, a ccvpe.Error naming it.)");
+  py::class_<ccvpe::UtmZone>(m, "UtmZone", "A hemisphere-qualified UTM zone.")
+      .def(py::init(&utm_zone_of), py::arg("zone"), py::arg("northern"))
+      .def_readonly("zone", &ccvpe::UtmZone::zone, "1 .. 60")
+      .def_readonly("northern", &ccvpe::UtmZone::northern, "the hemisphere (southern: 10 000 km false northing)");
+  py::class_<ccvpe::UtmLatLon>(m, "UtmLatLon", "A UTM point on WGS 84 (ccvpe::utm_reverse).")
+      .def_readonly("lat", &ccvpe::UtmLatLon::lat, "latitude, degrees")
+      .def_readonly("lon", &ccvpe::UtmLatLon::lon, "longitude, degrees, in [-180, 180]")
+      .def_readonly("convergence_deg", &ccvpe::UtmLatLon::convergence_deg,
+                    "bearing of grid north clockwise from true north: heading_true = heading_grid + this")
+      .def_readonly("scale", &ccvpe::UtmLatLon::scale, "point scale: grid metres per ground metre");
+  m.def("utm_reverse", &ccvpe::utm_reverse, py::arg("zone"), py::arg("easting"), py::arg("northing"),
+        "UTM (easting with the 500 km false easting, northing with the 10 000 km false northing in the south) to\n"
+        "WGS 84, with GeographicLib (exact to a few nanometres), also outside the zone's standard area.");
 }

@@ -442,3 +442,46 @@ class Localizer:
 
 def read_image(path: Path) -> npt.NDArray[np.uint8]:
     """The file decoded as the library decodes it: uint8 (H, W, 3), RGB; ccvpe.Error naming the file on failure."""
+
+# ---- weight files and UTM (tools/ccvpe-convert and tools/ccvpe-lists use these when the module imports)
+
+def expected_tensors(family: str) -> List[Tuple[str, Tuple[int, ...], str]]:
+    """The tensors a weight file of the family holds, in file order: (name, shape, 'float32')."""
+
+def write_weight_file(
+    path: Path,
+    metadata: Sequence[Tuple[str, str, Any]],
+    tensors: Sequence[Tuple[str, Sequence[int], Any]],
+    dtype: str = "f32",
+) -> int:
+    """Writes a weight file atomically; metadata (key, type name, value), tensors (name, shape, little-endian
+    float32 buffer), dtype 'f32' or 'f16'. Returns the file's size. ValueError names a NaN / Inf or a value
+    outside the float16 range; ccvpe.Error a file that cannot be written."""
+
+class UtmZone:
+    """A hemisphere-qualified UTM zone."""
+    def __init__(self, zone: int, northern: bool) -> None: ...
+    @property
+    def zone(self) -> int:
+        """1 .. 60"""
+    @property
+    def northern(self) -> bool:
+        """the hemisphere (southern: 10 000 km false northing)"""
+
+class UtmLatLon:
+    """A UTM point on WGS 84."""
+    @property
+    def lat(self) -> float:
+        """latitude, degrees"""
+    @property
+    def lon(self) -> float:
+        """longitude, degrees, in [-180, 180]"""
+    @property
+    def convergence_deg(self) -> float:
+        """Bearing of grid north clockwise from true north: heading_true = heading_grid + this."""
+    @property
+    def scale(self) -> float:
+        """Point scale: grid metres per ground metre."""
+
+def utm_reverse(zone: UtmZone, easting: float, northing: float) -> UtmLatLon:
+    """UTM (500 km false easting; 10 000 km false northing in the south) to WGS 84, with GeographicLib."""

@@ -201,9 +201,10 @@ struct UtmGridPoint {
 // points (UPS) are an Error naming them.
 UtmZone standard_utm_zone(double lat, double lon);
 UtmGridPoint utm_forward(const UtmZone& zone, double lat, double lon);
-// The inverse: lat / lon in degrees (lon in [-180, 180]) and the convergence.
+// The inverse: lat / lon in degrees (lon in [-180, 180]), the convergence and
+// the point scale (grid metres per ground metre there).
 struct UtmLatLon {
-  double lat = 0, lon = 0, convergence_deg = 0;
+  double lat = 0, lon = 0, convergence_deg = 0, scale = 1;
 };
 UtmLatLon utm_reverse(const UtmZone& zone, double easting, double northing);
 // The geodesic distance on WGS 84 between two points, metres.

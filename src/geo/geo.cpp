@@ -396,10 +396,9 @@ UtmGridPoint utm_forward(const UtmZone& zone, double lat, double lon) {
 
 UtmLatLon utm_reverse(const UtmZone& zone, double easting, double northing) {
   UtmLatLon p;
-  double k = 0;
   GeographicLib::TransverseMercator::UTM().Reverse(utm_lon0(zone.zone), easting - kUtmFalseEasting,
                                                    northing - (zone.northern ? 0.0 : kUtmFalseNorthingSouth), p.lat,
-                                                   p.lon, p.convergence_deg, k);
+                                                   p.lon, p.convergence_deg, p.scale);
   p.lon = std::remainder(p.lon, 360.0);
   return p;
 }
