@@ -79,6 +79,17 @@ set_tests_properties(soak_short PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600)
 add_test(NAME front_ends COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_front_ends.py ${PROJECT_SOURCE_DIR})
 add_test(NAME converter COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_convert.py)
 add_test(NAME lists COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_lists.py)
+# With the module, the tools take the library's geodesy, tensor table and writer
+# (their standard-library fallbacks are checked against them); converter_via_library
+# is the converter's own suite on that path.
+if(CCVPE_PYTHON)
+  set_tests_properties(lists PROPERTIES ENVIRONMENT "PYTHONPATH=$<TARGET_FILE_DIR:ccvpe_python>")
+  add_test(NAME converter_via_library COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_convert.py)
+  set_tests_properties(converter_via_library PROPERTIES ENVIRONMENT "PYTHONPATH=$<TARGET_FILE_DIR:ccvpe_python>")
+  add_test(NAME converter_library COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/tests/test_convert_library.py)
+  set_tests_properties(converter_library PROPERTIES TIMEOUT 900 ENVIRONMENT
+    "PYTHONPATH=$<TARGET_FILE_DIR:ccvpe_python>;CCVPE_SEEDED_WEIGHTS=$<TARGET_FILE:ccvpe-seeded-weights>;CCVPE_TEST_DATA=${CMAKE_CURRENT_SOURCE_DIR}/data")
+endif()
 
 # The command line's tests (CCVPE_BUILD_CLI).
 if(CCVPE_BUILD_CLI)
