@@ -7,9 +7,13 @@ Each test builds a small fake dataset tree in a temporary folder (images are
 bare PNG/JPEG headers: the tool only reads their size), runs the tool as a
 subprocess and checks the CSVs against values worked out by hand in the test
 (the arithmetic is in the comments), or against GeographicLib 2.x
-(UTMUPS::Reverse) for the UTM inverse.
+(UTMUPS::Reverse) for the UTM inverse.  With the ccvpe module on PYTHONPATH
+(ctest sets it when the module is built) the tool's UTM goes through it, and
+UtmSeriesTest checks the tool's fallback series against it.
 """
 import csv
+import importlib.machinery
+import importlib.util
 import math
 import os
 import struct
@@ -575,6 +579,40 @@ class OxfordTest(ListsTest):
         os.remove(os.path.join(root, 'satellite_map_new.png'))
         self.assertIn('satellite_map_new.png: image not found', self.fails('oxford', root, '--out', out))
         self.assertNoTemps(self.dir)
+
+
+def load_tool():
+    loader = importlib.machinery.SourceFileLoader('ccvpe_lists', TOOL)
+    mod = importlib.util.module_from_spec(importlib.util.spec_from_loader('ccvpe_lists', loader))
+    loader.exec_module(mod)
+    return mod
+
+
+class UtmSeriesTest(unittest.TestCase):
+    """The fallback series (no module) against GeographicLib through the module."""
+
+    def test_series_agrees_with_the_library(self):
+        tool = load_tool()
+        if tool._geodesy is None:
+            self.skipTest('the ccvpe module is not importable')
+        worst = 0.0
+        for zone in (1, 17, 30, 31, 54, 60):
+            for northern in (True, False):
+                # northings from the equator to 84 N / 80 S; eastings over the zone's width and beyond
+                for northing in ((0, 1e6, 3e6, 5.5e6, 7.5e6, 9.3e6) if northern else
+                                 (1.1e6, 2.5e6, 5e6, 7e6, 9e6, 1e7)):
+                    for easting in (166000, 300000, 450000, 500000, 612345.678, 834000, 900000):
+                        lat, lon, gamma, k = tool.utm_to_geo_series(zone, northern, easting, northing)
+                        p = tool._geodesy.utm_reverse(tool._geodesy.UtmZone(zone, northern), easting, northing)
+                        dlon = math.remainder(lon - p.lon, 360.0)
+                        metres = math.hypot(math.radians(lat - p.lat) * 6.4e6,
+                                            math.radians(dlon) * 6.4e6 * math.cos(math.radians(lat)))
+                        worst = max(worst, metres)
+                        where = 'zone %d%s E %r N %r' % (zone, 'N' if northern else 'S', easting, northing)
+                        self.assertLess(metres, 1e-4, where)
+                        self.assertAlmostEqual(gamma, p.convergence_deg, delta=1e-9, msg=where)
+                        self.assertAlmostEqual(k, p.scale, delta=1e-10, msg=where)
+        self.assertGreater(worst, 0.0)   # two implementations, not one
 
 
 if __name__ == '__main__':
