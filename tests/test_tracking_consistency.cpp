@@ -108,6 +108,21 @@ TEST_CASE("tracking: weightless particles (floor 0) make no hypothesis and no Na
   CHECK(s.covariance[0] > 0);
 }
 
+TEST_CASE("tracking: a map of tiny cells (1e-300 m) is read without overflow", "[tracking]") {
+  // learn_scale's window is estimate_radius_m / cell_m cells wide: clamped to the map (UBSan checks the cast)
+  const GridPlacement tiny{0, 0, 1e-300};
+  Tensor h, o;
+  sim::draw_blobs({sim::Blob{32, 32, 4.0, 90}}, GridPlacement{0, 0, 1}, 64, h, o);
+  PoseTracker t;
+  t.update(h, o, tiny, sim::kConvention);
+  t.predict(0.5);
+  t.update(h, o, tiny, sim::kConvention);
+  const TrackState s = t.state();
+  CHECK(std::isfinite(s.x));
+  CHECK(std::isfinite(s.y));
+  for (double v : s.covariance) CHECK(std::isfinite(v));
+}
+
 TEST_CASE("single-frame covariance: NEES near its degrees of freedom on maps of known spread", "[tracking]") {
   // Each trial: an anisotropic Gaussian map (std 1.2 and 0.5 m, turned 30 deg) around a centre
   // that is the truth + a draw from that same Gaussian (the map is the truth's posterior), and an

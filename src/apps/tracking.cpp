@@ -416,7 +416,8 @@ void PoseTracker::learn_scale(const Tensor& heatmap, const Tensor& orientation, 
   pxx /= w, pxy /= w, pyy /= w, phh /= w;
   // The map's peak and its spread within R (the likelihood the update takes, cells as steps).
   const int64_t rows = heatmap.dim(0), cols = heatmap.dim(1), pr = peak / cols, pc = peak % cols;
-  const int64_t k = static_cast<int64_t>(std::ceil(R / where.cell_m));
+  // (the window's half-width in cells, at most the map's: a tiny cell_m must not overflow the cast)
+  const int64_t k = static_cast<int64_t>(std::min(std::ceil(R / where.cell_m), static_cast<double>(std::max(rows, cols))));
   double m = 0, rxx = 0, rxy = 0, ryy = 0;
   for (int64_t r = std::max<int64_t>(0, pr - k); r <= std::min(rows - 1, pr + k); ++r)
     for (int64_t c = std::max<int64_t>(0, pc - k); c <= std::min(cols - 1, pc + k); ++c) {
