@@ -18,6 +18,9 @@ namespace {
 // moves a stopped particle's speed by about 0.45 m/s a second).
 constexpr double kStandstillMps = 0.5;
 
+// The index along one axis of the square cell of side `side` holding v.
+int64_t cell_index(double v, double side) { return static_cast<int64_t>(std::floor(v / side)); }
+
 // The key of the cell (i, j) of a square grid in a hash map.
 uint64_t key(int64_t i, int64_t j) { return (static_cast<uint64_t>(i) << 32) ^ static_cast<uint32_t>(j); }
 
@@ -392,9 +395,10 @@ void PoseTracker::learn_scale(const Tensor& heatmap, const Tensor& orientation, 
                               const HeadingConvention& conv, int64_t peak) {
   // The prediction: the particles within 2 R of the main mode, their mean, covariance and heading.
   const double R = options_.estimate_radius_m;
-  const auto [mx0, my0] = main_mode();
+  double mx0 = 0, my0 = 0;
+  std::tie(mx0, my0) = main_mode();
   double w = 0, mx = 0, my = 0, hc = 0, hs = 0;
-  auto near = [&, mx0 = mx0, my0 = my0](const Particle& p) {
+  auto near = [&](const Particle& p) {
     return (p.x - mx0) * (p.x - mx0) + (p.y - my0) * (p.y - my0) <= 4 * R * R;
   };
   for (const Particle& p : particles_)
@@ -577,7 +581,7 @@ void PoseTracker::resample() {
 std::pair<double, double> PoseTracker::main_mode(std::unordered_map<uint64_t, double>* cells_out) const {
   // Weight per cell of side R, the heaviest 3 x 3 block, its weighted mean, two mean-shift steps.
   const double R = options_.estimate_radius_m;
-  auto cell_of = [R](double v) { return static_cast<int64_t>(std::floor(v / R)); };
+  auto cell_of = [R](double v) { return cell_index(v, R); };
   std::unordered_map<uint64_t, double> local;
   std::unordered_map<uint64_t, double>& cells = cells_out ? *cells_out : local;
   cells.reserve(particles_.size());
@@ -632,7 +636,7 @@ TrackState PoseTracker::state() const {
   s.heading_std_deg = resultant > 0 ? std::sqrt(-2.0 * std::log(resultant)) / kRadPerDeg : 180.0;
 
   const double R = options_.estimate_radius_m;
-  auto cell_of = [R](double v) { return static_cast<int64_t>(std::floor(v / R)); };
+  auto cell_of = [R](double v) { return cell_index(v, R); };
   std::unordered_map<uint64_t, double> cells;
   double cx = 0, cy = 0;
   std::tie(cx, cy) = main_mode(&cells);
