@@ -33,6 +33,7 @@
 #include "ccvpe/map_source.hpp"
 #include "ccvpe/report.hpp"
 #include "ccvpe/tracking.hpp"
+#include "ccvpe/weight_cache.hpp"
 #include "ccvpe/weights.hpp"
 
 #include <opencv2/imgproc.hpp>
@@ -802,12 +803,17 @@ PYBIND11_MODULE(ccvpe, m) {
       m, "Model",
       "A converted CCVPE weight file (tools/ccvpe-convert). Immutable: one Model can serve several Python threads "
       "at once (the GIL is released while it computes).")
-      .def(py::init([](const py::object& path) {
+      .def(py::init([](const py::object& path, const py::object& cache_dir) {
              const std::string p = path_of(path, "Model");
+             ccvpe::LoadOptions o;
+             if (!cache_dir.is_none()) o.cache_dir = path_of(cache_dir, "Model cache_dir");
              py::gil_scoped_release unlocked;
-             return std::make_shared<ccvpe::Model>(ccvpe::Model::load(p));
+             return std::make_shared<ccvpe::Model>(ccvpe::Model::load(p, o));
            }),
-           py::arg("path"), "Loads a .ccvpe file. Raises ccvpe.Error when it is missing or broken.")
+           py::arg("path"), py::arg("cache_dir") = py::none(),
+           "Loads a .ccvpe file. Raises ccvpe.Error when it is missing or broken. cache_dir: a directory for the "
+           "packed-weights cache (about 10x faster loads after the first; docs/performance.md), "
+           "ccvpe.default_weight_cache_dir() for the CLI's")
       .def_property_readonly("family", [](const ccvpe::Model& md) { return md.config().family_name; },
                              "'vigor', 'kitti' or 'oxford'")
       .def_property_readonly(
@@ -875,6 +881,9 @@ geo-references, options the model cannot serve). The GIL is released while it ru
            R"(Runs the aerial encoder once; estimate(ground, encoding) then runs only the ground encoder
 and the decoders, for many ground images against one aerial image. aerial as for estimate.)");
 
+  m.def("default_weight_cache_dir", &ccvpe::default_weight_cache_dir,
+        "the CLI's packed-weights cache directory: $CCVPE_WEIGHT_CACHE, else $XDG_CACHE_HOME/ccvpe or "
+        "~/.cache/ccvpe ('' = none)");
   m.def("tracker_option_names", &ccvpe::tracker_option_names,
         "The names Tracker takes as keyword arguments: the fields of ccvpe::TrackerOptions (tracking.hpp).");
 

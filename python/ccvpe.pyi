@@ -195,8 +195,9 @@ class AerialEncoding:
 
 class Model:
     """A converted CCVPE weight file. Immutable: one Model can serve several threads at once."""
-    def __init__(self, path: Path) -> None:
-        """Loads a .ccvpe file (tools/ccvpe-convert); ccvpe.Error when it is missing or broken."""
+    def __init__(self, path: Path, cache_dir: Optional[Path] = None) -> None:
+        """Loads a .ccvpe file (tools/ccvpe-convert); ccvpe.Error when it is missing or broken.
+        cache_dir: a directory for the packed-weights cache (faster loads after the first)."""
     @property
     def family(self) -> str:
         """'vigor', 'kitti' or 'oxford'"""
@@ -262,6 +263,9 @@ class Model:
         """
     def encode_aerial(self, aerial: ImageLike, *, order: str = "rgb", threads: int = 1) -> AerialEncoding:
         """Runs the aerial encoder once, for estimate(ground, encoding) with many ground images."""
+
+def default_weight_cache_dir() -> str:
+    """The CLI's packed-weights cache directory ($CCVPE_WEIGHT_CACHE, else ~/.cache/ccvpe); '' = none."""
 
 def tracker_option_names() -> List[str]:
     """The keyword arguments Tracker takes: the fields of ccvpe::TrackerOptions (include/ccvpe/tracking.hpp)."""

@@ -52,7 +52,8 @@ if(CMAKE_CROSSCOMPILING)
   add_test(NAME ccvpe_tests COMMAND ccvpe_tests)
   set_tests_properties(ccvpe_tests PROPERTIES FIXTURES_REQUIRED models TIMEOUT 7200)
 else()
-  catch_discover_tests(ccvpe_tests PROPERTIES FIXTURES_REQUIRED models TIMEOUT 900)
+  catch_discover_tests(ccvpe_tests PROPERTIES FIXTURES_REQUIRED models TIMEOUT 900
+    ENVIRONMENT "CCVPE_WEIGHT_CACHE=${CMAKE_BINARY_DIR}/weight-cache")
 endif()
 # ccvpe-golden-case (tools/test-aarch64.sh's runner) on a bundled case, and
 # refusing a model of another family with a message naming both.
@@ -186,3 +187,10 @@ if(CCVPE_PYTHON)
     ${CMAKE_CURRENT_SOURCE_DIR}/python_test.py)
   set_tests_properties(python PROPERTIES FIXTURES_REQUIRED models TIMEOUT 600 ENVIRONMENT "${python_env}")
 endif()
+
+# Every test's `ccvpe` keeps its packed weights in the build tree, not in the
+# user's cache (weight_cache.hpp).
+get_property(ccvpe_all_tests DIRECTORY PROPERTY TESTS)
+foreach(t IN LISTS ccvpe_all_tests)
+  set_property(TEST ${t} APPEND PROPERTY ENVIRONMENT "CCVPE_WEIGHT_CACHE=${CMAKE_BINARY_DIR}/weight-cache")
+endforeach()

@@ -544,6 +544,19 @@ def test_missing_files_are_ccvpe_errors(models, tmp_path):
         ccvpe.Model(tmp_path / 'missing.ccvpe')
 
 
+def test_a_model_from_the_weight_cache_estimates_the_same(models, tmp_path):
+    path = os.path.join(MODELS, 'oxford-s1.ccvpe')
+    first = ccvpe.Model(path, cache_dir=tmp_path)  # writes the cache
+    files = list(tmp_path.glob('*.packed'))
+    assert len(files) == 1
+    second = ccvpe.Model(path, cache_dir=tmp_path)  # maps it
+    want = models['oxford'].estimate(GROUND, AERIAL)
+    for m in (first, second):
+        got = m.estimate(GROUND, AERIAL)
+        assert (got.row, got.col, got.heading_deg) == (want.row, want.col, want.heading_deg)
+    assert isinstance(ccvpe.default_weight_cache_dir(), str)
+
+
 def test_broken_model_files_are_ccvpe_errors(tmp_path):
     with open(os.path.join(MODELS, 'vigor-s1.ccvpe'), 'rb') as f:
         head = f.read(1 << 16)

@@ -71,10 +71,13 @@ class Context {
   std::vector<std::unique_ptr<Scratch>> workers_;
 };
 
-// Times a scope into ctx under `name` when the context records layers.
+// Times a scope into ctx under `name` when the context records layers, and
+// with a shape (`input` [H, W, C], `outputs` channels) also under
+// "NAME [H, W, C] -> OUTPUTS" (one entry per distinct layer shape).
 class LayerTimer {
  public:
   LayerTimer(Context& ctx, const char* name);
+  LayerTimer(Context& ctx, const char* name, const Shape& input, int64_t outputs);
   ~LayerTimer();
   LayerTimer(const LayerTimer&) = delete;
   LayerTimer& operator=(const LayerTimer&) = delete;
@@ -82,6 +85,7 @@ class LayerTimer {
  private:
   Context& ctx_;
   const char* name_;
+  std::string shape_;  // "" without a shape or when not recording
   int64_t start_ns_ = -1;
 };
 

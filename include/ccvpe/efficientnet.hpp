@@ -24,6 +24,9 @@ class EfficientNetB0 {
   // receives the outputs (after the residual add) of the blocks the aerial
   // decoder taps, efficientnet_b0().skip_blocks, in block order (0, 2, 4, 10, 15).
   Tensor forward(const Tensor& image, Context& ctx, std::vector<Tensor>* taps = nullptr) const;
+  // Every field, through a weight-cache archive (weight_cache.cpp reads and writes the packed weights with it).
+  template <class Archive>
+  void serialize(Archive& ar);
 
  private:
   struct Block {

@@ -138,7 +138,8 @@ struct ModelFile {
   WeightFile weights;
   ModelConfig config;
 };
-ModelFile load_model_file(const std::string& path);
+// header_only: WeightFile::load_header (the data are neither checked nor readable).
+ModelFile load_model_file(const std::string& path, bool header_only = false);
 
 // The metadata a file of this configuration carries (weights_format.md
 // order; the family string is cfg.family_name when non-empty, else

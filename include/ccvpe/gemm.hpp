@@ -38,6 +38,10 @@ class PackedMatrix {
   // Packs b [k, n] (stride ldb) into dst (floats_for(k, n) floats).
   static void pack(const float* b, int64_t k, int64_t n, int64_t ldb, float* dst);
 
+  // Every field, through a weight-cache archive (weight_cache.cpp reads and writes the packed weights with it).
+  template <class Archive>
+  void serialize(Archive& ar);
+
   int64_t rows() const { return k_; }
   const float* data() const { return data_.data(); }  // in the layout above
   int64_t cols() const { return n_; }
@@ -54,7 +58,7 @@ class PackedMatrix {
 
  private:
   int64_t k_ = 0, n_ = 0;
-  WeightVector data_;
+  WeightBuffer data_;
 };
 
 }  // namespace ccvpe

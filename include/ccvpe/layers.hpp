@@ -82,6 +82,10 @@ class Conv2d {
   // [H, W, Cin'] -> [H', W', C]
   Tensor forward_expanded(const Conv2d& expand, const Tensor& x, Context& ctx, int64_t rows_per_band = 0) const;
 
+  // Every field, through a weight-cache archive (weight_cache.cpp reads and writes the packed weights with it).
+  template <class Archive>
+  void serialize(Archive& ar);
+
   int cin() const { return cin_; }
   int cout() const { return cout_; }
   int kernel_h() const { return kh_; }
@@ -111,7 +115,7 @@ class Conv2d {
   Activation act_ = Activation::None;
   // GEMM paths: per group the [KH*KW*Cin_g, Cout_g] operand, rows ordered (ky, kx, ci).
   std::vector<PackedMatrix> packed_;
-  WeightVector depthwise_;  // depthwise path: [KH*KW, C]
+  WeightBuffer depthwise_;  // depthwise path: [KH*KW, C]
   bool winograd_ = false;   // U = G g G^T made per call from packed_
   std::vector<float> bias_;  // [Cout], zeros when the conv has none
 };
@@ -128,6 +132,9 @@ class Linear {
   // [rows, in] -> [rows, out], row-major, as GEMMs over blocks of outputs
   // (the weights are read once, threads split the outputs).
   void apply_rows(const float* x, int64_t rows, float* y, Context& ctx) const;
+  // Every field, through a weight-cache archive (weight_cache.cpp reads and writes the packed weights with it).
+  template <class Archive>
+  void serialize(Archive& ar);
   int in() const { return in_; }
   int out() const { return out_; }
 
@@ -145,6 +152,9 @@ class SqueezeExcite {
   SqueezeExcite(const float* reduce_w, const float* reduce_b, const float* expand_w, const float* expand_b,
                 int channels, int squeezed);
   void apply(Tensor& x, Context& ctx) const;  // in place on [H, W, C]
+  // Every field, through a weight-cache archive (weight_cache.cpp reads and writes the packed weights with it).
+  template <class Archive>
+  void serialize(Archive& ar);
 
  private:
   Linear reduce_, expand_;
@@ -164,6 +174,9 @@ class ConvTranspose2x2 {
   // rows [2 r0, 2 r1) beside them when skip is given): a level made by bands
   // of rows. [H, W, Cin] -> [2 (r1 - r0), 2W, Cout (+ S)]
   Tensor forward_rows(const Tensor& x, int64_t r0, int64_t r1, const Tensor* skip, Context& ctx) const;
+  // Every field, through a weight-cache archive (weight_cache.cpp reads and writes the packed weights with it).
+  template <class Archive>
+  void serialize(Archive& ar);
   int cin() const { return cin_; }
   int cout() const { return cout_; }
 

@@ -101,9 +101,28 @@ struct DecoderOutput {
   std::array<int64_t, 6> zero_windows{};
 };
 
+// How Model::load reads a model file.
+struct LoadOptions {
+  // Directory of the packed-weights cache (weight_cache.hpp); "" = none: the
+  // file is checked and its weights repacked on every load.
+  std::string cache_dir;
+};
+// What Model::load did with the cache.
+struct LoadInfo {
+  std::string cache;       // "off", "hit", "written", or "not written: <why>"
+  std::string cache_path;  // the cache file ("" when off)
+  std::string rejected;    // why an existing cache file was not used ("" if none was or it was)
+};
+
 class Model {
  public:
   static Model load(const std::string& path);
+  // With the cache: a valid cache file for this model file, kernel level
+  // and library version is mapped read-only in place of checking and
+  // repacking the model file (its header is still read and checked);
+  // otherwise the file is loaded in full and the cache (re)written
+  // atomically. A cache that cannot be read or written never fails the load.
+  static Model load(const std::string& path, const LoadOptions& options, LoadInfo* info = nullptr);
   // The weights of a checked model file (family.hpp's load_model_file).
   explicit Model(const ModelFile& file);
 
@@ -144,7 +163,13 @@ class Model {
   DecoderOutput decode(const GroundEncoding& ground, const AerialEncoding& aerial, const std::vector<int>& prior,
                        Context& ctx, DecoderTrace* trace = nullptr) const;
 
+  // Every field but the config, through a weight-cache archive (weight_cache.cpp).
+  template <class Archive>
+  void serialize(Archive& ar);
+
  private:
+  Model() = default;  // filled by serialize (weight_cache.cpp)
+  void reserve_activation_pool() const;  // reserve_tensor_pool for one estimate's tensors
   struct DoubleConv {  // 3x3 -> ReLU -> 3x3
     Conv2d first, second;
   };

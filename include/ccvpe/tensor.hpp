@@ -73,37 +73,47 @@ class Tensor {
   std::unique_ptr<float[], Free> data_;
 };
 
+// The pool large tensors (1 MiB and more) are taken from and given back to:
+// its free and its live bytes.
+struct TensorPoolUsage {
+  std::size_t free_bytes = 0, live_bytes = 0;
+};
+TensorPoolUsage tensor_pool_usage();
+// Makes the pool hold at least `bytes` free, its pages faulted in now (a
+// process's first forward pass then takes no fresh pages: Model::load
+// reserves what one estimate uses).
+void reserve_tensor_pool(std::size_t bytes);
+
 // Storage for packed weights, which live as long as the model: buffers of
 // 4 MiB and more are their own 2 MiB-aligned mappings marked for transparent
 // huge pages, so the ~220 MB of a model take a few hundred page faults at
 // load instead of ~56,000 of 4 KiB pages, and the decoders' weight streams
-// miss the TLB less. Elements are left
-// uninitialised on resize: the packing loops write every one.
+// miss the TLB less.
 void* allocate_weight_storage(std::size_t bytes);
 void free_weight_storage(void* p, std::size_t bytes) noexcept;
 
-template <class T>
-struct WeightAllocator {
-  using value_type = T;
-  WeightAllocator() = default;
-  template <class U>
-  WeightAllocator(const WeightAllocator<U>&) {}
-  T* allocate(std::size_t n) { return static_cast<T*>(allocate_weight_storage(n * sizeof(T))); }
-  void deallocate(T* p, std::size_t n) noexcept { free_weight_storage(p, n * sizeof(T)); }
-  template <class U>
-  void construct(U* p) noexcept {  // default-, not value-initialise: no memset before packing
-    ::new (static_cast<void*>(p)) U;
-  }
-  template <class U, class... Args>
-  void construct(U* p, Args&&... args) {
-    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
-  }
-  template <class U>
-  bool operator==(const WeightAllocator<U>&) const { return true; }
-  template <class U>
-  bool operator!=(const WeightAllocator<U>&) const { return false; }
+// n packed weights: owned (allocate_weight_storage, uninitialised until the
+// packing loops write every element) or a read-only view into memory kept
+// alive by `keep` (a mapped weight cache, weight_cache.hpp). Copies share
+// the storage: weights are written only while a layer is made.
+class WeightBuffer {
+ public:
+  WeightBuffer() = default;
+  explicit WeightBuffer(std::size_t n);
+  WeightBuffer(std::shared_ptr<const void> keep, const float* data, std::size_t n);
+
+  const float* data() const { return data_; }
+  std::size_t size() const { return size_; }
+  float operator[](std::size_t i) const { return data_[i]; }
+  // Owned storage only (ccvpe::Error for a view): where a layer packs its weights.
+  float* mutable_data();
+
+ private:
+  std::shared_ptr<const void> keep_;
+  const float* data_ = nullptr;
+  std::size_t size_ = 0;
+  bool owned_ = false;
 };
-using WeightVector = std::vector<float, WeightAllocator<float>>;
 
 // [C, H, W] (planar, the reference's layout) <-> [H, W, C].
 Tensor from_chw(const float* chw, int64_t c, int64_t h, int64_t w);

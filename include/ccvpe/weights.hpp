@@ -71,6 +71,10 @@ using WeightSchema = std::function<void(const std::string& path, const Metadata&
 class WeightFile {
  public:
   static WeightFile load(const std::string& path, const WeightSchema& schema = {});  // throws ccvpe::Error
+  // The same checks up to and including the schema, without reading the
+  // data section (no data CRC, no values; get() throws): what a packed-weights
+  // cache of the file is keyed on (weight_cache.hpp).
+  static WeightFile load_header(const std::string& path, const WeightSchema& schema = {});
 
   WeightFile(WeightFile&&) noexcept;
   WeightFile& operator=(WeightFile&&) noexcept;
@@ -89,6 +93,9 @@ class WeightFile {
   // as this WeightFile (moves keep it valid).
   const float* get(const std::string& name, const Shape& expected) const;
   std::vector<std::string> names() const;  // file (table) order
+  uint32_t header_crc() const;              // the header's stored CRC-32s
+  uint32_t data_crc() const;
+  uint64_t file_size() const;
   std::size_t size() const;                // number of tensors
   // Bytes of float32 buffers this object owns (the converted float16
   // tensors); float32 tensors are read in place from the mapping.
@@ -102,6 +109,7 @@ class WeightFile {
  private:
   struct Impl;
   explicit WeightFile(std::unique_ptr<Impl> impl);
+  static std::unique_ptr<Impl> open_checked(const std::string& path, const WeightSchema& schema, bool read_data);
   std::unique_ptr<Impl> impl_;
 };
 

@@ -17,6 +17,8 @@
 #include <vector>
 
 #include "ccvpe/atomic_file.hpp"
+#include "ccvpe/model.hpp"
+#include "ccvpe/weight_cache.hpp"
 
 namespace ccvpe::cli {
 
@@ -30,6 +32,29 @@ inline double peak_rss_mb() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
   return u.ru_maxrss / 1024.0;  // Linux reports KiB
+}
+
+// --weight-cache DIR: where Model::load keeps packed weights ("off": nowhere);
+// the default is default_weight_cache_dir() ($CCVPE_WEIGHT_CACHE, else
+// $XDG_CACHE_HOME/ccvpe or ~/.cache/ccvpe).
+inline void add_weight_cache_option(CLI::App* s, std::string& dir) {
+  dir = default_weight_cache_dir();
+  if (dir.empty()) dir = "off";
+  s->add_option("--weight-cache", dir,
+                "directory of the packed-weights cache, which makes loading ~10x faster ('off' = none)")
+      ->capture_default_str();
+}
+
+// Model::load with the cache; a cache that could not be written is said on stderr (the load goes on).
+inline Model load_model(const std::string& path, const std::string& cache_dir, LoadInfo* info = nullptr) {
+  LoadInfo local;
+  LoadInfo& li = info ? *info : local;
+  LoadOptions o;
+  o.cache_dir = cache_dir == "off" ? "" : cache_dir;
+  Model m = Model::load(path, o, &li);
+  if (li.cache.rfind("not written", 0) == 0)
+    std::fprintf(stderr, "ccvpe: note: weight cache %s %s\n", li.cache_path.c_str(), li.cache.c_str());
+  return m;
 }
 
 // Writes text to `path` ("-" = stdout) through a temporary file and a rename.

@@ -29,7 +29,7 @@ namespace ccvpe::cli {
 namespace {
 
 struct EvalArgs {
-  std::string model, pairs, out, shard = "0/1";
+  std::string model, pairs, out, shard = "0/1", weight_cache;
   double fov = 0, crop_fov = 0, prior = 0, halfwidth = 0;
   int threads = 1;
   bool resume = false, keep_going = false;
@@ -94,7 +94,7 @@ int run_eval(const EvalArgs& a, bool cli_prior) {
     check_pair_image(p, headers);
     mine_count += p.index % shard.count == shard.index;
   });
-  const ccvpe::Model model = ccvpe::Model::load(a.model);
+  const ccvpe::Model model = load_model(a.model, a.weight_cache);
   const PairListColumns protocol = pair_list_columns(a.pairs);
   const std::string& family = model.config().family_name;
   auto refuse = [&](const std::string& columns, const std::string& wanted) {
@@ -260,6 +260,7 @@ void add_eval_commands(CLI::App& app, Commands& commands) {
   auto ea = std::make_shared<EvalArgs>();
   CLI::App* ev = app.add_subcommand("eval", "estimate every pair of a list with known ground truth (JSON lines)");
   ev->add_option("--model", ea->model, "converted weight file")->required();
+  add_weight_cache_option(ev, ea->weight_cache);
   ev->add_option("--pairs", ea->pairs, "CSV: ground,aerial,gt_u,gt_v,gt_heading_deg,metres_per_pixel[,...]")
       ->required();
   ev->add_option("--out", ea->out,

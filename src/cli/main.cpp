@@ -1,12 +1,17 @@
 // ccvpe: estimate a camera's 3-DoF pose from a ground image and an aerial
 // image, print a model file's metadata, or benchmark the forward pass.
+#include <fcntl.h>
+#include <spawn.h>
 #include <sys/resource.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <iostream>
 #include <optional>
@@ -96,6 +101,8 @@ struct EstimateArgs {
   int threads = 1;
   int runs = 5;
   bool layers = false;  // bench --layers
+  std::string weight_cache;  // --weight-cache
+  int one_shot = 3;           // bench --one-shot
   // geo-reference, map crop
   MapArgs map;  // --map (path), --geo-tile, --world-file, --utm-zone, --map-crs
   std::string gnss, enu_origin;
@@ -134,7 +141,7 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
                              "scores6"})
       ccvpe::refuse_output_onto_inputs("--dump", (fs::path(a.dump_dir) / (std::string(name) + ".npy")).string(),
                                        inputs);
-  const ccvpe::Model model = ccvpe::Model::load(a.model);
+  const ccvpe::Model model = load_model(a.model, a.weight_cache);
   const ccvpe::ModelConfig& cfg = model.config();
   const cv::Mat ground = ccvpe::read_image(a.ground);
   ccvpe::ReportOptions ro;
@@ -226,13 +233,41 @@ int run_info(const std::string& path) {
 }
 
 
+// Wall time of one `ccvpe estimate` process on bench's pair, threads and
+// cache, its output to /dev/null: what a shell loop over pairs pays per pair.
+double one_shot_seconds(const EstimateArgs& a) {
+  std::vector<std::string> args = {"ccvpe", "estimate", "--model", a.model, "--ground", a.ground, "--aerial", a.aerial,
+                                   "--threads", std::to_string(a.threads), "--weight-cache", a.weight_cache};
+  if (a.fov) args.insert(args.end(), {"--fov", std::to_string(a.fov)});
+  if (a.crop_fov) args.insert(args.end(), {"--crop-fov", std::to_string(a.crop_fov)});
+  std::vector<char*> argv;
+  for (std::string& s : args) argv.push_back(s.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t io;
+  posix_spawn_file_actions_init(&io);
+  posix_spawn_file_actions_addopen(&io, 1, "/dev/null", O_WRONLY, 0);
+  const auto t0 = Clock::now();
+  pid_t pid;
+  const int err = posix_spawn(&pid, "/proc/self/exe", &io, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&io);
+  if (err != 0) throw ccvpe::Error(std::string("bench --one-shot: cannot start /proc/self/exe: ") + std::strerror(err));
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  const double s = seconds_since(t0);
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+    throw ccvpe::Error("bench --one-shot: `ccvpe estimate` on the pair failed (status " + std::to_string(status) + ")");
+  return s;
+}
+
 // Stages are timed one after another, each with all threads; "estimate" is
 // one Model::estimate call from decoded images, where the two encoders, and
 // then the two decoders, run side by side when there are two threads or more.
 int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
   ccvpe::refuse_output_onto_inputs("--json", a.json_out, inputs_of(a));
   auto t0 = Clock::now();
-  const ccvpe::Model model = ccvpe::Model::load(a.model);
+  ccvpe::LoadInfo load_info;
+  const ccvpe::Model model = load_model(a.model, a.weight_cache, &load_info);
   const double load_s = seconds_since(t0);
   const cv::Mat ground_img = ccvpe::read_image(a.ground);
   const cv::Mat aerial_img = ccvpe::read_image(a.aerial);
@@ -240,54 +275,71 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
   const ccvpe::EstimateOptions o = options_of(a, prior_opt);
   std::vector<int> prior;
   if (o.heading_prior_deg) prior = ccvpe::prior_channels(model.config(), *o.heading_prior_deg, o.prior_halfwidth_deg);
+  t0 = Clock::now();  // the process's first estimate: fresh activation pages, cold caches
+  t0 = Clock::now();
+  model.estimate(ground, aerial, o);
+  const double first_estimate_s = seconds_since(t0);
+  model.estimate(ground, aerial, o);
 
   enum { kPre, kGround, kAerial, kMatch, kLoc, kOri, kEstimate, kReuse, kCount };
   const char* names[kCount] = {"preprocess", "ground_encoder", "aerial_encoder", "matching", "localization_decoder",
                                "orientation_decoder", "estimate", "estimate_aerial_reused"};
   std::vector<std::vector<double>> times(kCount);
   std::map<std::string, std::vector<double>> layers;  // per layer algorithm, within estimate
+  std::map<std::string, std::vector<double>> shapes;  // per algorithm and layer shape
   int64_t flops = 0;
   for (int run = -1; run < a.runs; ++run) {  // run -1 warms up
     double v[kCount];
-    t0 = Clock::now();
-    const ccvpe::Tensor gi = model.ground_input(ground, o);
-    const ccvpe::Tensor ai = model.aerial_input(aerial);
-    v[kPre] = seconds_since(t0);
-    t0 = Clock::now();
-    const ccvpe::GroundEncoding g = model.encode_ground(gi, o.threads);
-    v[kGround] = seconds_since(t0);
-    t0 = Clock::now();
-    const ccvpe::AerialEncoding ae = model.encode_aerial(ai, o.threads);
-    v[kAerial] = seconds_since(t0);
-    ccvpe::Context decode_ctx(o.threads);
-    model.decode(g, ae, prior, decode_ctx);
-    const auto dt = decode_ctx.timings();
-    v[kMatch] = dt.at("matching"), v[kLoc] = dt.at("localization_decoder"), v[kOri] = dt.at("orientation_decoder");
-
+    // The whole call first, with nothing else alive (peak RSS is an estimate's).
     ccvpe::Context ctx(o.threads);
     t0 = Clock::now();
     model.estimate(ground, aerial, o, ctx);
     v[kEstimate] = seconds_since(t0);
     flops = ctx.flops();
-    t0 = Clock::now();
-    model.estimate(ground, ae, aerial.width, aerial.height, o);
-    v[kReuse] = seconds_since(t0);
     if (a.layers) {  // one more estimate with each layer timed (two clock reads per layer)
       ccvpe::Context lctx(o.threads);
       lctx.record_layers(true);
       model.estimate(ground, aerial, o, lctx);
       if (run >= 0)
         for (const auto& [name, sec] : lctx.timings())
-          if (name.find('.') != std::string::npos) layers[name].push_back(sec);
+          if (name.find(' ') != std::string::npos)
+            shapes[name].push_back(sec);
+          else if (name.find('.') != std::string::npos)
+            layers[name].push_back(sec);
     }
+
+    ccvpe::GroundEncoding g;
+    ccvpe::AerialEncoding ae;
+    {
+      t0 = Clock::now();
+      const ccvpe::Tensor gi = model.ground_input(ground, o);
+      const ccvpe::Tensor ai = model.aerial_input(aerial);
+      v[kPre] = seconds_since(t0);
+      t0 = Clock::now();
+      g = model.encode_ground(gi, o.threads);
+      v[kGround] = seconds_since(t0);
+      t0 = Clock::now();
+      ae = model.encode_aerial(ai, o.threads);
+      v[kAerial] = seconds_since(t0);
+    }
+    {
+      ccvpe::Context decode_ctx(o.threads);
+      model.decode(g, ae, prior, decode_ctx);
+      const auto dt = decode_ctx.timings();
+      v[kMatch] = dt.at("matching"), v[kLoc] = dt.at("localization_decoder"), v[kOri] = dt.at("orientation_decoder");
+    }
+    g = ccvpe::GroundEncoding();
+    t0 = Clock::now();
+    model.estimate(ground, ae, aerial.width, aerial.height, o);
+    v[kReuse] = seconds_since(t0);
     if (run >= 0)
       for (int k = 0; k < kCount; ++k) times[k].push_back(v[k]);
   }
   const char* isa = ccvpe::isa_name(ccvpe::active_isa());
   json j{{"model", a.model}, {"family", model.config().family_name}, {"threads", a.threads}, {"runs", a.runs},
-         {"load_s", load_s}, {"isa", isa}};
-  std::printf("%s model, %d thread(s), %s kernels, median of %d runs after a warm-up (load %.2f s)\n",
-              model.config().family_name.c_str(), a.threads, isa, a.runs, load_s);
+         {"load_s", load_s}, {"weight_cache", load_info.cache}, {"first_estimate_s", first_estimate_s}, {"isa", isa}};
+  std::printf("%s model, %d thread(s), %s kernels, median of %d runs after a warm-up (load %.3f s, cache %s; first estimate %.3f s)\n",
+              model.config().family_name.c_str(), a.threads, isa, a.runs, load_s, load_info.cache.c_str(), first_estimate_s);
   const char* notes[kCount] = {"", "", "", "", "", a.threads > 1 ? "(beside the localisation decoder)" : "",
                                "(whole call, from decoded images)", "(Model::encode_aerial done once)"};
   for (int k = 0; k < kCount; ++k) {
@@ -302,6 +354,26 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
       j["layers_median_s"][name] = m;
       std::printf("    %-24s %8.1f ms\n", name.c_str(), m * 1e3);
     }
+    // Per shape (all of a shape's calls summed), the costliest first.
+    std::vector<std::pair<double, std::string>> by_time;
+    for (const auto& [name, v] : shapes) {
+      const double m = ccvpe::median_of(v);
+      j["layer_shapes_median_s"][name] = m;
+      by_time.push_back({m, name});
+    }
+    std::sort(by_time.rbegin(), by_time.rend());
+    std::printf("  costliest layer shapes (all in --json):\n");
+    for (std::size_t i = 0; i < by_time.size() && i < 12; ++i)
+      std::printf("    %-52s %8.1f ms\n", by_time[i].second.c_str(), by_time[i].first * 1e3);
+  }
+  if (a.one_shot > 0 && !a.aerial.empty()) {
+    std::vector<double> walls;
+    for (int i = 0; i < a.one_shot; ++i) walls.push_back(one_shot_seconds(a));
+    const double m = ccvpe::median_of(walls);
+    j["one_shot_s"] = m;
+    j["one_shot_runs"] = a.one_shot;
+    std::printf("  %-24s %8.1f ms (median of %d `ccvpe estimate` processes, wall clock)\n", "one_shot", m * 1e3,
+                a.one_shot);
   }
   const double total = ccvpe::median_of(times[kEstimate]);
   j["gflop"] = flops / 1e9;
@@ -340,6 +412,7 @@ int main(int argc, char** argv) {
                   "that H points east, as the model's training images (results stay in the image's frame)")
         ->check(finite_number());
     s->add_option("--threads", a.threads, "threads for one estimate")->check(CLI::Range(1, 256));
+    add_weight_cache_option(s, a.weight_cache);
     return prior;
   };
   CLI::App* est = app.add_subcommand("estimate", "estimate the pose of a ground image in an aerial image");
@@ -374,6 +447,9 @@ int main(int argc, char** argv) {
   bench->add_option("--runs", a.runs, "timed runs after one warm-up")->check(CLI::Range(1, 1000));
   bench->add_option("--json", a.json_out, "write the figures as JSON to this file")->check(output_path());
   bench->add_flag("--layers", a.layers, "also time each layer algorithm within estimate (one more estimate per run)");
+  bench->add_option("--one-shot", a.one_shot, "also time this many whole `ccvpe estimate` processes on the pair (wall clock)")
+      ->check(CLI::Range(0, 100))
+      ->capture_default_str();
 
   Commands commands;
   add_track_command(app, commands);

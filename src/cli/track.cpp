@@ -91,7 +91,7 @@ namespace ccvpe::cli {
 namespace {
 
 struct TrackArgs {
-  std::string model, frames, out, motion = "heading", enu_origin;
+  std::string model, frames, out, motion = "heading", enu_origin, weight_cache;
   std::vector<std::string> tracker_options;  // NAME=VALUE, after the flags above
   MapArgs map;
   bool odometry = false, no_fix_measurement = false, skip_bad_frames = false, north_up_crops = false;
@@ -237,7 +237,7 @@ int run_track(const TrackArgs& a) {
   const double fix_sigma_m = a.no_fix_measurement ? -1.0 : a.fix_sigma_m;
   const std::size_t rows = for_each_frame(a.frames, a.odometry, fix_sigma_m, a.skip_bad_frames,
                                           [&](const FrameRow& row) { guard.check(row.ground_path); });
-  const Model model = Model::load(a.model);
+  const Model model = load_model(a.model, a.weight_cache);
   Localizer localizer(model, MapSource::open(a.map.path, a.map.options(static_cast<int>(model.config().aerial_size))),
                       lo);
 
@@ -304,6 +304,7 @@ void add_track_command(CLI::App& app, Commands& commands) {
   auto a = std::make_shared<TrackArgs>();
   CLI::App* s = app.add_subcommand("track", "track the pose along a sequence of frames: single-frame and filtered");
   s->add_option("--model", a->model, "converted weight file")->required();
+  add_weight_cache_option(s, a->weight_cache);
   s->add_option("--map", a->map.path,
                 "map the aerial crops are cut from: an image with --world-file or --geo-tile, or any GDAL raster "
                 "(GeoTIFF, VRT mosaic, MBTiles...)")

@@ -161,6 +161,8 @@ struct WeightFile::Impl {
   std::unordered_map<std::string, size_t> index;
   std::unique_ptr<float, FreeFloats> owned;  // converted float16 tensors
   size_t owned_bytes = 0;
+  uint32_t header_crc = 0, data_crc = 0;  // as stored
+  bool data_loaded = false;
 
   [[noreturn]] void fail(const std::string& msg) const { throw Error(path + ": " + msg); }
   const Entry& entry(const std::string& name) const {
@@ -168,11 +170,11 @@ struct WeightFile::Impl {
     if (it == index.end()) fail("no tensor " + quoted(name) + " in the file");
     return entries[it->second];
   }
-  void parse_and_check(const WeightSchema& schema);
+  void parse_and_check(const WeightSchema& schema, bool read_data);
   void load_values(const unsigned char* data);
 };
 
-void WeightFile::Impl::parse_and_check(const WeightSchema& schema) {
+void WeightFile::Impl::parse_and_check(const WeightSchema& schema, bool read_data) {
   const unsigned char* base = map.data();
   const uint64_t file_size = map.size();
 
@@ -190,8 +192,8 @@ void WeightFile::Impl::parse_and_check(const WeightSchema& schema) {
   const uint64_t tensor_count = load_le64(base + 24);
   const uint64_t data_offset = load_le64(base + 32);
   const uint64_t data_size = load_le64(base + 40);
-  const uint32_t header_crc = load_le32(base + kHeaderCrcAt);
-  const uint32_t data_crc = load_le32(base + kDataCrcAt);
+  header_crc = load_le32(base + kHeaderCrcAt);
+  data_crc = load_le32(base + kDataCrcAt);
   if (metadata_count > kMaxMetadata)
     fail("metadata_count " + std::to_string(metadata_count) + " exceeds the limit of " + std::to_string(kMaxMetadata));
   if (tensor_count > kMaxTensors)
@@ -323,6 +325,7 @@ void WeightFile::Impl::parse_and_check(const WeightSchema& schema) {
     for (const Entry& e : entries) table.push_back({e.name, e.dtype, e.shape});
     schema(path, metadata, table);
   }
+  if (!read_data) return;
 
   const unsigned char* data = base + data_offset;
   const uint32_t dcrc = crc32_parallel(data, data_size);
@@ -345,6 +348,7 @@ void WeightFile::Impl::parse_and_check(const WeightSchema& schema) {
   check_zero(at, data_size, prev);
 
   load_values(data);
+  data_loaded = true;
 }
 
 namespace {
@@ -410,16 +414,26 @@ WeightFile::WeightFile(WeightFile&&) noexcept = default;
 WeightFile& WeightFile::operator=(WeightFile&&) noexcept = default;
 WeightFile::~WeightFile() = default;
 
-WeightFile WeightFile::load(const std::string& path, const WeightSchema& schema) {
+std::unique_ptr<WeightFile::Impl> WeightFile::open_checked(const std::string& path, const WeightSchema& schema,
+                                                          bool read_data) {
   auto impl = std::make_unique<Impl>();
   impl->path = path;
   impl->map.open(path, kFixedHeader);
   if (impl->map.size() < kFixedHeader)
     throw Error(path + ": truncated fixed header: the file has " + std::to_string(impl->map.size()) +
                 " bytes, the header alone needs 56");
-  impl->parse_and_check(schema);
+  impl->parse_and_check(schema, read_data);
+  return impl;
+}
+
+WeightFile WeightFile::load(const std::string& path, const WeightSchema& schema) {
+  auto impl = open_checked(path, schema, true);
   impl->map.release_resident();  // validation read every byte
   return WeightFile(std::move(impl));
+}
+
+WeightFile WeightFile::load_header(const std::string& path, const WeightSchema& schema) {
+  return WeightFile(open_checked(path, schema, false));
 }
 
 const Metadata& WeightFile::metadata() const { return impl_->metadata; }
@@ -431,7 +445,12 @@ std::size_t WeightFile::size() const { return impl_->entries.size(); }
 std::size_t WeightFile::owned_bytes() const { return impl_->owned_bytes; }
 void WeightFile::release_pages() const { impl_->map.release_resident(); }
 
+uint32_t WeightFile::header_crc() const { return impl_->header_crc; }
+uint32_t WeightFile::data_crc() const { return impl_->data_crc; }
+uint64_t WeightFile::file_size() const { return impl_->map.size(); }
+
 const float* WeightFile::get(const std::string& name, const Shape& expected) const {
+  if (!impl_->data_loaded) impl_->fail("tensor " + quoted(name) + " asked of a file opened for its header only");
   const Entry& e = impl_->entry(name);
   if (e.shape != expected)
     impl_->fail("tensor " + quoted(name) + " has shape " + shape_string(e.shape) + ", the model expects " +

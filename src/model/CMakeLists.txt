@@ -10,6 +10,8 @@ ccvpe_add_layer(model
   matching.cpp
   model.cpp
   pose.cpp
+  weight_cache.cpp
 )
+set_source_files_properties(weight_cache.cpp PROPERTIES COMPILE_DEFINITIONS CCVPE_VERSION="${PROJECT_VERSION}")
 target_link_libraries(ccvpe_model PUBLIC ccvpe_format ccvpe_image ccvpe_runtime ccvpe_base
   PRIVATE nlohmann_json::nlohmann_json)

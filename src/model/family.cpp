@@ -516,13 +516,13 @@ std::vector<std::pair<std::string, Shape>> expected_tensors(Family family) {
 
 // ---------------------------------------------------------------- files
 
-ModelFile load_model_file(const std::string& path) {
+ModelFile load_model_file(const std::string& path, bool header_only) {
   ModelConfig config;
-  WeightFile w = WeightFile::load(path, [&](const std::string& p, const Metadata& meta,
-                                            const std::vector<TensorInfo>& tensors) {
+  const WeightSchema schema = [&](const std::string& p, const Metadata& meta, const std::vector<TensorInfo>& tensors) {
     config = config_from_metadata(p, meta);
     check_tensor_set(p, config, tensors);
-  });
+  };
+  WeightFile w = header_only ? WeightFile::load_header(path, schema) : WeightFile::load(path, schema);
   return ModelFile{std::move(w), std::move(config)};
 }
 

@@ -100,7 +100,22 @@ Tensor last_level_by_bands(const ConvTranspose2x2& up, const Conv2d& first, cons
 
 }  // namespace
 
-Model Model::load(const std::string& path) { return Model(load_model_file(path)); }
+Model Model::load(const std::string& path) {
+  Model m(load_model_file(path));
+  m.reserve_activation_pool();
+  return m;
+}
+
+// The tensor pool's peak in one estimate at 2 threads is 68-70 MiB for every
+// family with a 512 x 512 aerial image (44 MiB at 1 thread; `ccvpe bench`
+// reports it), mostly the two decoders' 256 x 256 levels side by side; it
+// scales with the aerial image's pixels. Faulted in at load in one call, so
+// the first estimate takes no fresh pages: those cost a page fault each, and
+// on a VM about 50 ms an estimate's worth.
+void Model::reserve_activation_pool() const {
+  const std::size_t side = static_cast<std::size_t>(config_.aerial_size);
+  reserve_tensor_pool(side * side * (std::size_t{72} << 20) / (512 * 512));
+}
 
 Model::Model(const ModelFile& file) : config_(file.config) {
   const WeightFile& w = file.weights;

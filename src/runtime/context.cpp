@@ -112,8 +112,17 @@ LayerTimer::LayerTimer(Context& ctx, const char* name) : ctx_(ctx), name_(name) 
   if (ctx.recording_layers()) start_ns_ = now_ns();
 }
 
+LayerTimer::LayerTimer(Context& ctx, const char* name, const Shape& input, int64_t outputs) : ctx_(ctx), name_(name) {
+  if (!ctx.recording_layers()) return;
+  shape_ = std::string(name) + " " + shape_string(input) + " -> " + std::to_string(outputs);
+  start_ns_ = now_ns();
+}
+
 LayerTimer::~LayerTimer() {
-  if (start_ns_ >= 0) ctx_.add_time(name_, static_cast<double>(now_ns() - start_ns_) * 1e-9);
+  if (start_ns_ < 0) return;
+  const double s = static_cast<double>(now_ns() - start_ns_) * 1e-9;
+  ctx_.add_time(name_, s);
+  if (!shape_.empty()) ctx_.add_time(shape_, s);
 }
 
 }  // namespace ccvpe

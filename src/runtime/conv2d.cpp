@@ -36,9 +36,10 @@ Conv2d::Conv2d(const float* w, const float* bias, int cin, int cout, int kh, int
   const int taps = kh * kw;
   if (depthwise()) {
     if (taps > 64) throw Error("Conv2d: depthwise kernels up to 64 taps, got " + std::to_string(kh) + "x" + std::to_string(kw));
-    depthwise_.resize(static_cast<std::size_t>(taps) * cout);
+    depthwise_ = WeightBuffer(static_cast<std::size_t>(taps) * cout);
+    float* d = depthwise_.mutable_data();
     for (int c = 0; c < cout; ++c)
-      for (int t = 0; t < taps; ++t) depthwise_[static_cast<std::size_t>(t) * cout + c] = w[c * taps + t];
+      for (int t = 0; t < taps; ++t) d[static_cast<std::size_t>(t) * cout + c] = w[c * taps + t];
     return;
   }
   // OIHW -> per group [(ky, kx, ci), co], 16 outputs at a time (16
@@ -74,7 +75,8 @@ void Conv2d::fold_batchnorm(const BatchNorm& bn) {
     bias_[o] = static_cast<float>((static_cast<double>(bias_[o]) - bn.mean[o]) * s + bn.beta[o]);
   }
   if (depthwise()) {
-    for (std::size_t i = 0; i < depthwise_.size(); ++i) depthwise_[i] *= scale[i % n];
+    float* d = depthwise_.mutable_data();
+    for (std::size_t i = 0; i < depthwise_.size(); ++i) d[i] *= scale[i % n];
     return;
   }
   const std::size_t cout_g = n / groups_;

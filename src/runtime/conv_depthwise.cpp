@@ -8,7 +8,7 @@
 namespace ccvpe {
 
 Tensor Conv2d::forward_depthwise(const Tensor& x, Context& ctx) const {
-  LayerTimer timer(ctx, "conv.depthwise");
+  LayerTimer timer(ctx, "conv.depthwise", x.shape(), cout_);
   const int64_t h = x.dim(0), w = x.dim(1), c = cin_;
   const int64_t ho = output_extent(x, 0), wo = output_extent(x, 1);
   Tensor out = Tensor::uninitialized({ho, wo, c});
@@ -29,7 +29,7 @@ Tensor Conv2d::forward_expanded(const Conv2d& expand, const Tensor& x, Context& 
                 ") before " + std::to_string(cin_) + " -> " + std::to_string(cout_) + " in groups of " +
                 std::to_string(groups_));
   detail::require_hwc(x, expand.cin_, "Conv2d::forward_expanded");
-  LayerTimer timer(ctx, "conv.expand_depthwise");
+  LayerTimer timer(ctx, "conv.expand_depthwise", x.shape(), cout_);
   const int64_t h = x.dim(0), w = x.dim(1), ci = expand.cin_, c = cin_;
   const int64_t ho = output_extent(x, 0), wo = output_extent(x, 1);
   Tensor out = Tensor::uninitialized({ho, wo, c});

@@ -12,7 +12,7 @@ Tensor Conv2d::forward_gemm(const Tensor& x, Context& ctx) const {
   const int64_t cin_g = cin_ / groups_, cout_g = cout_ / groups_;
   const int64_t k = static_cast<int64_t>(kh_) * kw_ * cin_g;
   const bool pointwise = this->pointwise();
-  LayerTimer timer(ctx, pointwise ? "conv.1x1" : "conv.im2col");
+  LayerTimer timer(ctx, pointwise ? "conv.1x1" : "conv.im2col", x.shape(), cout_);
   Tensor out = Tensor::uninitialized({ho, wo, cout_});
   ctx.count_flops(2 * ho * wo * cout_ * k);
 

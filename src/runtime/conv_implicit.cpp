@@ -13,7 +13,7 @@
 namespace ccvpe {
 
 Tensor Conv2d::forward_implicit(const Tensor& x, Context& ctx) const {
-  LayerTimer timer(ctx, "conv.implicit");
+  LayerTimer timer(ctx, "conv.implicit", x.shape(), cout_);
   const int64_t h = x.dim(0), w = x.dim(1), ci = cin_, co = cout_;
   const int64_t ho = output_extent(x, 0), wo = output_extent(x, 1);
   Tensor out = Tensor::uninitialized({ho, wo, co});

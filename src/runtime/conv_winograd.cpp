@@ -55,7 +55,7 @@ void Conv2d::winograd_weights(float* u, Context& ctx) const {
 // and their products, then the output transform. Every product is the same
 // GEMM on the same operands either way, so both give the same bits.
 Tensor Conv2d::forward_winograd(const Tensor& x, Context& ctx) const {
-  LayerTimer timer(ctx, "conv.winograd");
+  LayerTimer timer(ctx, "conv.winograd", x.shape(), cout_);
   const int64_t h = x.dim(0), w = x.dim(1), ci = cin_, co = cout_;
   const int64_t tiles_y = (h + 3) / 4, tiles_x = (w + 3) / 4, tiles = tiles_y * tiles_x;
   Tensor out = Tensor::uninitialized({h, w, co});

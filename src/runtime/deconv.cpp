@@ -50,7 +50,7 @@ Tensor ConvTranspose2x2::forward_rows(const Tensor& x, int64_t r0, int64_t r1, c
 }
 
 Tensor ConvTranspose2x2::up(const float* x, int64_t h, int64_t w, const float* skip, int64_t cs, Context& ctx) const {
-  LayerTimer timer(ctx, "deconv.2x2");
+  LayerTimer timer(ctx, "deconv.2x2", {h, w, cin_}, cout_);
   const int64_t n = 4 * static_cast<int64_t>(cout_), ct = cout_ + cs;  // output channels: ours, then the skip's
   Tensor out = Tensor::uninitialized({2 * h, 2 * w, ct});
   ctx.count_flops(2 * h * w * cin_ * n);

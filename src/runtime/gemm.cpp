@@ -41,8 +41,8 @@ PackedMatrix::PackedMatrix(const float* b, int64_t k, int64_t n, int64_t ldb) : 
   if (k <= 0 || n <= 0 || ldb < n)
     throw Error("PackedMatrix: invalid operand [" + std::to_string(k) + ", " + std::to_string(n) + "], stride " +
                 std::to_string(ldb));
-  data_.resize(static_cast<std::size_t>(floats_for(k, n)));
-  pack(b, k, n, ldb, data_.data());
+  data_ = WeightBuffer(static_cast<std::size_t>(floats_for(k, n)));
+  pack(b, k, n, ldb, data_.mutable_data());
 }
 
 int64_t PackedMatrix::index(int64_t k, int64_t n, int64_t r, int64_t c) {
@@ -52,14 +52,15 @@ int64_t PackedMatrix::index(int64_t k, int64_t n, int64_t r, int64_t c) {
 float PackedMatrix::at(int64_t r, int64_t c) const { return data_[static_cast<std::size_t>(index(k_, n_, r, c))]; }
 
 void PackedMatrix::scale_columns(const float* s) {
+  float* d = data_.mutable_data();
   if (columns_for(n_)) {
     for (int64_t j = 0; j < n_; ++j)
-      for (int64_t r = 0; r < k_; ++r) data_[static_cast<std::size_t>(j * k_ + r)] *= s[j];
+      for (int64_t r = 0; r < k_; ++r) d[j * k_ + r] *= s[j];
     return;
   }
   for (int64_t n0 = 0; n0 < n_; n0 += kPanel) {
     const int64_t nr = std::min(kPanel, n_ - n0);
-    float* panel = data_.data() + n0 * k_;
+    float* panel = d + n0 * k_;
     for (int64_t r = 0; r < k_; ++r)
       for (int64_t j = 0; j < nr; ++j) panel[r * kPanel + j] *= s[n0 + j];
   }

@@ -127,7 +127,48 @@ class BlockCache {
     std::free(p);
   }
 
+  // Free pooled bytes and bytes of live large blocks.
+  std::pair<std::size_t, std::size_t> usage() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return {pooled_, live_bytes_};
+  }
+
+  // Makes the pool hold at least `bytes` free: fresh huge pages, faulted in
+  // outside the lock (other threads' tensors come and go meanwhile). On a VM
+  // the first write to each 4 KiB page costs about 1 us even after
+  // MAP_POPULATE (the hypervisor's page tables): 60 ms for one estimate's
+  // tensors, against 1-2 ms in 2 MiB pages.
+  void reserve(std::size_t bytes) {
+    std::size_t n;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (bytes <= pooled_) return;
+      n = (bytes - pooled_ + kGranule - 1) / kGranule * kGranule;
+    }
+    char* p = static_cast<char*>(map_huge(n));
+    if (!p) return;  // advice only: the pages then come as tensors need them
+    std::lock_guard<std::mutex> lock(mutex_);
+    insert_free(p, n, Pieces{{p, n, next_id_++}});
+  }
+
  private:
+  // n bytes (a multiple of 2 MiB) at a 2 MiB boundary, marked for transparent
+  // huge pages and faulted in now; nullptr when the kernel refuses.
+  static void* map_huge(std::size_t n) {
+    void* r = mmap(nullptr, n + kGranule, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (r == MAP_FAILED) return nullptr;
+    char* raw = static_cast<char*>(r);
+    char* p = reinterpret_cast<char*>((reinterpret_cast<std::uintptr_t>(raw) + kGranule - 1) / kGranule * kGranule);
+    if (p > raw) munmap(raw, static_cast<std::size_t>(p - raw));
+    if (raw + n + kGranule > p + n) munmap(p + n, static_cast<std::size_t>(raw + n + kGranule - (p + n)));
+    madvise(p, n, MADV_HUGEPAGE);
+#ifdef MADV_POPULATE_WRITE
+    if (madvise(p, n, MADV_POPULATE_WRITE) != 0)
+#endif
+      for (std::size_t i = 0; i < n; i += kPage) p[i] = 0;
+    return p;
+  }
+
   // A piece of a range lies within one mapping (mremap can move it); `id`
   // names that mapping, so neighbouring pieces of the same one merge.
   struct Piece {
@@ -147,10 +188,12 @@ class BlockCache {
       Pieces tail = split(pieces, n);
       if (size > n) insert_free(p + n, size - n, std::move(tail));
       live_.emplace(p, std::move(pieces));
+      live_bytes_ += n;
       return p;
     }
     // None: reserve n bytes of addresses, move free pieces in (largest range
-    // first; their pages move, nothing is copied or faulted), fill the rest fresh.
+    // first; their pages move, nothing is copied or faulted), fill the rest
+    // fresh (MAP_POPULATE: one call faults them all in, not one fault a page).
     void* r = mmap(nullptr, n, PROT_NONE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
     if (r == MAP_FAILED) throw std::bad_alloc();
     char* base = static_cast<char*>(r);
@@ -181,7 +224,7 @@ class BlockCache {
       if (used < size) insert_free(p + used, size - used, std::move(rest));
     }
     if (off < n) {
-      if (mmap(base + off, n - off, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_FIXED, -1, 0) ==
+      if (mmap(base + off, n - off, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_FIXED | MAP_POPULATE, -1, 0) ==
           MAP_FAILED) {
         for (const Piece& q : pieces) insert_free(q.p, q.n, Pieces{q});
         unpoison(base + off, n - off);
@@ -191,6 +234,7 @@ class BlockCache {
       pieces.push_back({base + off, n - off, next_id_++});
     }
     live_.emplace(base, std::move(pieces));
+    live_bytes_ += n;
     return base;
   }
 
@@ -207,6 +251,7 @@ class BlockCache {
     for (const Piece& q : it->second) size += q.n;
     insert_free(p, size, std::move(it->second));
     live_.erase(it);
+    live_bytes_ -= size;
     while (pooled_ > kMaxPooled) {  // over the cap: unmap the largest range (munmap spans mappings)
       auto last = std::prev(by_size_.end());
       char* q = last->second;
@@ -292,6 +337,7 @@ class BlockCache {
   std::multimap<std::size_t, char*> by_size_;  // the same by size
   std::size_t pooled_ = 0;                     // bytes in them
   std::map<char*, Pieces> live_;               // large blocks in use
+  std::size_t live_bytes_ = 0;                 // their pages
   uint64_t next_id_ = 0;                       // mappings made so far
   std::size_t colour_ = 0;  // the next large block's offset into its first page
 };
@@ -330,6 +376,29 @@ void free_weight_storage(void* p, std::size_t bytes) noexcept {
   }
   munmap(p, (bytes + BlockCache::kPage - 1) / BlockCache::kPage * BlockCache::kPage);
 }
+
+WeightBuffer::WeightBuffer(std::size_t n) : size_(n), owned_(true) {
+  if (n == 0) return;
+  const std::size_t bytes = n * sizeof(float);
+  float* p = static_cast<float*>(allocate_weight_storage(bytes));
+  keep_ = std::shared_ptr<const void>(p, [bytes](const void* q) { free_weight_storage(const_cast<void*>(q), bytes); });
+  data_ = p;
+}
+
+WeightBuffer::WeightBuffer(std::shared_ptr<const void> keep, const float* data, std::size_t n)
+    : keep_(std::move(keep)), data_(data), size_(n) {}
+
+float* WeightBuffer::mutable_data() {
+  if (!owned_) throw Error("WeightBuffer: the weights are a read-only view (a mapped weight cache)");
+  return const_cast<float*>(data_);
+}
+
+TensorPoolUsage tensor_pool_usage() {
+  const auto [free, live] = BlockCache::instance().usage();
+  return {free, live};
+}
+
+void reserve_tensor_pool(std::size_t bytes) { BlockCache::instance().reserve(bytes); }
 
 void Tensor::Free::operator()(float* p) const { BlockCache::instance().give(p, bytes); }
 

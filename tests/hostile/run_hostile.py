@@ -87,7 +87,9 @@ CASES = [
     dict(name='SIGINT during eval keeps the partial results', args=EVAL + ['--pairs', 'pairs-long.csv', '--out',
          'long-r.jsonl'], signal=signal.SIGINT, after=r'long-r\.jsonl\.partial', status=130, message='',
          absent=['long-r.jsonl'], present=['long-r.jsonl.partial']),
-    dict(name='SIGTERM during estimate --json', args=ESTIMATE + ['--json', 'pose.json', '--threads', '1'],
+    # Without the weight cache, so that the signal (0.8 s in) comes while it works (a cached one-shot call ends in 0.4 s).
+    dict(name='SIGTERM during estimate --json', args=ESTIMATE + ['--json', 'pose.json', '--threads', '1',
+                                                                  '--weight-cache', 'off'],
          signal=signal.SIGTERM, after=None, status=143, message='', absent=['pose.json']),
     # 5. Long lists are checked in one pass in memory bounded by a row (a bad last row of 1.5 million).
     dict(name='eval: a 50 MB pair list with a bad last row', args=EVAL + ['--pairs', 'pairs-big.csv', '--out',
