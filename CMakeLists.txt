@@ -23,6 +23,10 @@ endif()
 # time (include/ccvpe/isa.hpp). On: the rest of the code is also compiled for
 # this machine's CPU; the installed interface carries no ISA flag either way.
 option(CCVPE_NATIVE "Also compile the non-kernel code for this machine's CPU (-march=native)" OFF)
+# On: tools/layer_bench, each layer shape of the three families on this
+# project's kernels and on oneDNN's (docs/layer-bench.md); needs oneDNN
+# (Debian: libdnnl-dev). Nothing else uses oneDNN.
+option(CCVPE_BENCH_ONEDNN "Build tools/layer_bench against oneDNN" OFF)
 set(CCVPE_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined or thread")
 option(CCVPE_FUZZ "Build the libFuzzer targets in fuzz/ (clang++ only; implies CCVPE_SANITIZE=address,undefined)" OFF)
 if(CCVPE_FUZZ)
@@ -121,6 +125,16 @@ target_link_libraries(ccvpe-soak PRIVATE ccvpe)
 add_executable(ccvpe-track-bench tools/track_bench.cpp)
 target_link_libraries(ccvpe-track-bench PRIVATE ccvpe)
 target_include_directories(ccvpe-track-bench PRIVATE tools)
+endif()
+
+# The layer shapes of the three families against oneDNN (docs/layer-bench.md).
+if(CCVPE_BENCH_ONEDNN)
+  find_package(dnnl CONFIG REQUIRED)
+  add_executable(layer_bench tools/layer_bench.cpp)
+  set_target_properties(layer_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tools)
+  target_link_libraries(layer_bench PRIVATE ccvpe_model DNNL::dnnl OpenMP::OpenMP_CXX)
+  target_compile_definitions(layer_bench PRIVATE "CCVPE_BUILD_TYPE=\"${CMAKE_BUILD_TYPE}\"")
+  target_compile_options(layer_bench PRIVATE ${CCVPE_WARNINGS})
 endif()
 
 # Test support, only with the tests: writing .npz (tests/support) and the
