@@ -405,6 +405,45 @@ inline void depthwise_pixel(const DepthwiseParams& d, const float* const* in_tap
   }
 }
 
+// kPixels neighbouring output pixels whose windows lie inside the map, the
+// first window's taps at corner + offset[t], each next one `step` floats on:
+// independent sums in flight (one pixel's 25 taps of a 5x5 kernel are a
+// dependent chain) and each weight vector loaded once for all of them. Each
+// pixel's sum is made in the same order as depthwise_pixel's, so the same bits.
+constexpr int kPixels = 4;
+inline void depthwise_pixels(const DepthwiseParams& d, const float* corner, const int64_t* offset, int taps,
+                             int64_t step, float* op) {
+  const int64_t c = d.c;
+  int64_t k = 0;
+  for (; k + kW <= c; k += kW) {
+    const V b = load(d.bias + k);
+    V acc[kPixels];
+    for (int p = 0; p < kPixels; ++p) acc[p] = b;
+    for (int t = 0; t < taps; ++t) {
+      const V w = load(d.weights + t * c + k);
+      const float* in = corner + offset[t] + k;
+#pragma GCC unroll 4
+      for (int p = 0; p < kPixels; ++p) acc[p] += load(in + p * step) * w;
+    }
+    for (int p = 0; p < kPixels; ++p) store(op + p * c + k, act_v(acc[p], d.act));
+  }
+  if (k < c) {  // the last channels, pixel by pixel
+    const float* in_tap[64];
+    const float* w_tap[64];
+    for (int p = 0; p < kPixels; ++p) {
+      for (int t = 0; t < taps; ++t) in_tap[t] = corner + p * step + offset[t] + k, w_tap[t] = d.weights + t * c + k;
+      float a[kW] = {};
+      for (int64_t l = 0; l < c - k; ++l) {
+        float sum = d.bias[k + l];
+        for (int t = 0; t < taps; ++t) sum += in_tap[t][l] * w_tap[t][l];
+        a[l] = sum;
+      }
+      store(a, act_v(load(a), d.act));
+      for (int64_t l = 0; l < c - k; ++l) op[p * c + k + l] = a[l];
+    }
+  }
+}
+
 void depthwise_rows(const DepthwiseParams& d, int64_t y0, int64_t y1) {
   const int64_t c = d.c;
   constexpr int kMaxTaps = 64;  // kernels up to 8 x 8 (EfficientNet's are 3 x 3 and 5 x 5)
@@ -423,6 +462,12 @@ void depthwise_rows(const DepthwiseParams& d, int64_t y0, int64_t y1) {
     const bool inner_row = iy0 >= 0 && iy0 + d.kh <= d.h;
     for (int64_t xo = 0; xo < d.wo; ++xo) {
       float* op = d.out + (y * d.wo + xo) * c;
+      if (inner_row && xo >= xa && xo + kPixels <= xb) {
+        const float* corner = d.in + ((iy0 - d.row0) * d.w + xo * d.stride - d.pad_left) * c;
+        depthwise_pixels(d, corner, offset, all, d.stride * c, op);
+        xo += kPixels - 1;
+        continue;
+      }
       if (inner_row && xo >= xa && xo < xb) {
         const float* corner = d.in + ((iy0 - d.row0) * d.w + xo * d.stride - d.pad_left) * c;
         for (int t = 0; t < all; ++t) in_tap[t] = corner + offset[t], w_tap[t] = d.weights + t * c;
