@@ -25,6 +25,15 @@ namespace ccvpe {
 void gemm(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c,
           int64_t ldc, bool accumulate = false);
 
+// What a product does to each result as it is stored: + bias[column], then
+// an activation (a conv's bias and activation, fused into the product's last
+// pass over its outputs; the same bits as doing it afterwards).
+struct Epilogue {
+  enum Act { None = 0, ReLU = 1, Swish = 2, Sigmoid = 3 };  // kernels.hpp's Act
+  const float* bias = nullptr;  // [columns of the product]; nullptr: none
+  Act act = None;
+};
+
 // A B operand packed once (weights, at load) into the kernels' layout.
 class PackedMatrix {
  public:
@@ -48,13 +57,15 @@ class PackedMatrix {
   float at(int64_t r, int64_t c) const;
   void scale_columns(const float* s);  // column j *= s[j]
 
-  // C[m, nc] (+)= A[m, kr] * B[r0 .. r0 + kr, c0 .. c0 + nc]. kr < 0: to the
-  // last row; nc < 0: to the last column. With panels, c0 is a multiple of 32.
+  // C[m, nc] (+)= A[m, kr] * B[r0 .. r0 + kr, c0 .. c0 + nc], then the
+  // epilogue (its bias indexed by the block's columns, 0 .. nc). kr < 0: to
+  // the last row; nc < 0: to the last column. With panels, c0 is a multiple of 32.
   void multiply(int64_t m, const float* a, int64_t lda, float* c, int64_t ldc, bool accumulate, int64_t r0 = 0,
-                int64_t kr = -1, int64_t c0 = 0, int64_t nc = -1) const;
+                int64_t kr = -1, int64_t c0 = 0, int64_t nc = -1, const Epilogue& epilogue = {}) const;
   // The same on storage packed by pack() for a [k, n] operand.
   static void multiply(const float* packed, int64_t k, int64_t n, int64_t m, const float* a, int64_t lda, float* c,
-                       int64_t ldc, bool accumulate, int64_t r0 = 0, int64_t kr = -1, int64_t c0 = 0, int64_t nc = -1);
+                       int64_t ldc, bool accumulate, int64_t r0 = 0, int64_t kr = -1, int64_t c0 = 0, int64_t nc = -1,
+                       const Epilogue& epilogue = {});
 
  private:
   int64_t k_ = 0, n_ = 0;

@@ -48,8 +48,8 @@ Tensor Conv2d::forward_expanded(const Conv2d& expand, const Tensor& x, Context& 
     const int64_t r1 = std::clamp<int64_t>((y1 - 1) * stride_ - pad_.top + kh_, r0, h);
     float* band = scratch.floats(static_cast<std::size_t>(std::max<int64_t>(1, (r1 - r0) * w * c)));
     // [rows, W, Cin'] -> [rows, W, C], as Conv2d::forward_gemm makes them (the same bits)
-    expand.packed_[0].multiply((r1 - r0) * w, x.data() + r0 * w * ci, ci, band, c, false);
-    kt.bias_activate(band, (r1 - r0) * w, c, c, expand.bias_.data(), detail::act_kind(expand.act_));
+    expand.packed_[0].multiply((r1 - r0) * w, x.data() + r0 * w * ci, ci, band, c, false, 0, -1, 0, -1,
+                               detail::epilogue_of(expand.bias_.data(), expand.act_));
     const kernels::DepthwiseParams p{band, depthwise_.data(), bias_.data(), out.data(), h, w, c, ho, wo,
                                      kh_,  kw_,              stride_,      pad_.top,   pad_.left,
                                      mode_ == PadMode::CircularW, detail::act_kind(act_), r0};

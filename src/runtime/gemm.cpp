@@ -67,20 +67,29 @@ void PackedMatrix::scale_columns(const float* s) {
 }
 
 void PackedMatrix::multiply(int64_t m, const float* a, int64_t lda, float* c, int64_t ldc, bool accumulate, int64_t r0,
-                            int64_t kr, int64_t c0, int64_t nc) const {
-  multiply(data_.data(), k_, n_, m, a, lda, c, ldc, accumulate, r0, kr, c0, nc);
+                            int64_t kr, int64_t c0, int64_t nc, const Epilogue& epilogue) const {
+  multiply(data_.data(), k_, n_, m, a, lda, c, ldc, accumulate, r0, kr, c0, nc, epilogue);
 }
 
 void PackedMatrix::multiply(const float* packed, int64_t k, int64_t n, int64_t m, const float* a, int64_t lda, float* c,
-                            int64_t ldc, bool accumulate, int64_t r0, int64_t kr, int64_t c0, int64_t nc) {
+                            int64_t ldc, bool accumulate, int64_t r0, int64_t kr, int64_t c0, int64_t nc,
+                            const Epilogue& epilogue) {
   if (kr < 0) kr = k - r0;
   if (nc < 0) nc = n - c0;
   const kernels::Table& kt = kernels::active();
   if (columns_for(n)) {
     kt.gemm_columns(m, nc, kr, a, lda, packed + c0 * k + r0, k, c, ldc, accumulate);
+    if (epilogue.bias || epilogue.act != Epilogue::None) {
+      if (epilogue.bias) {
+        kt.bias_activate(c, m, ldc, nc, epilogue.bias, epilogue.act);
+      } else {
+        for (int64_t i = 0; i < m; ++i) kt.activate(c + i * ldc, nc, epilogue.act);
+      }
+    }
     return;
   }
-  kt.gemm_packed(m, nc, kr, a, lda, packed + c0 * k + r0 * kPanel, k * kPanel, c, ldc, accumulate);
+  kt.gemm_packed(m, nc, kr, a, lda, packed + c0 * k + r0 * kPanel, k * kPanel, c, ldc, accumulate, epilogue.bias,
+                 epilogue.act);
 }
 
 }  // namespace ccvpe

@@ -18,6 +18,11 @@ inline int act_kind(Activation a) {
   }
 }
 
+// A conv's bias and activation as a product's epilogue.
+inline Epilogue epilogue_of(const float* bias, Activation a) {
+  return Epilogue{bias, static_cast<Epilogue::Act>(act_kind(a))};
+}
+
 inline void require_hwc(const Tensor& x, int64_t channels, const char* layer) {
   if (x.rank() != 3 || x.dim(2) != channels)
     throw Error(std::string(layer) + ": expected input [H, W, " + std::to_string(channels) + "], got " +

@@ -67,12 +67,53 @@ inline V vmin(V a, V b) {
   return (V)(((VI)a & lt) | ((VI)b & ~lt));
 }
 
+// exp(x) for x in [-87.3, 88.7] (clamped outside), Cephes' expf: x = n ln2 + r,
+// |r| <= ln2 / 2, a degree-5 polynomial for e^r, 2^n from the exponent bits.
+// About 1 ulp.
+inline V vexp(V x) {
+  x = vmin(vmax(x, splat(-87.3f)), splat(88.7f));
+  const V t = x * splat(1.44269504088896341f);
+  const V magic = splat(12582912.0f);  // 1.5 * 2^23: adding it rounds to an integer
+  const V n = (t + magic) - magic;
+  V r = x - n * splat(0.693359375f);
+  r = r - n * splat(-2.12194440e-4f);
+  V p = splat(1.9875691500e-4f);
+  p = p * r + splat(1.3981999507e-3f);
+  p = p * r + splat(8.3334519073e-3f);
+  p = p * r + splat(4.1665795894e-2f);
+  p = p * r + splat(1.6666665459e-1f);
+  p = p * r + splat(5.0000001201e-1f);
+  const V e = p * (r * r) + r + splat(1.0f);
+  const VI bits = (__builtin_convertvector(n, VI) + 127) << 23;
+  return e * (V)bits;
+}
+
+inline V act_v(V x, int act) {
+  switch (act) {
+    case kActReLU: return vmax(x, V{});
+    case kActSwish: return x / (splat(1.0f) + vexp(-x));
+    case kActSigmoid: return splat(1.0f) / (splat(1.0f) + vexp(-x));
+    default: return x;
+  }
+}
+
 // ------------------------------------------------------------------ GEMM
 
-// c[R, kNv*kW (first `cols` valid)] (+)= a[R, kc] * b[kc, 32-stride panel]
+// What the last block of k does to each result as it is stored:
+// act(value + bias[column]) (bias null: none). The same arithmetic as a
+// separate bias_activate pass over the stored results, so the same bits.
+struct Epi {
+  const float* bias;  // at the block's first column
+  int act;
+  bool on() const { return bias != nullptr || act != kActNone; }
+  V apply(V x, const float* b) const { return act_v(bias ? x + load(b) : x, act); }
+};
+constexpr Epi kNoEpi{nullptr, kActNone};
+
+// c[R, kNv*kW (first `cols` valid)] (+)= a[R, kc] * b[kc, 32-stride panel], then the epilogue
 template <int R>
 void micro(int64_t kc, const float* a, int64_t lda, const float* b, float* c, int64_t ldc, int64_t cols,
-           bool accumulate) {
+           bool accumulate, Epi epi) {
   V acc[R][kNv];
 #pragma GCC unroll 32
   for (int i = 0; i < R; ++i)
@@ -90,6 +131,14 @@ void micro(int64_t kc, const float* a, int64_t lda, const float* b, float* c, in
     }
   }
   if (cols == kCols) {
+    if (epi.on()) {
+      for (int i = 0; i < R; ++i)
+        for (int j = 0; j < kNv; ++j) {
+          float* ci = c + i * ldc + j * kW;
+          store(ci, epi.apply(accumulate ? acc[i][j] + load(ci) : acc[i][j], epi.bias + j * kW));
+        }
+      return;
+    }
 #pragma GCC unroll 32
     for (int i = 0; i < R; ++i)
 #pragma GCC unroll 4
@@ -99,11 +148,17 @@ void micro(int64_t kc, const float* a, int64_t lda, const float* b, float* c, in
       }
     return;
   }
+  float bias[kCols] = {};
+  if (epi.bias)
+    for (int64_t j = 0; j < cols; ++j) bias[j] = epi.bias[j];
   for (int i = 0; i < R; ++i) {
     float t[kCols];
-    for (int j = 0; j < kNv; ++j) store(t + j * kW, acc[i][j]);
     float* ci = c + i * ldc;
-    for (int64_t j = 0; j < cols; ++j) ci[j] = accumulate ? ci[j] + t[j] : t[j];
+    for (int j = 0; j < kNv; ++j) store(t + j * kW, acc[i][j]);
+    for (int64_t j = 0; j < cols; ++j) t[j] = accumulate ? ci[j] + t[j] : t[j];
+    if (epi.on())
+      for (int j = 0; j < kNv; ++j) store(t + j * kW, epi.apply(load(t + j * kW), bias + j * kW));
+    for (int64_t j = 0; j < cols; ++j) ci[j] = t[j];
   }
 }
 
@@ -111,7 +166,7 @@ void micro(int64_t kc, const float* a, int64_t lda, const float* b, float* c, in
 // 16-channel Winograd products).
 template <int R>
 void micro_half(int64_t kc, const float* a, int64_t lda, const float* b, float* c, int64_t ldc, int64_t cols,
-                bool accumulate) {
+                bool accumulate, Epi epi) {
   V acc[R];
 #pragma GCC unroll 32
   for (int i = 0; i < R; ++i) acc[i] = V{};
@@ -120,19 +175,25 @@ void micro_half(int64_t kc, const float* a, int64_t lda, const float* b, float* 
 #pragma GCC unroll 32
     for (int i = 0; i < R; ++i) acc[i] += splat(a[i * lda + p]) * bv;
   }
+  float bias[kW] = {};
+  if (epi.bias)
+    for (int64_t j = 0; j < cols; ++j) bias[j] = epi.bias[j];
   for (int i = 0; i < R; ++i) {
     float* ci = c + i * ldc;
     if (cols == kW) {
-      store(ci, accumulate ? acc[i] + load(ci) : acc[i]);
+      const V x = accumulate ? acc[i] + load(ci) : acc[i];
+      store(ci, epi.on() ? epi.apply(x, bias) : x);
     } else {
       float t[kW];
       store(t, acc[i]);
-      for (int64_t j = 0; j < cols; ++j) ci[j] = accumulate ? ci[j] + t[j] : t[j];
+      for (int64_t j = 0; j < cols; ++j) t[j] = accumulate ? ci[j] + t[j] : t[j];
+      if (epi.on()) store(t, epi.apply(load(t), bias));
+      for (int64_t j = 0; j < cols; ++j) ci[j] = t[j];
     }
   }
 }
 
-using Micro = void (*)(int64_t, const float*, int64_t, const float*, float*, int64_t, int64_t, bool);
+using Micro = void (*)(int64_t, const float*, int64_t, const float*, float*, int64_t, int64_t, bool, Epi);
 
 #define CCVPE_MICROS(f)                                                                                      \
   {nullptr, f<1>,  f<2>,  f<3>,  f<4>,  f<5>,  f<6>,  f<7>,  f<8>,  f<9>,  f<10>, f<11>, f<12>,             \
@@ -143,21 +204,22 @@ const Micro kMicro[kMaxR + 1] = CCVPE_MICROS(micro);
 const Micro kMicroHalf[kMaxR + 1] = CCVPE_MICROS(micro_half);
 #undef CCVPE_MICROS
 
-// c[m, nr] (+)= a[m, kc] * panel[kc, nr], nr <= 32, panel rows 32 apart.
+// c[m, nr] (+)= a[m, kc] * panel[kc, nr], nr <= 32, panel rows 32 apart; epi.bias at the panel's first column.
 void panel_product(int64_t m, int64_t nr, int64_t kc, const float* a, int64_t lda, const float* panel, float* c,
-                   int64_t ldc, bool accumulate) {
+                   int64_t ldc, bool accumulate, Epi epi) {
   if (nr <= kW && kMrHalf != kMr) {
     for (int64_t i0 = 0; i0 < m; i0 += kMrHalf) {
       const int64_t mr = min64(kMrHalf, m - i0);
-      kMicroHalf[mr](kc, a + i0 * lda, lda, panel, c + i0 * ldc, ldc, nr, accumulate);
+      kMicroHalf[mr](kc, a + i0 * lda, lda, panel, c + i0 * ldc, ldc, nr, accumulate, epi);
     }
     return;
   }
   for (int64_t j0 = 0; j0 < nr; j0 += kCols) {
     const int64_t cols = min64(kCols, nr - j0);
+    const Epi e{epi.bias ? epi.bias + j0 : nullptr, epi.act};
     for (int64_t i0 = 0; i0 < m; i0 += kMr) {
       const int64_t mr = min64(kMr, m - i0);
-      kMicro[mr](kc, a + i0 * lda, lda, panel + j0, c + i0 * ldc + j0, ldc, cols, accumulate);
+      kMicro[mr](kc, a + i0 * lda, lda, panel + j0, c + i0 * ldc + j0, ldc, cols, accumulate, e);
     }
   }
 }
@@ -232,19 +294,28 @@ void gemm_columns(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, 
 }
 
 void gemm_packed(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bp, int64_t ldp, float* c,
-                 int64_t ldc, bool accumulate) {
+                 int64_t ldc, bool accumulate, const float* bias, int act) {
   if (m <= 0 || n <= 0) return;
   if (k <= 0) {
     if (!accumulate)
       for (int64_t i = 0; i < m; ++i)
         for (int64_t j = 0; j < n; ++j) c[i * ldc + j] = 0.0f;
+    if (bias || act != kActNone)
+      for (int64_t i = 0; i < m; ++i)
+        for (int64_t j = 0; j < n; ++j) {
+          float t[kW];
+          store(t, act_v(splat(c[i * ldc + j] + (bias ? bias[j] : 0.0f)), act));
+          c[i * ldc + j] = t[0];
+        }
     return;
   }
   for (int64_t k0 = 0; k0 < k; k0 += kDepth) {
     const int64_t kc = min64(kDepth, k - k0);
+    const bool last = k0 + kc == k;
     for (int64_t n0 = 0; n0 < n; n0 += kPanel) {
       const float* panel = bp + n0 / kPanel * ldp + k0 * kPanel;
-      panel_product(m, min64(kPanel, n - n0), kc, a + k0, lda, panel, c + n0, ldc, accumulate || k0 > 0);
+      const Epi epi = last ? Epi{bias ? bias + n0 : nullptr, act} : kNoEpi;
+      panel_product(m, min64(kPanel, n - n0), kc, a + k0, lda, panel, c + n0, ldc, accumulate || k0 > 0, epi);
     }
   }
 }
@@ -253,7 +324,7 @@ void gemm(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const fl
           int64_t ldc, bool accumulate) {
   if (m <= 0 || n <= 0) return;
   if (k <= 0) {
-    gemm_packed(m, n, k, a, lda, b, 0, c, ldc, accumulate);
+    gemm_packed(m, n, k, a, lda, b, 0, c, ldc, accumulate, nullptr, kActNone);
     return;
   }
   if (n <= kColumnsMax) {
@@ -278,42 +349,12 @@ void gemm(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const fl
         for (int64_t j = 0; j < nr; ++j) dst[j] = src[j];
         for (int64_t j = nr; j < kPanel; ++j) dst[j] = 0.0f;
       }
-      panel_product(m, nr, kc, a + k0, lda, panel, c + n0, ldc, accumulate || k0 > 0);
+      panel_product(m, nr, kc, a + k0, lda, panel, c + n0, ldc, accumulate || k0 > 0, kNoEpi);
     }
   }
 }
 
 // ------------------------------------------------------------ element-wise
-
-// exp(x) for x in [-87.3, 88.7] (clamped outside), Cephes' expf: x = n ln2 + r,
-// |r| <= ln2 / 2, a degree-5 polynomial for e^r, 2^n from the exponent bits.
-// About 1 ulp.
-inline V vexp(V x) {
-  x = vmin(vmax(x, splat(-87.3f)), splat(88.7f));
-  const V t = x * splat(1.44269504088896341f);
-  const V magic = splat(12582912.0f);  // 1.5 * 2^23: adding it rounds to an integer
-  const V n = (t + magic) - magic;
-  V r = x - n * splat(0.693359375f);
-  r = r - n * splat(-2.12194440e-4f);
-  V p = splat(1.9875691500e-4f);
-  p = p * r + splat(1.3981999507e-3f);
-  p = p * r + splat(8.3334519073e-3f);
-  p = p * r + splat(4.1665795894e-2f);
-  p = p * r + splat(1.6666665459e-1f);
-  p = p * r + splat(5.0000001201e-1f);
-  const V e = p * (r * r) + r + splat(1.0f);
-  const VI bits = (__builtin_convertvector(n, VI) + 127) << 23;
-  return e * (V)bits;
-}
-
-inline V act_v(V x, int act) {
-  switch (act) {
-    case kActReLU: return vmax(x, V{});
-    case kActSwish: return x / (splat(1.0f) + vexp(-x));
-    case kActSigmoid: return splat(1.0f) / (splat(1.0f) + vexp(-x));
-    default: return x;
-  }
-}
 
 // f over n floats, whole vectors then the tail through a padded vector.
 template <class F>

@@ -65,9 +65,11 @@ struct Table {
   // C[m, n] (+)= A[m, k] * B[k, n], A row-major with stride lda, B in
   // panels: panel p (columns 32p ..) at bp + p * ldp, its row r at + 32 r.
   // Each element is summed over k in one fixed order whatever m, n and the
-  // block it falls in, so splits do not change results.
+  // block it falls in, so splits do not change results. Then, as it is
+  // stored: C = act(C + bias[column]) (bias null: none; act kActNone: none),
+  // the same bits as bias_activate after it.
   void (*gemm_packed)(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bp, int64_t ldp,
-                      float* c, int64_t ldc, bool accumulate);
+                      float* c, int64_t ldc, bool accumulate, const float* bias, int act);
   // The same with B given as columns: column j at bt + j * ldbt (for n <= kColumnsMax).
   void (*gemm_columns)(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bt, int64_t ldbt,
                        float* c, int64_t ldc, bool accumulate);
