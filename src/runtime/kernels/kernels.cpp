@@ -540,7 +540,11 @@ void depthwise_rows(const DepthwiseParams& d, int64_t y0, int64_t y1) {
 // Lavin & Gray's F(4, 3) with points 0, +-1, +-2, inf:
 //   Y = A^T [ (G g G^T) .* (B^T d B) ] A   per 6x6 input tile d -> 4x4 output tile.
 
-// r_k = (B^T d)_k over n channels, six input vectors in, six out.
+// r_k = (B^T d)_k over n channels, six input vectors in, six out, with the
+// terms the rows share made once (14 operations a channel instead of 22):
+//   r0 = 4 d0 - 5 d2 + d4            r5 = 4 d1 - 5 d3 + d5
+//   r1, r2 = (d4 - 4 d2) +- (d3 - 4 d1)
+//   r3, r4 = (d4 - d2) +- 2 (d3 - d1)
 inline void input_transform(const float* const d[6], float* const r[6], int64_t n) {
   const float *__restrict d0 = d[0], *__restrict d1 = d[1], *__restrict d2 = d[2], *__restrict d3 = d[3],
                            *__restrict d4 = d[4], *__restrict d5 = d[5];
@@ -548,12 +552,14 @@ inline void input_transform(const float* const d[6], float* const r[6], int64_t 
                      *__restrict r4 = r[4], *__restrict r5 = r[5];
 #pragma omp simd
   for (int64_t c = 0; c < n; ++c) {
-    r0[c] = 4 * d0[c] - 5 * d2[c] + d4[c];
-    r1[c] = -4 * d1[c] - 4 * d2[c] + d3[c] + d4[c];
-    r2[c] = 4 * d1[c] - 4 * d2[c] - d3[c] + d4[c];
-    r3[c] = -2 * d1[c] - d2[c] + 2 * d3[c] + d4[c];
-    r4[c] = 2 * d1[c] - d2[c] - 2 * d3[c] + d4[c];
-    r5[c] = 4 * d1[c] - 5 * d3[c] + d5[c];
+    const float a = d4[c] - 4 * d2[c], b = d3[c] - 4 * d1[c];
+    const float e = d4[c] - d2[c], f = 2 * (d3[c] - d1[c]);
+    r0[c] = (d4[c] - 5 * d2[c]) + 4 * d0[c];
+    r1[c] = a + b;
+    r2[c] = a - b;
+    r3[c] = e + f;
+    r4[c] = e - f;
+    r5[c] = (d5[c] - 5 * d3[c]) + 4 * d1[c];
   }
 }
 
