@@ -13,6 +13,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <future>
 #include <iostream>
 #include <optional>
 #include <nlohmann/json.hpp>
@@ -141,9 +142,22 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
                              "scores6"})
       ccvpe::refuse_output_onto_inputs("--dump", (fs::path(a.dump_dir) / (std::string(name) + ".npy")).string(),
                                        inputs);
-  const ccvpe::Model model = load_model(a.model, a.weight_cache);
+  // The model loads while the images decode (a 2048 x 1024 PNG takes 60-70
+  // ms, a cached model 30-80): a one-shot call's wall time. Errors keep
+  // their order: the model's first, then the images'.
+  std::future<ccvpe::Model> loading =
+      std::async(std::launch::async, [&a] { return load_model(a.model, a.weight_cache); });
+  cv::Mat ground, given_aerial;
+  std::exception_ptr image_error;
+  try {
+    ground = ccvpe::read_image(a.ground);
+    if (a.map.path.empty()) given_aerial = ccvpe::read_image(a.aerial);
+  } catch (...) {
+    image_error = std::current_exception();
+  }
+  const ccvpe::Model model = loading.get();
+  if (image_error) std::rethrow_exception(image_error);
   const ccvpe::ModelConfig& cfg = model.config();
-  const cv::Mat ground = ccvpe::read_image(a.ground);
   ccvpe::ReportOptions ro;
   ro.top_k = a.top_k, ro.nms_radius_m = a.nms_radius_m, ro.confidence_radius_m = a.confidence_radius_m;
   ro.min_confidence = a.min_confidence, ro.refine = a.refine;
@@ -160,7 +174,7 @@ int run_estimate(const EstimateArgs& a, CLI::Option* prior_opt) {
     crop = map->crop_around(lat, lon, ccvpe::training_extent_m(cfg.family));
     aerial = crop->image;
   } else {
-    aerial = ccvpe::read_image(a.aerial);
+    aerial = given_aerial;
     if (a.map.placed()) {
       map = ccvpe::MapSource::from_image(aerial, mo);
       crop = map->whole();
