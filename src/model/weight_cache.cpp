@@ -294,7 +294,9 @@ struct Archive {
 
 class Writer : public Archive<Writer> {
  public:
-  void pod(const void* p, std::size_t n) { fields_.append(static_cast<const char*>(p), n); }
+  void pod(const void* p, std::size_t n) {
+    if (n > 0) fields_.append(static_cast<const char*>(p), n);  // an empty vector's data() may be null
+  }
   void floats(std::vector<float>& v) {
     const uint64_t n = v.size();
     pod(&n, sizeof n);
@@ -329,16 +331,19 @@ class Writer : public Archive<Writer> {
   }
 
  private:
-  // The bytes from the fields on, padding included, in file order.
+  // The bytes from the fields on, padding included, in file order (no empty pieces: an empty buffer's data() is null).
   template <class F>
   void each_section_piece(F f) const {
     static const std::vector<char> zeros(4096, 0);
-    f(fields_.data(), fields_.size());
+    auto piece = [&f](const void* p, uint64_t n) {
+      if (n > 0) f(p, n);
+    };
+    piece(fields_.data(), fields_.size());
     const uint64_t end = kHeaderBytes + fields_.size();
-    f(zeros.data(), (end + 4095) / 4096 * 4096 - end);
+    piece(zeros.data(), (end + 4095) / 4096 * 4096 - end);
     for (const auto& [p, n] : blobs_) {
-      f(p, n);
-      f(zeros.data(), (n + kAlign - 1) / kAlign * kAlign - n);
+      piece(p, n);
+      piece(zeros.data(), (n + kAlign - 1) / kAlign * kAlign - n);
     }
   }
   std::string fields_;
@@ -353,6 +358,7 @@ class Reader : public Archive<Reader> {
       : keep_(std::move(keep)), p_(fields), left_(fields_size), payload_(payload), payload_size_(payload_size) {}
   void pod(void* p, std::size_t n) {
     expect(n <= left_, "fields end early");
+    if (n == 0) return;  // an empty vector's data() may be null
     std::memcpy(p, p_, n);
     p_ += n, left_ -= n;
   }
