@@ -38,6 +38,22 @@ std::string shape_string(const Shape& shape) {
 
 namespace {
 
+// n bytes (a multiple of 4 KiB) of fresh anonymous memory at a 2 MiB boundary
+// (one 2 MiB more is mapped, the misaligned head and tail unmapped), marked
+// for transparent huge pages (advice only: without THP they stay 4 KiB
+// pages); nullptr when the kernel refuses.
+constexpr std::size_t kTwoMiB = std::size_t{2} << 20;
+char* map_huge_aligned(std::size_t n) {
+  void* r = mmap(nullptr, n + kTwoMiB, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+  if (r == MAP_FAILED) return nullptr;
+  char* raw = static_cast<char*>(r);
+  char* p = reinterpret_cast<char*>((reinterpret_cast<std::uintptr_t>(raw) + kTwoMiB - 1) / kTwoMiB * kTwoMiB);
+  if (p > raw) munmap(raw, static_cast<std::size_t>(p - raw));
+  if (raw + n + kTwoMiB > p + n) munmap(p + n, static_cast<std::size_t>(raw + n + kTwoMiB - (p + n)));
+  madvise(p, n, MADV_HUGEPAGE);
+  return p;
+}
+
 // AddressSanitizer cannot see inside the page pool's mappings; it is told.
 #ifdef CCVPE_ASAN
 void poison(const void* p, std::size_t n) { __asan_poison_memory_region(p, n); }
@@ -145,23 +161,17 @@ class BlockCache {
       if (bytes <= pooled_) return;
       n = (bytes - pooled_ + kGranule - 1) / kGranule * kGranule;
     }
-    char* p = static_cast<char*>(map_huge(n));
+    char* p = map_huge(n);
     if (!p) return;  // advice only: the pages then come as tensors need them
     std::lock_guard<std::mutex> lock(mutex_);
     insert_free(p, n, Pieces{{p, n, next_id_++}});
   }
 
  private:
-  // n bytes (a multiple of 2 MiB) at a 2 MiB boundary, marked for transparent
-  // huge pages and faulted in now; nullptr when the kernel refuses.
-  static void* map_huge(std::size_t n) {
-    void* r = mmap(nullptr, n + kGranule, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
-    if (r == MAP_FAILED) return nullptr;
-    char* raw = static_cast<char*>(r);
-    char* p = reinterpret_cast<char*>((reinterpret_cast<std::uintptr_t>(raw) + kGranule - 1) / kGranule * kGranule);
-    if (p > raw) munmap(raw, static_cast<std::size_t>(p - raw));
-    if (raw + n + kGranule > p + n) munmap(p + n, static_cast<std::size_t>(raw + n + kGranule - (p + n)));
-    madvise(p, n, MADV_HUGEPAGE);
+  // map_huge_aligned's n bytes, faulted in now.
+  static char* map_huge(std::size_t n) {
+    char* p = map_huge_aligned(n);
+    if (!p) return nullptr;
 #ifdef MADV_POPULATE_WRITE
     if (madvise(p, n, MADV_POPULATE_WRITE) != 0)
 #endif
@@ -345,8 +355,7 @@ class BlockCache {
 }  // namespace
 
 namespace {
-constexpr std::size_t kHugePage = BlockCache::kGranule;  // 2 MiB
-constexpr std::size_t kHugeMin = 2 * kHugePage;
+constexpr std::size_t kHugeMin = 2 * kTwoMiB;
 }  // namespace
 
 void* allocate_weight_storage(std::size_t bytes) {
@@ -356,15 +365,8 @@ void* allocate_weight_storage(std::size_t bytes) {
     if (!p) throw std::bad_alloc();
     return p;
   }
-  // Map one huge page more than needed, then unmap the misaligned head and tail.
-  const std::size_t n = (bytes + BlockCache::kPage - 1) / BlockCache::kPage * BlockCache::kPage;
-  void* r = mmap(nullptr, n + kHugePage, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
-  if (r == MAP_FAILED) throw std::bad_alloc();
-  char* raw = static_cast<char*>(r);
-  char* p = reinterpret_cast<char*>((reinterpret_cast<std::uintptr_t>(raw) + kHugePage - 1) / kHugePage * kHugePage);
-  if (p > raw) munmap(raw, static_cast<std::size_t>(p - raw));
-  if (raw + n + kHugePage > p + n) munmap(p + n, static_cast<std::size_t>(raw + n + kHugePage - (p + n)));
-  madvise(p, n, MADV_HUGEPAGE);  // advice only: without THP these stay 4 KiB pages
+  char* p = map_huge_aligned((bytes + BlockCache::kPage - 1) / BlockCache::kPage * BlockCache::kPage);
+  if (!p) throw std::bad_alloc();
   return p;
 }
 

@@ -175,21 +175,24 @@ void micro_half(int64_t kc, const float* a, int64_t lda, const float* b, float* 
 #pragma GCC unroll 32
     for (int i = 0; i < R; ++i) acc[i] += splat(a[i * lda + p]) * bv;
   }
-  float bias[kW] = {};
+  if (cols == kW) {
+    for (int i = 0; i < R; ++i) {
+      float* ci = c + i * ldc;
+      const V x = accumulate ? acc[i] + load(ci) : acc[i];
+      store(ci, epi.on() ? epi.apply(x, epi.bias) : x);
+    }
+    return;
+  }
+  float bias[kW] = {};  // the columns' bias, zero-padded to a vector
   if (epi.bias)
     for (int64_t j = 0; j < cols; ++j) bias[j] = epi.bias[j];
   for (int i = 0; i < R; ++i) {
     float* ci = c + i * ldc;
-    if (cols == kW) {
-      const V x = accumulate ? acc[i] + load(ci) : acc[i];
-      store(ci, epi.on() ? epi.apply(x, bias) : x);
-    } else {
-      float t[kW];
-      store(t, acc[i]);
-      for (int64_t j = 0; j < cols; ++j) t[j] = accumulate ? ci[j] + t[j] : t[j];
-      if (epi.on()) store(t, epi.apply(load(t), bias));
-      for (int64_t j = 0; j < cols; ++j) ci[j] = t[j];
-    }
+    float t[kW];
+    store(t, acc[i]);
+    for (int64_t j = 0; j < cols; ++j) t[j] = accumulate ? ci[j] + t[j] : t[j];
+    if (epi.on()) store(t, epi.apply(load(t), bias));
+    for (int64_t j = 0; j < cols; ++j) ci[j] = t[j];
   }
 }
 
@@ -468,19 +471,15 @@ inline void depthwise_pixels(const DepthwiseParams& d, const float* corner, cons
     }
     for (int p = 0; p < kPixels; ++p) store(op + p * c + k, act_v(acc[p], d.act));
   }
-  if (k < c) {  // the last channels, pixel by pixel
+  if (k < c) {  // the last (< kW) channels, pixel by pixel as depthwise_pixel makes them
+    DepthwiseParams tail = d;
+    tail.c = c - k;
+    tail.bias = d.bias + k;
     const float* in_tap[64];
     const float* w_tap[64];
     for (int p = 0; p < kPixels; ++p) {
       for (int t = 0; t < taps; ++t) in_tap[t] = corner + p * step + offset[t] + k, w_tap[t] = d.weights + t * c + k;
-      float a[kW] = {};
-      for (int64_t l = 0; l < c - k; ++l) {
-        float sum = d.bias[k + l];
-        for (int t = 0; t < taps; ++t) sum += in_tap[t][l] * w_tap[t][l];
-        a[l] = sum;
-      }
-      store(a, act_v(load(a), d.act));
-      for (int64_t l = 0; l < c - k; ++l) op[p * c + k + l] = a[l];
+      depthwise_pixel(tail, in_tap, w_tap, taps, op + p * c + k);
     }
   }
 }
