@@ -175,5 +175,27 @@ class Info(unittest.TestCase):
         self.assertEqual(j['tensors'], 716)
 
 
+class Bench(unittest.TestCase):
+    def test_json_fields(self):
+        with tempfile.TemporaryDirectory() as d:
+            out = os.path.join(d, 'bench.json')
+            rc, stdout, stderr = run('bench', '--model', VIGOR, '--ground', GROUND, '--aerial', AERIAL,
+                                     '--threads', '1', '--runs', '1', '--one-shot', '1', '--json', out)
+            self.assertEqual(rc, 0, stderr)
+            self.assertIn('MiB', stdout)
+            with open(out) as f:
+                j = json.load(f)
+            for key in ('estimate', 'ground_encoder', 'aerial_encoder', 'matching', 'localization_decoder',
+                        'orientation_decoder', 'estimate_aerial_reused'):
+                self.assertGreater(j['median_s'][key], 0, key)
+            for key in ('load_s', 'first_estimate_s', 'one_shot_s'):
+                self.assertGreater(j[key], 0, key)
+            # RSS: the estimates' peak is the process's at that point, so at most the whole bench's,
+            # and above the VIGOR weights' 220 MB; peak_rss_mb is MiB.
+            self.assertGreater(j['estimate_peak_rss_bytes'], 220e6)
+            self.assertLessEqual(j['estimate_peak_rss_bytes'], j['peak_rss_bytes'])
+            self.assertAlmostEqual(j['peak_rss_mb'], j['peak_rss_bytes'] / 2**20, places=3)
+
+
 if __name__ == '__main__':
     unittest.main(argv=sys.argv[:1], verbosity=2)

@@ -1404,7 +1404,8 @@ TEST_CASE("layers: implicit-GEMM conv on wide rows matches the NCHW reference") 
   // padding, ungrouped); narrower maps and other convs stay on im2col.
   Tally tally("implicit conv2d");
   const int sizes[][2] = {{1, 64}, {3, 67}, {5, 130}, {2, 200}};
-  const int channels[][2] = {{1, 1}, {3, 2}, {16, 16}, {17, 5}, {40, 33}};
+  // 1-4 outputs: the inner pixels' kernel rows in one product (gemm_columns_segments).
+  const int channels[][2] = {{1, 1}, {3, 2}, {16, 16}, {17, 5}, {40, 33}, {16, 3}, {5, 4}};
   run_stride1_grid(sizes, channels, 15000, tally);
   tally.finish();
 }

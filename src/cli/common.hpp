@@ -28,10 +28,11 @@ inline double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
-inline double peak_rss_mb() {
+// The process's peak resident set so far, in bytes (Linux reports KiB).
+inline double peak_rss_bytes() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
-  return u.ru_maxrss / 1024.0;  // Linux reports KiB
+  return u.ru_maxrss * 1024.0;
 }
 
 // --weight-cache DIR: where Model::load keeps packed weights ("off": nowhere);

@@ -290,10 +290,11 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
   std::vector<int> prior;
   if (o.heading_prior_deg) prior = ccvpe::prior_channels(model.config(), *o.heading_prior_deg, o.prior_halfwidth_deg);
   t0 = Clock::now();  // the process's first estimate: fresh activation pages, cold caches
-  t0 = Clock::now();
   model.estimate(ground, aerial, o);
   const double first_estimate_s = seconds_since(t0);
   model.estimate(ground, aerial, o);
+  // The load and whole estimates only: the stage runs below keep more alive at once.
+  const double estimate_peak_rss = peak_rss_bytes();
 
   enum { kPre, kGround, kAerial, kMatch, kLoc, kOri, kEstimate, kReuse, kCount };
   const char* names[kCount] = {"preprocess", "ground_encoder", "aerial_encoder", "matching", "localization_decoder",
@@ -304,7 +305,7 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
   int64_t flops = 0;
   for (int run = -1; run < a.runs; ++run) {  // run -1 warms up
     double v[kCount];
-    // The whole call first, with nothing else alive (peak RSS is an estimate's).
+    // The whole call first, with nothing else alive.
     ccvpe::Context ctx(o.threads);
     t0 = Clock::now();
     model.estimate(ground, aerial, o, ctx);
@@ -392,9 +393,14 @@ int run_bench(const EstimateArgs& a, CLI::Option* prior_opt) {
   const double total = ccvpe::median_of(times[kEstimate]);
   j["gflop"] = flops / 1e9;
   j["gflops_per_s"] = flops / 1e9 / total;
-  j["peak_rss_mb"] = peak_rss_mb();
-  std::printf("  %.1f GFLOP per pair, %.1f GFLOP/s, peak RSS %.0f MB\n", flops / 1e9, flops / 1e9 / total,
-              peak_rss_mb());
+  const double bench_peak_rss = peak_rss_bytes();
+  j["estimate_peak_rss_bytes"] = estimate_peak_rss;
+  j["peak_rss_bytes"] = bench_peak_rss;
+  j["peak_rss_mb"] = bench_peak_rss / (1 << 20);  // MiB despite its name, as before
+  std::printf("  %.1f GFLOP per pair, %.1f GFLOP/s, peak RSS %.0f MiB (%.0f MB) in estimates, %.0f MiB with the "
+              "stage runs\n",
+              flops / 1e9, flops / 1e9 / total, estimate_peak_rss / (1 << 20), estimate_peak_rss / 1e6,
+              bench_peak_rss / (1 << 20));
   if (!a.json_out.empty()) write_text_atomically(a.json_out, j.dump(2) + "\n");
   return 0;
 }

@@ -5,8 +5,12 @@
 // the KW taps of a pixel are KW * Cin contiguous floats, and consecutive
 // pixels' windows overlap: A's row stride is Cin). The few border pixels take
 // one product per tap. No im2col buffer, which for the 16 -> 1 head at
-// 512 x 512 would move 144 floats per output.
+// 512 x 512 would move 144 floats per output. With <= 4 outputs (B as
+// columns, dot products along k) the inner pixels take all kernel rows in
+// one product, so each of their sums is folded from the lanes once, not
+// once per kernel row.
 #include <algorithm>
+#include <vector>
 
 #include "layer_util.hpp"
 
@@ -23,14 +27,28 @@ Tensor Conv2d::forward_implicit(const Tensor& x, Context& ctx) const {
   // Outputs [xa, xb) read only columns inside the map.
   const int64_t xa = std::min<int64_t>(wo, pad_.left), xb = std::max(xa, std::min(wo, w + pad_.left - kw_ + 1));
   const kernels::Table& kt = kernels::active();
+  const bool columns = PackedMatrix::columns_for(co);  // [Cout][KH * KW * Cin]
   ctx.parallel_for(ho, [&](int64_t y, Scratch&) {
     float* orow = out.data() + y * wo * co;
-    for (int64_t xo = 0; xo < wo; ++xo) std::copy_n(bias_.data(), co, orow + xo * co);
+    const bool inner_at_once = columns && xb > xa;
+    for (int64_t xo = 0; xo < wo; ++xo)
+      if (!inner_at_once || xo < xa || xo >= xb) std::copy_n(bias_.data(), co, orow + xo * co);
+    if (inner_at_once) {  // the kernel rows inside the map, one product
+      std::vector<const float*> a(static_cast<std::size_t>(kh_)), b(a.size());
+      int segs = 0;
+      for (int ky = 0; ky < kh_; ++ky) {
+        const int64_t iy = y - pad_.top + ky;
+        if (iy < 0 || iy >= h) continue;
+        a[segs] = x.data() + (iy * w + xa - pad_.left) * ci;
+        b[segs++] = wt.data() + ky * row_k;
+      }
+      kt.gemm_columns_segments(xb - xa, co, segs, a.data(), b.data(), row_k, ci, kh_ * row_k, bias_.data(), orow + xa * co, co);
+    }
     for (int ky = 0; ky < kh_; ++ky) {
       const int64_t iy = y - pad_.top + ky;
       if (iy < 0 || iy >= h) continue;
       const float* in_row = x.data() + iy * w * ci;
-      if (xb > xa)
+      if (xb > xa && !columns)
         wt.multiply(xb - xa, in_row + (xa - pad_.left) * ci, ci, orow + xa * co, co, true, ky * row_k, row_k);
       for (int kx = 0; kx < kw_; ++kx) {
         // border outputs xo read input column xo - left + kx, which must lie in [0, w)

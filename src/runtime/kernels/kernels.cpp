@@ -296,6 +296,52 @@ void gemm_columns(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, 
   }
 }
 
+// gemm_columns over A rows made of `segs` pieces (an implicit conv's kernel
+// rows): row i is a[s] + i * lda for s < segs, k floats each; column j of B
+// the pieces b[s] + j * ldbt. One sum per element over all the pieces, in
+// the lanes, folded once; c[i, j] = bias[j] + sum.
+void gemm_columns_segments(int64_t m, int64_t n, int segs, const float* const* a, const float* const* b, int64_t k,
+                           int64_t lda, int64_t ldbt, const float* bias, float* c, int64_t ldc) {
+  const int64_t kv = k / kW * kW;
+  auto tail = [&](int64_t i, int64_t j) {  // the pieces' last k - kv products, in order
+    float sum = 0.0f;
+    if (kv == k) return sum;
+    for (int s = 0; s < segs; ++s)
+      for (int64_t p = kv; p < k; ++p) sum += a[s][i * lda + p] * b[s][j * ldbt + p];
+    return sum;
+  };
+  int64_t i0 = 0;
+  for (; i0 + kW <= m; i0 += kW)
+    for (int64_t j = 0; j < n; ++j) {
+      V acc[kW];
+      for (int r = 0; r < kW; ++r) acc[r] = V{};
+      for (int s = 0; s < segs; ++s) {
+        const float* as = a[s] + i0 * lda;
+        const float* bj = b[s] + j * ldbt;
+        for (int64_t p = 0; p < kv; p += kW) {
+          const V bv = load(bj + p);
+#pragma GCC unroll 16
+          for (int r = 0; r < kW; ++r) acc[r] += load(as + r * lda + p) * bv;
+        }
+      }
+      fold_rows<kW / 2>(acc);
+      float sums[kW];
+      store(sums, acc[0]);
+      for (int r = 0; r < kW; ++r) c[(i0 + r) * ldc + j] = bias[j] + (sums[r] + tail(i0 + r, j));
+    }
+  for (int64_t i = i0; i < m; ++i)
+    for (int64_t j = 0; j < n; ++j) {
+      V acc = V{};
+      for (int s = 0; s < segs; ++s)
+        for (int64_t p = 0; p < kv; p += kW) acc += load(a[s] + i * lda + p) * load(b[s] + j * ldbt + p);
+      float lanes[kW];
+      store(lanes, acc);
+      for (int w = kW / 2; w >= 1; w /= 2)
+        for (int l = 0; l < w; ++l) lanes[l] += lanes[l + w];
+      c[i * ldc + j] = bias[j] + (lanes[0] + tail(i, j));
+    }
+}
+
 void gemm_packed(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bp, int64_t ldp, float* c,
                  int64_t ldc, bool accumulate, const float* bias, int act) {
   if (m <= 0 || n <= 0) return;
@@ -679,6 +725,7 @@ void winograd_output(const WinogradBlock& b) {
 const Table kTable = {CCVPE_STR(CCVPE_KERNEL_ISA),
                       gemm_packed,
                       gemm_columns,
+                      gemm_columns_segments,
                       gemm,
                       activate,
                       bias_activate,
