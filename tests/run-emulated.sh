@@ -17,6 +17,9 @@ ground=$root/tests/data/golden/vigor-pano/ground.png
 aerial=$root/tests/data/golden/vigor-pano/aerial.png
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
+# ccvpe estimate caches packed weights (default ~/.cache/ccvpe, 220 MB a
+# model and kernel level): here in the build tree, beside ctest's.
+export CCVPE_WEIGHT_CACHE=${CCVPE_WEIGHT_CACHE:-$build/weight-cache}
 # qemu warns about CPUID bits TCG does not model; those lines are dropped.
 emulate() { local cpu=$1; shift; qemu-x86_64 -cpu "$cpu" "$@" 2> >(grep -v "TCG doesn't support" >&2); }
 
