@@ -940,7 +940,10 @@ TEST_CASE("layers: Conv2d accessors report the construction parameters") {
 
 TEST_CASE("layers: ConvTranspose2x2 matches the reference on odd sizes") {
   Tally tally("conv_transpose2x2");
-  const int sizes[][2] = {{1, 1}, {15, 7}, {7, 15}, {17, 33}, {33, 9}};
+  // 5 x 64 and 4 x 70: rows of >= 64 pixels, whose products go straight
+  // into the output where each (dy, dx) part starts a packed panel (Cout 16
+  // without a skip, 32 beside one).
+  const int sizes[][2] = {{1, 1}, {15, 7}, {7, 15}, {17, 33}, {33, 9}, {5, 64}, {4, 70}};
   // 200 and 300 outputs: 4 x Cout > 512, so maps under 256 pixels split the
   // product's columns into blocks whose edges fall inside a (dy, dx) group.
   const int channels[][2] = {{1, 1}, {3, 5}, {5, 3}, {16, 17}, {33, 16}, {17, 1}, {1, 33}, {65, 32}, {20, 200}, {9, 300}};
@@ -969,8 +972,8 @@ TEST_CASE("layers: ConvTranspose2x2 matches the reference on odd sizes") {
             tally.check(compare(gt, got, name.str() + " threads=" + std::to_string(t) + " vs threads=1"), true);
             if (!bit_identical(gt, got)) tally.not_bit_identical();
           }
-        // Beside a skip of 1 or 7 channels: cat(up(x), skip), written in place.
-        for (int cs : {1, 7}) {
+        // Beside a skip of 1, 7 or 40 channels (vectors and a tail): cat(up(x), skip), written in place.
+        for (int cs : {1, 7, 40}) {
           const Input skip = random_input(cs, 2 * h, 2 * w, 13300 + idx + cs);
           const ref::Tensor want_cat = ref::concat_channels({&want, &skip.chw});
           for (int t : {1, 2}) {

@@ -1,5 +1,7 @@
 // ConvTranspose2x2 (kernel 2, stride 2): one GEMM [pixels, Cin] x [Cin, 4 Cout]
-// per tile, then a scatter of each pixel's four outputs with the bias.
+// per tile, then a scatter of each pixel's four outputs with the bias; or, on
+// wide maps where the outputs' parts start packed panels, one GEMM per input
+// row and part, stored in place with the bias.
 #include <algorithm>
 
 #include "layer_util.hpp"
@@ -7,6 +9,9 @@
 namespace ccvpe {
 
 namespace {
+// Input rows of at least this many pixels write their products straight into the output (up()).
+constexpr int64_t kDirectMinWidth = 64;
+
 // [Cin, Cout, 2, 2] -> [Cin, (dy, dx, o)]
 std::vector<float> grouped_by_tap(const float* weight, int cin, int cout) {
   std::vector<float> w(static_cast<std::size_t>(cin) * 4 * cout);
@@ -63,27 +68,43 @@ Tensor ConvTranspose2x2::up(const float* x, int64_t h, int64_t w, const float* s
   const int64_t tiles = (h + rows - 1) / rows;
   const int64_t cols = small ? 512 : n, col_blocks = (n + cols - 1) / cols;
   const kernels::Table& kt = kernels::active();
+  // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o]. Without a skip, for each input row and dy the
+  // (dx, o) columns of its pixels are output row 2y+dy, contiguous; beside a skip, each (dy, dx) is
+  // a row of Cout floats per pixel. Either way consecutive pixels' parts are 2 Ct apart.
+  const int64_t half = 2 * static_cast<int64_t>(cout_), parts = skip ? 4 : 2, part = skip ? cout_ : half;
+  // Where each part starts a packed panel and rows are long, the product of each input row goes
+  // straight into the output with the bias added as it is stored (the same sums, the same bits):
+  // no product buffer written and read again. Short rows keep one product per row tile, which
+  // streams the weights once per tile, not once per row.
+  const bool direct = !small && part % kernels::kPanel == 0 && !PackedMatrix::columns_for(n) && w >= kDirectMinWidth;
   ctx.parallel_for(tiles * col_blocks, [&](int64_t job, Scratch& scratch) {
     const int64_t t = job / col_blocks, c0 = job % col_blocks * cols, c1 = std::min(n, c0 + cols);
     const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;
-    float* prod = scratch.floats(static_cast<std::size_t>(pixels * (c1 - c0)));
-    packed_.multiply(pixels, x + y0 * w * cin_, cin_, prod, c1 - c0, false, 0, -1, c0, c1 - c0);
-    // [pixels, (dy, dx, o)] -> out[2y+dy, 2x+dx, o], columns c0..c1 of the product. Without a skip,
-    // for each input row and dy the (dx, o) columns of its pixels are output row 2y+dy, contiguous;
-    // beside a skip, each (dy, dx) is a row of Cout floats per pixel, 2 Ct apart.
-    const int64_t half = 2 * static_cast<int64_t>(cout_), parts = skip ? 4 : 2, part = skip ? cout_ : half;
-    for (int64_t y = y0; y < y1; ++y)
-      for (int64_t q = 0; q < parts; ++q) {
-        const int64_t lo = std::max(c0, q * part), hi = std::min(c1, (q + 1) * part);
-        if (lo >= hi) continue;
-        const int64_t dy = q * part / half, dx = skip ? q % 2 : 0;
-        float* dst = out.data() + ((2 * y + dy) * 2 * w + dx) * ct + (lo - q * part);
-        kt.add_bias(dst, skip ? 2 * ct : half, prod + (y - y0) * w * (c1 - c0) + (lo - c0), c1 - c0,
-                    bias_.data() + (lo - q * part), hi - lo, w);
-      }
+    if (direct) {
+      for (int64_t y = y0; y < y1; ++y)
+        for (int64_t q = 0; q < parts; ++q) {
+          const int64_t dy = q * part / half, dx = skip ? q % 2 : 0;
+          Epilogue bias;
+          bias.bias = bias_.data();
+          packed_.multiply(w, x + y * w * cin_, cin_, out.data() + ((2 * y + dy) * 2 * w + dx) * ct, 2 * ct, false, 0,
+                           -1, q * part, part, bias);
+        }
+    } else {
+      float* prod = scratch.floats(static_cast<std::size_t>(pixels * (c1 - c0)));
+      packed_.multiply(pixels, x + y0 * w * cin_, cin_, prod, c1 - c0, false, 0, -1, c0, c1 - c0);
+      for (int64_t y = y0; y < y1; ++y)
+        for (int64_t q = 0; q < parts; ++q) {
+          const int64_t lo = std::max(c0, q * part), hi = std::min(c1, (q + 1) * part);
+          if (lo >= hi) continue;
+          const int64_t dy = q * part / half, dx = skip ? q % 2 : 0;
+          float* dst = out.data() + ((2 * y + dy) * 2 * w + dx) * ct + (lo - q * part);
+          kt.add_bias(dst, 2 * ct, prod + (y - y0) * w * (c1 - c0) + (lo - c0), c1 - c0,
+                      bias_.data() + (lo - q * part), hi - lo, w);
+        }
+    }
     if (skip && c0 == 0)  // the skip's channels of output rows 2 y0 .. 2 y1
-      for (int64_t p = 2 * y0 * 2 * w; p < 2 * y1 * 2 * w; ++p)
-        std::copy_n(skip + p * cs, cs, out.data() + p * ct + cout_);
+      kt.copy_rows(out.data() + 2 * y0 * 2 * w * ct + cout_, ct, skip + 2 * y0 * 2 * w * cs, cs, cs,
+                   (2 * y1 - 2 * y0) * 2 * w);
   });
   return out;
 }

@@ -54,25 +54,7 @@ void softmax_all_inplace(Tensor& x, Context& ctx) {
 }
 
 void l2_normalize_pixels(const float* x, int64_t pixels, int64_t c, float* out, int64_t out_stride) {
-  // Each pixel's sum of squares in double, in channel order, kGroup pixels
-  // at a time: independent sums, so the adds overlap instead of waiting on
-  // each other.
-  constexpr int64_t kGroup = 8;
-  for (int64_t p0 = 0; p0 < pixels; p0 += kGroup) {
-    const int64_t n = std::min(kGroup, pixels - p0);
-    double norm2[kGroup] = {};
-    for (int64_t k = 0; k < c; ++k)
-      for (int64_t j = 0; j < n; ++j) {
-        const double v = x[(p0 + j) * c + k];
-        norm2[j] += v * v;
-      }
-    for (int64_t j = 0; j < n; ++j) {
-      const float inv = static_cast<float>(1.0 / std::max(std::sqrt(norm2[j]), 1e-12));
-      const float* v = x + (p0 + j) * c;
-      float* o = out + (p0 + j) * out_stride;
-      for (int64_t k = 0; k < c; ++k) o[k] = v[k] * inv;
-    }
-  }
+  kernels::active().l2_normalize_pixels(x, pixels, c, out, out_stride);
 }
 
 Tensor l2_normalize_channels(const Tensor& x) {

@@ -460,6 +460,30 @@ void sum_channels(const float* x, int64_t pixels, int64_t c, double* sum) {
   }
 }
 
+// out[p * out_stride + k] = x[p * c + k] / max(||x_p||, 1e-12), each norm
+// summed in double (in this level's vector lanes, then across them).
+void l2_normalize_pixels(const float* x, int64_t pixels, int64_t c, float* out, int64_t out_stride) {
+  for (int64_t p = 0; p < pixels; ++p) {
+    const float* __restrict v = x + p * c;
+    float* __restrict o = out + p * out_stride;
+    double norm2 = 0.0;
+#pragma omp simd reduction(+ : norm2)
+    for (int64_t k = 0; k < c; ++k) norm2 += static_cast<double>(v[k]) * v[k];
+    const double norm = __builtin_sqrt(norm2);
+    const float inv = static_cast<float>(1.0 / (norm < 1e-12 ? 1e-12 : norm));  // NaN stays NaN, as std::max
+#pragma omp simd
+    for (int64_t k = 0; k < c; ++k) o[k] = v[k] * inv;
+  }
+}
+
+void copy_rows(float* dst, int64_t ds, const float* src, int64_t ss, int64_t n, int64_t rows) {
+  for (int64_t r = 0; r < rows; ++r, dst += ds, src += ss) {
+    int64_t i = 0;
+    for (; i + kW <= n; i += kW) store(dst + i, load(src + i));
+    for (; i < n; ++i) dst[i] = src[i];
+  }
+}
+
 void add_bias(float* dst, int64_t ds, const float* src, int64_t ss, const float* bias, int64_t n, int64_t rows) {
   for (int64_t r = 0; r < rows; ++r, dst += ds, src += ss) {
     int64_t i = 0;
@@ -733,6 +757,8 @@ const Table kTable = {CCVPE_STR(CCVPE_KERNEL_ISA),
                       scale_channels,
                       sum_channels,
                       add_bias,
+                      copy_rows,
+                      l2_normalize_pixels,
                       depthwise_rows,
                       winograd_weights,
                       winograd_input,

@@ -94,6 +94,10 @@ struct Table {
   void (*sum_channels)(const float* x, int64_t pixels, int64_t c, double* sum);
   // dst[r * ds + i] = src[r * ss + i] + bias[i] for i < n, r < rows
   void (*add_bias)(float* dst, int64_t ds, const float* src, int64_t ss, const float* bias, int64_t n, int64_t rows);
+  // dst[r * ds + i] = src[r * ss + i] for i < n, r < rows (short rows without a call each)
+  void (*copy_rows)(float* dst, int64_t ds, const float* src, int64_t ss, int64_t n, int64_t rows);
+  // out[p * out_stride + k] = x[p * c + k] / max(||x_p||, 1e-12) for p < pixels, k < c; norms in double.
+  void (*l2_normalize_pixels)(const float* x, int64_t pixels, int64_t c, float* out, int64_t out_stride);
   // Output rows [y0, y1) of a depthwise conv, bias and activation included.
   void (*depthwise_rows)(const DepthwiseParams& p, int64_t y0, int64_t y1);
   // Winograd weights U = G g G^T of one panel (columns p0 .. p0 + 32) and
