@@ -42,7 +42,8 @@ Tensor Conv2d::forward_implicit(const Tensor& x, Context& ctx) const {
         a[segs] = x.data() + (iy * w + xa - pad_.left) * ci;
         b[segs++] = wt.data() + ky * row_k;
       }
-      kt.gemm_columns_segments(xb - xa, co, segs, a.data(), b.data(), row_k, ci, kh_ * row_k, bias_.data(), orow + xa * co, co);
+      kt.gemm_columns_segments(xb - xa, co, segs, a.data(), b.data(), row_k, ci, kh_ * row_k, bias_.data(),
+                               orow + xa * co, co);
     }
     for (int ky = 0; ky < kh_; ++ky) {
       const int64_t iy = y - pad_.top + ky;

@@ -81,11 +81,10 @@ Tensor ConvTranspose2x2::up(const float* x, int64_t h, int64_t w, const float* s
     const int64_t t = job / col_blocks, c0 = job % col_blocks * cols, c1 = std::min(n, c0 + cols);
     const int64_t y0 = t * rows, y1 = std::min(h, y0 + rows), pixels = (y1 - y0) * w;
     if (direct) {
+      const Epilogue bias{bias_.data(), Epilogue::None};  // each part's bias: Cout (or 2 Cout) from bias_'s start
       for (int64_t y = y0; y < y1; ++y)
         for (int64_t q = 0; q < parts; ++q) {
           const int64_t dy = q * part / half, dx = skip ? q % 2 : 0;
-          Epilogue bias;
-          bias.bias = bias_.data();
           packed_.multiply(w, x + y * w * cin_, cin_, out.data() + ((2 * y + dy) * 2 * w + dx) * ct, 2 * ct, false, 0,
                            -1, q * part, part, bias);
         }
