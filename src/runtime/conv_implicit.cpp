@@ -10,7 +10,6 @@
 // one product, so each of their sums is folded from the lanes once, not
 // once per kernel row.
 #include <algorithm>
-#include <vector>
 
 #include "layer_util.hpp"
 
@@ -30,21 +29,15 @@ Tensor Conv2d::forward_implicit(const Tensor& x, Context& ctx) const {
   const bool columns = PackedMatrix::columns_for(co);  // [Cout][KH * KW * Cin]
   ctx.parallel_for(ho, [&](int64_t y, Scratch&) {
     float* orow = out.data() + y * wo * co;
-    const bool inner_at_once = columns && xb > xa;
+    // Kernel rows [ky0, ky1) fall inside the map: input rows y - top + ky, one input row apart.
+    const int64_t ky0 = std::max<int64_t>(0, pad_.top - y), ky1 = std::min<int64_t>(kh_, h + pad_.top - y);
+    const bool inner_at_once = columns && xb > xa && ky1 > ky0;
     for (int64_t xo = 0; xo < wo; ++xo)
       if (!inner_at_once || xo < xa || xo >= xb) std::copy_n(bias_.data(), co, orow + xo * co);
-    if (inner_at_once) {  // the kernel rows inside the map, one product
-      std::vector<const float*> a(static_cast<std::size_t>(kh_)), b(a.size());
-      int segs = 0;
-      for (int ky = 0; ky < kh_; ++ky) {
-        const int64_t iy = y - pad_.top + ky;
-        if (iy < 0 || iy >= h) continue;
-        a[segs] = x.data() + (iy * w + xa - pad_.left) * ci;
-        b[segs++] = wt.data() + ky * row_k;
-      }
-      kt.gemm_columns_segments(xb - xa, co, segs, a.data(), b.data(), row_k, ci, kh_ * row_k, bias_.data(),
-                               orow + xa * co, co);
-    }
+    if (inner_at_once)  // those kernel rows, one product
+      kt.gemm_columns_segments(xb - xa, co, ky1 - ky0, row_k,
+                               x.data() + ((y - pad_.top + ky0) * w + xa - pad_.left) * ci, w * ci, ci,
+                               wt.data() + ky0 * row_k, row_k, kh_ * row_k, bias_.data(), orow + xa * co, co);
     for (int ky = 0; ky < kh_; ++ky) {
       const int64_t iy = y - pad_.top + ky;
       if (iy < 0 || iy >= h) continue;

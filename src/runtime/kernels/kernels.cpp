@@ -252,62 +252,23 @@ inline void fold_rows(V* x) {
 }
 
 // Few columns (the 1- and 2-output heads): dot products along k, B given as
-// columns bt[j][k] (row stride ldbt). Lanes hold k mod kW, summed pairwise at
-// the end: kW rows at a time with fold_rows, the rest one by one.
-void gemm_columns(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bt, int64_t ldbt, float* c,
-                  int64_t ldc, bool accumulate) {
+// columns bt[j][k] (row stride ldbt). A's rows and B's columns may come in
+// `segs` pieces of k floats, equally spaced (an implicit conv's kernel rows:
+// A row i's piece s at a + s * as + i * lda, B column j's at bt + s * bs + j
+// * ldbt), summed as one. Lanes hold k mod kW, summed pairwise at the end:
+// kW rows at a time with fold_rows, the rest one by one; then the pieces'
+// last k - kv products in order, and store(c, i, j, sum) writes the element.
+template <class Store>
+void columns_products(int64_t m, int64_t n, int64_t segs, int64_t k, const float* a, int64_t as, int64_t lda,
+                      const float* bt, int64_t bs, int64_t ldbt, Store store_sum) {
   const int64_t kv = k / kW * kW;
-  int64_t i0 = 0;
-  for (; i0 + kW <= m; i0 += kW)
-    for (int64_t j = 0; j < n; ++j) {
-      const float* bj = bt + j * ldbt;
-      V acc[kW];
-      for (int r = 0; r < kW; ++r) acc[r] = V{};
-      for (int64_t p = 0; p < kv; p += kW) {
-        const V bv = load(bj + p);
-#pragma GCC unroll 16
-        for (int r = 0; r < kW; ++r) acc[r] += load(a + (i0 + r) * lda + p) * bv;
-      }
-      fold_rows<kW / 2>(acc);
-      float sums[kW];
-      store(sums, acc[0]);
-      for (int r = 0; r < kW; ++r) {
-        const float* ai = a + (i0 + r) * lda;
-        float sum = sums[r];
-        for (int64_t p = kv; p < k; ++p) sum += ai[p] * bj[p];
-        float& ci = c[(i0 + r) * ldc + j];
-        ci = accumulate ? ci + sum : sum;
-      }
-    }
-  for (int64_t i = i0; i < m; ++i) {
-    const float* ai = a + i * lda;
-    for (int64_t j = 0; j < n; ++j) {
-      const float* bj = bt + j * ldbt;
-      V acc = V{};
-      for (int64_t p = 0; p < kv; p += kW) acc += load(ai + p) * load(bj + p);
-      float lanes[kW];
-      store(lanes, acc);
-      for (int s = kW / 2; s >= 1; s /= 2)
-        for (int l = 0; l < s; ++l) lanes[l] += lanes[l + s];
-      float sum = lanes[0];
-      for (int64_t p = kv; p < k; ++p) sum += ai[p] * bj[p];
-      c[i * ldc + j] = accumulate ? c[i * ldc + j] + sum : sum;
-    }
-  }
-}
-
-// gemm_columns over A rows made of `segs` pieces (an implicit conv's kernel
-// rows): row i is a[s] + i * lda for s < segs, k floats each; column j of B
-// the pieces b[s] + j * ldbt. One sum per element over all the pieces, in
-// the lanes, folded once; c[i, j] = bias[j] + sum.
-void gemm_columns_segments(int64_t m, int64_t n, int segs, const float* const* a, const float* const* b, int64_t k,
-                           int64_t lda, int64_t ldbt, const float* bias, float* c, int64_t ldc) {
-  const int64_t kv = k / kW * kW;
-  auto tail = [&](int64_t i, int64_t j) {  // the pieces' last k - kv products, in order
-    float sum = 0.0f;
+  auto tail = [&](int64_t i, int64_t j, float sum) {
     if (kv == k) return sum;
-    for (int s = 0; s < segs; ++s)
-      for (int64_t p = kv; p < k; ++p) sum += a[s][i * lda + p] * b[s][j * ldbt + p];
+    for (int64_t s = 0; s < segs; ++s) {
+      const float* ai = a + s * as + i * lda;
+      const float* bj = bt + s * bs + j * ldbt;
+      for (int64_t p = kv; p < k; ++p) sum += ai[p] * bj[p];
+    }
     return sum;
   };
   int64_t i0 = 0;
@@ -315,31 +276,48 @@ void gemm_columns_segments(int64_t m, int64_t n, int segs, const float* const* a
     for (int64_t j = 0; j < n; ++j) {
       V acc[kW];
       for (int r = 0; r < kW; ++r) acc[r] = V{};
-      for (int s = 0; s < segs; ++s) {
-        const float* as = a[s] + i0 * lda;
-        const float* bj = b[s] + j * ldbt;
+      for (int64_t s = 0; s < segs; ++s) {
+        const float* as0 = a + s * as + i0 * lda;
+        const float* bj = bt + s * bs + j * ldbt;
         for (int64_t p = 0; p < kv; p += kW) {
           const V bv = load(bj + p);
 #pragma GCC unroll 16
-          for (int r = 0; r < kW; ++r) acc[r] += load(as + r * lda + p) * bv;
+          for (int r = 0; r < kW; ++r) acc[r] += load(as0 + r * lda + p) * bv;
         }
       }
       fold_rows<kW / 2>(acc);
       float sums[kW];
       store(sums, acc[0]);
-      for (int r = 0; r < kW; ++r) c[(i0 + r) * ldc + j] = bias[j] + (sums[r] + tail(i0 + r, j));
+      for (int r = 0; r < kW; ++r) store_sum(i0 + r, j, tail(i0 + r, j, sums[r]));
     }
   for (int64_t i = i0; i < m; ++i)
     for (int64_t j = 0; j < n; ++j) {
       V acc = V{};
-      for (int s = 0; s < segs; ++s)
-        for (int64_t p = 0; p < kv; p += kW) acc += load(a[s] + i * lda + p) * load(b[s] + j * ldbt + p);
+      for (int64_t s = 0; s < segs; ++s) {
+        const float* ai = a + s * as + i * lda;
+        const float* bj = bt + s * bs + j * ldbt;
+        for (int64_t p = 0; p < kv; p += kW) acc += load(ai + p) * load(bj + p);
+      }
       float lanes[kW];
       store(lanes, acc);
       for (int w = kW / 2; w >= 1; w /= 2)
         for (int l = 0; l < w; ++l) lanes[l] += lanes[l + w];
-      c[i * ldc + j] = bias[j] + (lanes[0] + tail(i, j));
+      store_sum(i, j, tail(i, j, lanes[0]));
     }
+}
+
+void gemm_columns(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bt, int64_t ldbt, float* c,
+                  int64_t ldc, bool accumulate) {
+  columns_products(m, n, 1, k, a, 0, lda, bt, 0, ldbt, [&](int64_t i, int64_t j, float sum) {
+    float& ci = c[i * ldc + j];
+    ci = accumulate ? ci + sum : sum;
+  });
+}
+
+void gemm_columns_segments(int64_t m, int64_t n, int64_t segs, int64_t k, const float* a, int64_t as, int64_t lda,
+                           const float* bt, int64_t bs, int64_t ldbt, const float* bias, float* c, int64_t ldc) {
+  columns_products(m, n, segs, k, a, as, lda, bt, bs, ldbt,
+                   [&](int64_t i, int64_t j, float sum) { c[i * ldc + j] = bias[j] + sum; });
 }
 
 void gemm_packed(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bp, int64_t ldp, float* c,

@@ -74,11 +74,12 @@ struct Table {
   void (*gemm_columns)(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* bt, int64_t ldbt,
                        float* c, int64_t ldc, bool accumulate);
   // Few columns as in gemm_columns, A's rows and B's columns in `segs`
-  // pieces of k floats: A row i is a[s] + i * lda for s < segs, B column j
-  // is b[s] + j * ldbt; C[i, j] = bias[j] + the sum over all pieces, folded
-  // from the lanes once (an implicit conv's kernel rows for the heads).
-  void (*gemm_columns_segments)(int64_t m, int64_t n, int segs, const float* const* a, const float* const* b,
-                                int64_t k, int64_t lda, int64_t ldbt, const float* bias, float* c, int64_t ldc);
+  // equally spaced pieces of k floats: A row i is a + s * as + i * lda for
+  // s < segs, B column j is bt + s * bs + j * ldbt; C[i, j] = bias[j] + the
+  // sum over all pieces, folded from the lanes once (an implicit conv's
+  // kernel rows for the heads).
+  void (*gemm_columns_segments)(int64_t m, int64_t n, int64_t segs, int64_t k, const float* a, int64_t as, int64_t lda,
+                                const float* bt, int64_t bs, int64_t ldbt, const float* bias, float* c, int64_t ldc);
   // The same with B row-major (stride ldb), packed per call (as columns for n <= kColumnsMax).
   void (*gemm)(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, const float* b, int64_t ldb, float* c,
                int64_t ldc, bool accumulate);
