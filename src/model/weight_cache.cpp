@@ -95,6 +95,7 @@ constexpr char kMagic[8] = {'C', 'C', 'V', 'P', 'E', 'P', 'K', 'D'};
 constexpr uint32_t kCacheLayout = 1;  // bump when a layer's fields or packed layout change
 constexpr uint64_t kHeaderBytes = 4096;
 constexpr uint64_t kAlign = 64;
+constexpr std::size_t kHugePage = std::size_t{2} << 20;  // a transparent huge page, x86-64 and arm64 (4 KiB base pages)
 
 // ------------------------------------------------------------ checksum
 
@@ -324,10 +325,21 @@ class Writer : public Archive<Writer> {
     each_section_piece([&](const void* p, uint64_t n) { sum.update(p, n); });
     h.sections_checksum = sum.digest();
     h.header_checksum = checksum(reinterpret_cast<const unsigned char*>(&h), offsetof(Header, header_checksum));
-    std::vector<char> head(kHeaderBytes, 0);
-    std::memcpy(head.data(), &h, sizeof h);
-    out.write(head.data(), head.size());
-    each_section_piece([&](const void* p, uint64_t n) { out.write(p, n); });
+    // In 2 MiB writes at 2 MiB offsets: the page cache then keeps the file
+    // in 2 MiB folios, which open_cache maps as huge pages (written in
+    // pieces, it stays in 4 KiB ones until evicted).
+    std::vector<char> chunk(kHeaderBytes, 0);
+    std::memcpy(chunk.data(), &h, sizeof h);
+    chunk.reserve(kHugePage);
+    each_section_piece([&](const void* p, uint64_t n) {
+      for (const char* c = static_cast<const char*>(p); n > 0;) {
+        const std::size_t take = static_cast<std::size_t>(std::min<uint64_t>(n, kHugePage - chunk.size()));
+        chunk.insert(chunk.end(), c, c + take);
+        c += take, n -= take;
+        if (chunk.size() == kHugePage) out.write(chunk.data(), chunk.size()), chunk.clear();
+      }
+    });
+    out.write(chunk.data(), chunk.size());
   }
 
  private:
@@ -390,6 +402,31 @@ class Reader : public Archive<Reader> {
   uint64_t payload_size_;
 };
 
+// The file's n bytes mapped read-only at a 2 MiB boundary, advised for huge
+// pages, and its page tables made in one call (not a fault per page as the
+// estimate first reads it); nullptr with errno when the kernel refuses.
+// Where the page cache holds the file in 2 MiB folios (Writer::write makes
+// them; so does readahead with this advice) they map as huge pages: with 4
+// KiB ones an estimate reading its 221 MB of packed weights took 3 % longer.
+void* map_huge_aligned(int fd, std::size_t n) {
+  void* r = ::mmap(nullptr, n + kHugePage, PROT_NONE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+  if (r == MAP_FAILED) return nullptr;
+  char* raw = static_cast<char*>(r);
+  char* p = reinterpret_cast<char*>((reinterpret_cast<std::uintptr_t>(raw) + kHugePage - 1) / kHugePage * kHugePage);
+  if (::mmap(p, n, PROT_READ, MAP_SHARED | MAP_FIXED, fd, 0) == MAP_FAILED) {
+    const int e = errno;
+    ::munmap(raw, n + kHugePage);
+    errno = e;
+    return nullptr;
+  }
+  const std::size_t mapped = (n + 4095) / 4096 * 4096;  // the file's mapping ends at a page boundary
+  if (p > raw) ::munmap(raw, static_cast<std::size_t>(p - raw));
+  if (raw + n + kHugePage > p + mapped) ::munmap(p + mapped, static_cast<std::size_t>(raw + n + kHugePage - (p + mapped)));
+  ::madvise(p, n, MADV_HUGEPAGE);   // advice: without THP for files, 4 KiB pages
+  ::madvise(p, n, MADV_POPULATE_READ);  // kernels before 5.14 refuse it; then the reads fault page by page
+  return p;
+}
+
 // The cache file mapped read-only, checked against `want`; throws ccvpe::Error with the reason.
 Reader open_cache(const std::string& path, const Key& want) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
@@ -404,11 +441,9 @@ Reader open_cache(const std::string& path, const Key& want) {
     ::close(fd);
     throw Error("truncated: " + std::to_string(size) + " bytes");
   }
-  // MAP_POPULATE: the page tables for the whole file in one call, instead of
-  // a fault per 4 KiB page as the estimate first reads them.
-  void* m = ::mmap(nullptr, static_cast<std::size_t>(size), PROT_READ, MAP_SHARED | MAP_POPULATE, fd, 0);
+  void* m = map_huge_aligned(fd, static_cast<std::size_t>(size));
   ::close(fd);
-  if (m == MAP_FAILED) throw Error(std::string("cannot map: ") + std::strerror(errno));
+  if (m == nullptr) throw Error(std::string("cannot map: ") + std::strerror(errno));
   std::shared_ptr<const void> keep(m, [size](const void* p) { ::munmap(const_cast<void*>(p), static_cast<std::size_t>(size)); });
   const unsigned char* base = static_cast<const unsigned char*>(m);
   Header h;
