@@ -110,16 +110,26 @@ struct Epi {
 };
 constexpr Epi kNoEpi{nullptr, kActNone};
 
-// c[R, kNv*kW (first `cols` valid)] (+)= a[R, kc] * b[kc, 32-stride panel], then the epilogue
-template <int R>
+// The cache lines of one micro-kernel row of a panel (kCols floats).
+inline void prefetch_row(const float* p) {
+  for (int l = 0; l < (kCols * 4 + 63) / 64; ++l) __builtin_prefetch(p + l * 16);
+}
+
+// c[R, kNv*kW (first `cols` valid)] (+)= a[R, kc] * b[kc, 32-stride panel], then the epilogue.
+// `next` (or null): the same columns of the panel the next call reads, fetched
+// into cache meanwhile, a row per step (the hardware's prefetcher stops at
+// each 4 KiB page of a 32 KiB panel block; weights streamed once, as deconv6's
+// 21 MB, waited on their loads).
+template <int R, bool Prefetch>
 void micro(int64_t kc, const float* a, int64_t lda, const float* b, float* c, int64_t ldc, int64_t cols,
-           bool accumulate, Epi epi) {
+           bool accumulate, Epi epi, const float* next) {
   V acc[R][kNv];
 #pragma GCC unroll 32
   for (int i = 0; i < R; ++i)
 #pragma GCC unroll 4
     for (int j = 0; j < kNv; ++j) acc[i][j] = V{};
   for (int64_t p = 0; p < kc; ++p) {
+    if constexpr (Prefetch) prefetch_row(next + p * kPanel);
     V bv[kNv];
 #pragma GCC unroll 4
     for (int j = 0; j < kNv; ++j) bv[j] = load(b + p * kPanel + j * kW);
@@ -166,7 +176,7 @@ void micro(int64_t kc, const float* a, int64_t lda, const float* b, float* c, in
 // 16-channel Winograd products).
 template <int R>
 void micro_half(int64_t kc, const float* a, int64_t lda, const float* b, float* c, int64_t ldc, int64_t cols,
-                bool accumulate, Epi epi) {
+                bool accumulate, Epi epi, const float*) {
   V acc[R];
 #pragma GCC unroll 32
   for (int i = 0; i < R; ++i) acc[i] = V{};
@@ -196,24 +206,31 @@ void micro_half(int64_t kc, const float* a, int64_t lda, const float* b, float* 
   }
 }
 
-using Micro = void (*)(int64_t, const float*, int64_t, const float*, float*, int64_t, int64_t, bool, Epi);
+using Micro = void (*)(int64_t, const float*, int64_t, const float*, float*, int64_t, int64_t, bool, Epi,
+                       const float*);
 
 #define CCVPE_MICROS(f)                                                                                      \
   {nullptr, f<1>,  f<2>,  f<3>,  f<4>,  f<5>,  f<6>,  f<7>,  f<8>,  f<9>,  f<10>, f<11>, f<12>,             \
    f<13>,   f<14>, f<15>, f<16>, f<17>, f<18>, f<19>, f<20>, f<21>, f<22>, f<23>, f<24>}
 constexpr int kMaxR = 24;
 static_assert(kMr <= kMaxR && kMrHalf <= kMaxR, "tile rows");
-const Micro kMicro[kMaxR + 1] = CCVPE_MICROS(micro);
+template <int R>
+constexpr Micro micro_plain = micro<R, false>;
+template <int R>
+constexpr Micro micro_prefetch = micro<R, true>;
+const Micro kMicro[kMaxR + 1] = CCVPE_MICROS(micro_plain);
+const Micro kMicroPrefetch[kMaxR + 1] = CCVPE_MICROS(micro_prefetch);
 const Micro kMicroHalf[kMaxR + 1] = CCVPE_MICROS(micro_half);
 #undef CCVPE_MICROS
 
 // c[m, nr] (+)= a[m, kc] * panel[kc, nr], nr <= 32, panel rows 32 apart; epi.bias at the panel's first column.
+// `next` (or null): the panel block read after this one, fetched during the first row tile.
 void panel_product(int64_t m, int64_t nr, int64_t kc, const float* a, int64_t lda, const float* panel, float* c,
-                   int64_t ldc, bool accumulate, Epi epi) {
+                   int64_t ldc, bool accumulate, Epi epi, const float* next = nullptr) {
   if (nr <= kW && kMrHalf != kMr) {
     for (int64_t i0 = 0; i0 < m; i0 += kMrHalf) {
       const int64_t mr = min64(kMrHalf, m - i0);
-      kMicroHalf[mr](kc, a + i0 * lda, lda, panel, c + i0 * ldc, ldc, nr, accumulate, epi);
+      kMicroHalf[mr](kc, a + i0 * lda, lda, panel, c + i0 * ldc, ldc, nr, accumulate, epi, nullptr);
     }
     return;
   }
@@ -222,7 +239,8 @@ void panel_product(int64_t m, int64_t nr, int64_t kc, const float* a, int64_t ld
     const Epi e{epi.bias ? epi.bias + j0 : nullptr, epi.act};
     for (int64_t i0 = 0; i0 < m; i0 += kMr) {
       const int64_t mr = min64(kMr, m - i0);
-      kMicro[mr](kc, a + i0 * lda, lda, panel + j0, c + i0 * ldc + j0, ldc, cols, accumulate, e);
+      const Micro* table = next && i0 == 0 ? kMicroPrefetch : kMicro;
+      table[mr](kc, a + i0 * lda, lda, panel + j0, c + i0 * ldc + j0, ldc, cols, accumulate, e, next + j0);
     }
   }
 }
@@ -341,8 +359,9 @@ void gemm_packed(int64_t m, int64_t n, int64_t k, const float* a, int64_t lda, c
     const bool last = k0 + kc == k;
     for (int64_t n0 = 0; n0 < n; n0 += kPanel) {
       const float* panel = bp + n0 / kPanel * ldp + k0 * kPanel;
+      const float* next = n0 + kPanel < n ? panel + ldp : last ? nullptr : bp + (k0 + kc) * kPanel;
       const Epi epi = last ? Epi{bias ? bias + n0 : nullptr, act} : kNoEpi;
-      panel_product(m, min64(kPanel, n - n0), kc, a + k0, lda, panel, c + n0, ldc, accumulate || k0 > 0, epi);
+      panel_product(m, min64(kPanel, n - n0), kc, a + k0, lda, panel, c + n0, ldc, accumulate || k0 > 0, epi, next);
     }
   }
 }
