@@ -325,21 +325,10 @@ class Writer : public Archive<Writer> {
     each_section_piece([&](const void* p, uint64_t n) { sum.update(p, n); });
     h.sections_checksum = sum.digest();
     h.header_checksum = checksum(reinterpret_cast<const unsigned char*>(&h), offsetof(Header, header_checksum));
-    // In 2 MiB writes at 2 MiB offsets: the page cache then keeps the file
-    // in 2 MiB folios, which open_cache maps as huge pages (written in
-    // pieces, it stays in 4 KiB ones until evicted).
-    std::vector<char> chunk(kHeaderBytes, 0);
-    std::memcpy(chunk.data(), &h, sizeof h);
-    chunk.reserve(kHugePage);
-    each_section_piece([&](const void* p, uint64_t n) {
-      for (const char* c = static_cast<const char*>(p); n > 0;) {
-        const std::size_t take = static_cast<std::size_t>(std::min<uint64_t>(n, kHugePage - chunk.size()));
-        chunk.insert(chunk.end(), c, c + take);
-        c += take, n -= take;
-        if (chunk.size() == kHugePage) out.write(chunk.data(), chunk.size()), chunk.clear();
-      }
-    });
-    out.write(chunk.data(), chunk.size());
+    std::vector<char> head(kHeaderBytes, 0);
+    std::memcpy(head.data(), &h, sizeof h);
+    out.write(head.data(), head.size());
+    each_section_piece([&](const void* p, uint64_t n) { out.write(p, n); });
   }
 
  private:
@@ -405,9 +394,8 @@ class Reader : public Archive<Reader> {
 // The file's n bytes mapped read-only at a 2 MiB boundary, advised for huge
 // pages, and its page tables made in one call (not a fault per page as the
 // estimate first reads it); nullptr with errno when the kernel refuses.
-// Where the page cache holds the file in 2 MiB folios (Writer::write makes
-// them; so does readahead with this advice) they map as huge pages: with 4
-// KiB ones an estimate reading its 221 MB of packed weights took 3 % longer.
+// Where the page cache holds the file in 2 MiB folios (readahead makes them
+// with this advice, as after a reboot) they map as huge pages.
 void* map_huge_aligned(int fd, std::size_t n) {
   void* r = ::mmap(nullptr, n + kHugePage, PROT_NONE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
   if (r == MAP_FAILED) return nullptr;
