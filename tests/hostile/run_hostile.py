@@ -9,7 +9,8 @@ for the VRT rows) only.
 A row: name; args (the ccvpe arguments, or ['CONVERT', ...] for the
 converter); status (expected exit status); message (a regular expression the
 output must match); unchanged (files whose bytes must not change); signal
-(optional: send it once a file matching `after` appears in the sandbox);
+(optional: send it once a file matching `after` appears in the sandbox, or
+once the process has the file named `mapped` mapped);
 absent / present (files that must not / must exist afterwards); max_rss_mb
 (the command's peak RSS, not checked under sanitizers: CCVPE_SANITIZED). No row may
 leave a temporary (NAME.tmp.PID.N) behind. Names in args are files of the sandbox, made by
@@ -87,10 +88,11 @@ CASES = [
     dict(name='SIGINT during eval keeps the partial results', args=EVAL + ['--pairs', 'pairs-long.csv', '--out',
          'long-r.jsonl'], signal=signal.SIGINT, after=r'long-r\.jsonl\.partial', status=130, message='',
          absent=['long-r.jsonl'], present=['long-r.jsonl.partial']),
-    # Without the weight cache, so that the signal (0.8 s in) comes while it works (a cached one-shot call ends in 0.4 s).
+    # Without the weight cache, and sent while the model file is mapped (it is being repacked, 0.6 s): a
+    # fixed delay raced the call's end (1.0-1.3 s in all) on a fast spell.
     dict(name='SIGTERM during estimate --json', args=ESTIMATE + ['--json', 'pose.json', '--threads', '1',
                                                                   '--weight-cache', 'off'],
-         signal=signal.SIGTERM, after=None, status=143, message='', absent=['pose.json']),
+         signal=signal.SIGTERM, after=None, mapped='model.ccvpe', status=143, message='', absent=['pose.json']),
     # 5. Long lists are checked in one pass in memory bounded by a row (a bad last row of 1.5 million).
     dict(name='eval: a 50 MB pair list with a bad last row', args=EVAL + ['--pairs', 'pairs-big.csv', '--out',
          'big.jsonl'], status=1, message=r'pairs-big.csv:1500002: .*missing.png', max_rss_mb=150,
@@ -190,6 +192,15 @@ def digest(path):
     return h.hexdigest()
 
 
+def mapped(pid, name):
+    """Whether process pid has a file called `name` mapped."""
+    try:
+        with open('/proc/%d/maps' % pid) as f:
+            return any(line.rstrip('\n').endswith('/' + name) for line in f)
+    except OSError:
+        return False
+
+
 def run_case(case, d):
     args = case['args']
     cmd = [sys.executable, CONVERTER] + args[1:] if args[0] == 'CONVERT' else [CCVPE] + args
@@ -199,10 +210,13 @@ def run_case(case, d):
         deadline = time.time() + 120
         pattern = re.compile(case['after']) if case['after'] else None
         while time.time() < deadline and p.poll() is None:
-            if pattern is None or any(pattern.search(n) for n in os.listdir(d)):
+            if 'mapped' in case:
+                if mapped(p.pid, case['mapped']):
+                    break
+            elif pattern is None or any(pattern.search(n) for n in os.listdir(d)):
                 time.sleep(0.3 if pattern else 0.8)
                 break
-            time.sleep(0.05)
+            time.sleep(0.01 if 'mapped' in case else 0.05)
         p.send_signal(case['signal'])
         output, _ = p.communicate(timeout=60)
         status = p.returncode
