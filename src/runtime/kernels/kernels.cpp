@@ -239,8 +239,9 @@ void panel_product(int64_t m, int64_t nr, int64_t kc, const float* a, int64_t ld
     const Epi e{epi.bias ? epi.bias + j0 : nullptr, epi.act};
     for (int64_t i0 = 0; i0 < m; i0 += kMr) {
       const int64_t mr = min64(kMr, m - i0);
-      const Micro* table = next && i0 == 0 ? kMicroPrefetch : kMicro;
-      table[mr](kc, a + i0 * lda, lda, panel + j0, c + i0 * ldc + j0, ldc, cols, accumulate, e, next + j0);
+      const bool fetch = next && i0 == 0;
+      (fetch ? kMicroPrefetch : kMicro)[mr](kc, a + i0 * lda, lda, panel + j0, c + i0 * ldc + j0, ldc, cols, accumulate,
+                                            e, fetch ? next + j0 : nullptr);
     }
   }
 }
