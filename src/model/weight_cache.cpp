@@ -397,20 +397,21 @@ class Reader : public Archive<Reader> {
 // Where the page cache holds the file in 2 MiB folios (readahead makes them
 // with this advice, as after a reboot) they map as huge pages.
 void* map_huge_aligned(int fd, std::size_t n) {
-  void* r = ::mmap(nullptr, n + kHugePage, PROT_NONE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+  const std::size_t mapped = (n + 4095) / 4096 * 4096;  // the file's mapping ends at a page boundary
+  void* r = ::mmap(nullptr, mapped + kHugePage, PROT_NONE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
   if (r == MAP_FAILED) return nullptr;
   char* raw = static_cast<char*>(r);
   char* p = reinterpret_cast<char*>((reinterpret_cast<std::uintptr_t>(raw) + kHugePage - 1) / kHugePage * kHugePage);
   if (::mmap(p, n, PROT_READ, MAP_SHARED | MAP_FIXED, fd, 0) == MAP_FAILED) {
     const int e = errno;
-    ::munmap(raw, n + kHugePage);
+    ::munmap(raw, mapped + kHugePage);
     errno = e;
     return nullptr;
   }
-  const std::size_t mapped = (n + 4095) / 4096 * 4096;  // the file's mapping ends at a page boundary
-  if (p > raw) ::munmap(raw, static_cast<std::size_t>(p - raw));
-  if (raw + n + kHugePage > p + mapped) ::munmap(p + mapped, static_cast<std::size_t>(raw + n + kHugePage - (p + mapped)));
-  ::madvise(p, n, MADV_HUGEPAGE);   // advice: without THP for files, 4 KiB pages
+  const std::size_t head = static_cast<std::size_t>(p - raw);  // the reservation around the file: head + tail = 2 MiB
+  if (head > 0) ::munmap(raw, head);
+  if (head < kHugePage) ::munmap(p + mapped, kHugePage - head);
+  ::madvise(p, n, MADV_HUGEPAGE);       // advice: without THP for files, 4 KiB pages
   ::madvise(p, n, MADV_POPULATE_READ);  // kernels before 5.14 refuse it; then the reads fault page by page
   return p;
 }

@@ -209,14 +209,16 @@ def run_case(case, d):
         p = subprocess.Popen(cmd, cwd=d, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         deadline = time.time() + 120
         pattern = re.compile(case['after']) if case['after'] else None
-        while time.time() < deadline and p.poll() is None:
+        def working():
             if 'mapped' in case:
-                if mapped(p.pid, case['mapped']):
-                    break
-            elif pattern is None or any(pattern.search(n) for n in os.listdir(d)):
-                time.sleep(0.3 if pattern else 0.8)
+                return mapped(p.pid, case['mapped'])
+            return pattern is None or any(pattern.search(n) for n in os.listdir(d))
+        while time.time() < deadline and p.poll() is None:
+            if working():
+                if 'mapped' not in case:
+                    time.sleep(0.3 if pattern else 0.8)
                 break
-            time.sleep(0.01 if 'mapped' in case else 0.05)
+            time.sleep(0.01)
         p.send_signal(case['signal'])
         output, _ = p.communicate(timeout=60)
         status = p.returncode

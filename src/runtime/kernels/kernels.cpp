@@ -116,10 +116,9 @@ inline void prefetch_row(const float* p) {
 }
 
 // c[R, kNv*kW (first `cols` valid)] (+)= a[R, kc] * b[kc, 32-stride panel], then the epilogue.
-// `next` (or null): the same columns of the panel the next call reads, fetched
-// into cache meanwhile, a row per step (the hardware's prefetcher stops at
-// each 4 KiB page of a 32 KiB panel block; weights streamed once, as deconv6's
-// 21 MB, waited on their loads).
+// With Prefetch, `next` is the same columns of the panel block the next call
+// reads, fetched a row per step: weights read once a call would otherwise
+// wait on memory at each 4 KiB page of their 32 KiB blocks.
 template <int R, bool Prefetch>
 void micro(int64_t kc, const float* a, int64_t lda, const float* b, float* c, int64_t ldc, int64_t cols,
            bool accumulate, Epi epi, const float* next) {
